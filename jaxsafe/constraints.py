@@ -1,0 +1,275 @@
+"""E-state constraints (10)-(15) and joint control constraints at the velocity level.
+
+Every joint control constraint of Rubrecht et al. (2012) is a box on the next
+command ``qdot(k+1)``:
+
+* ``F_P``  naive position bound (18)-(19): ``(q_m - q)/dt <= qdot(k+1) <= (q_M - q)/dt``;
+* ``F_V``  velocity bound (20)-(21): ``v_min <= qdot(k+1) <= v_max``;
+* ``F_A``  acceleration bound (23)-(24): ``qdot + a_min dt <= qdot(k+1) <= qdot + a_max dt``;
+* ``F_P'`` compatible position bound (26)-(29), which keeps the distance to the
+  limit larger than the distance needed to stop.
+
+Note on (27): as printed it pairs ``J_{c_i^-}`` (i.e. ``-qdot(k+1) <= ...``)
+with an expression that is already a *lower* bound on ``qdot(k+1)``. Mirroring
+(26) (``q -> -q``, ``q_M -> -q_m``, ``a_m -> -a_M``) gives::
+
+    qdot(k+1) >= ((q_m - q) - 1/2 (s_2^2 - s_2) a_M dt^2) / ((s_2 + 1) dt)
+
+with ``s_2`` from (29); ``tests/test_constraints.py`` checks it against the
+mirrored upper bound and against Proposition 4.
+
+All functions are written for one state of ``n`` joints; ``vmap`` for batches.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxsafe import _checks
+from jaxsafe.limits import JointLimits
+
+__all__ = [
+    "ESTATE_CONSTRAINTS",
+    "EStateCheck",
+    "estate_check",
+    "naive_position_bounds",
+    "compatible_position_bounds",
+    "velocity_limit_bounds",
+    "acceleration_bounds",
+    "velocity_bounds",
+    "is_incompatible",
+    "reduced_position_limits",
+    "rounding_margin",
+]
+
+PositionRule = Literal["compatible", "naive"]
+PastLimitRule = Literal["infeasible", "deny"]
+
+# Row order of EStateCheck.margin, with the paper's equation numbers.
+ESTATE_CONSTRAINTS = (
+    "position_max (10)",
+    "position_min (11)",
+    "velocity_max (12)",
+    "velocity_min (13)",
+    "acceleration_max (14)",
+    "acceleration_min (15)",
+)
+
+
+class EStateCheck(NamedTuple):
+  """E-state constraints (10)-(15) evaluated on one e-state.
+
+  Attributes:
+    margin: (6, n) constraint values ``g`` with ``g <= 0`` meaning satisfied,
+      rows in the order of ``ESTATE_CONSTRAINTS``; positive entries are the
+      amount of violation [rad, rad/s, rad/s^2].
+    violated: (6, n) bool; NaN margins count as violated.
+    instant_safe: () bool, all constraints satisfied (Sect. 2.2).
+  """
+
+  margin: jax.Array
+  violated: jax.Array
+  instant_safe: jax.Array
+
+
+def rounding_margin(dtype, *magnitudes):
+  """A bound on the rounding error of sums of terms of the given magnitudes.
+
+  Used to make float32 verdicts and bounds conservative; negligible in float64.
+  """
+  eps = jnp.finfo(dtype).eps
+  total = sum(jnp.abs(m) for m in magnitudes)
+  return 8 * eps * total
+
+
+def estate_check(limits: JointLimits, q, qdot, qddot=None,
+                 use_envelope: bool = False) -> EStateCheck:
+  """Evaluates (10)-(15) on one e-state.
+
+  Args:
+    limits: joint limits.
+    q: (n,) joint positions [rad].
+    qdot: (n,) joint velocities [rad/s].
+    qddot: optional (n,) joint accelerations [rad/s^2]; when omitted the
+      acceleration rows are -inf (not checked).
+    use_envelope: check against the envelope-shrunk position limits.
+
+  Returns:
+    :class:`EStateCheck`.
+  """
+  dtype = limits.dtype
+  q = _checks.joint_vector("q", q, limits.n, dtype)
+  qdot = _checks.joint_vector("qdot", qdot, limits.n, dtype)
+  if use_envelope:
+    q_min, q_max = limits.controller_position_limits()
+  else:
+    q_min, q_max = limits.q_min, limits.q_max
+  if qddot is None:
+    acc_max = acc_min = jnp.full_like(q, -jnp.inf)
+  else:
+    qddot = jnp.asarray(qddot, dtype)
+    acc_max, acc_min = qddot - limits.a_max, limits.a_min - qddot
+  margin = jnp.stack([
+      q - q_max,
+      q_min - q,
+      qdot - limits.v_max,
+      limits.v_min - qdot,
+      acc_max,
+      acc_min,
+  ])
+  violated = ~(margin <= 0)
+  return EStateCheck(margin, violated, ~jnp.any(violated))
+
+
+def naive_position_bounds(q, q_min, q_max, dt):
+  """Naive position control constraint F_P, (18)-(19)."""
+  return (q_min - q) / dt, (q_max - q) / dt
+
+
+def _compatible_upper(distance, decel, dt):
+  """(26) with (28), written with ``decel = -a_m > 0``, ``distance = q_M - q >= 0``.
+
+  ``(D - 1/2 (s^2 - s) a_m dt^2) / ((s + 1) dt)`` with
+  ``s = -sqrt(-2 a_m D) / (a_m dt) = sqrt(2 a D) / (a dt)``.
+  """
+  s = jnp.sqrt(2 * decel * distance) / (decel * dt)
+  return (distance + 0.5 * (s**2 - s) * decel * dt**2) / ((s + 1) * dt)
+
+
+def compatible_position_bounds(q, q_min, q_max, a_min, a_max, dt):
+  """Compatible position control constraint F_P', (26)-(29).
+
+  The upper bound is (26) with (28); the lower bound is (27) with (29) read as
+  a lower bound on ``qdot(k+1)`` (see the module docstring). Positions past a
+  limit give NaN for that side; :func:`velocity_bounds` decides what they mean.
+
+  Args:
+    q: (n,) joint positions [rad].
+    q_min, q_max: (n,) position limits [rad].
+    a_min, a_max: (n,) acceleration limits, a_min < 0 < a_max [rad/s^2].
+    dt: control period [s].
+
+  Returns:
+    (lb, ub), each (n,) [rad/s].
+  """
+  ub = _compatible_upper(q_max - q, -a_min, dt)
+  lb = -_compatible_upper(q - q_min, a_max, dt)
+  return lb, ub
+
+
+def reduced_position_limits(limits: JointLimits, dt):
+  """Asymptotic limits of F_P', (30): ``q_M' = q_M + a_m dt^2 / 8``.
+
+  Computed on the controller (envelope-shrunk) limits.
+  """
+  q_min, q_max = limits.controller_position_limits()
+  return q_min + limits.a_max * dt**2 / 8, q_max + limits.a_min * dt**2 / 8
+
+
+def velocity_limit_bounds(limits: JointLimits):
+  """Velocity control constraint F_V, (20)-(21)."""
+  return limits.v_min, limits.v_max
+
+
+def acceleration_bounds(limits: JointLimits, qdot, dt):
+  """Acceleration control constraint F_A, (23)-(24)."""
+  qdot = jnp.asarray(qdot, limits.dtype)
+  return qdot + limits.a_min * dt, qdot + limits.a_max * dt
+
+
+def velocity_bounds(
+    limits: JointLimits,
+    q,
+    qdot,
+    dt,
+    position: PositionRule = "compatible",
+    past_limit: PastLimitRule = "infeasible",
+):
+  """Per-joint box on the next command ``qdot(k+1)``: F_P (or F_P') ∩ F_V ∩ F_A.
+
+  Position limits are the controller's, shrunk by the envelope (Sect. 5.1.2).
+
+  Args:
+    limits: joint limits.
+    q: (n,) joint positions q(k) [rad].
+    qdot: (n,) joint velocities qdot(k) [rad/s].
+    dt: control period [s], > 0.
+    position: ``"compatible"`` for F_P' (26)-(29), ``"naive"`` for F_P (18)-(19).
+    past_limit: what a joint already past a controller position limit means.
+      ``"infeasible"`` (default): its box is empty (lb = +inf, ub = -inf), so
+      the state is reported by :func:`is_incompatible` and a QP using the box
+      says infeasible. ``"deny"``: the paper's practical rule (Sect. 5.1.2),
+      the violated limit becomes the current position,
+      ``q_m <- min(q(k), q_m)`` and ``q_M <- max(q(k), q_M)``, so the joint
+      may not go further but may come back.
+
+  Returns:
+    (lb, ub), each (n,) [rad/s]. Where the constraints are incompatible (the
+    condition (25) for naive F_P), ``lb > ub``. Non-finite input gives NaN
+    bounds, which :func:`is_incompatible` reports. Position and velocity
+    limits are nudged inward by a rounding bound (a few ulps) so that float32
+    is conservative, see ``_rounding_safe_limits``.
+  """
+  if position not in ("compatible", "naive"):
+    raise ValueError(
+        f"velocity_bounds: position must be 'compatible' or 'naive', got {position!r}")
+  if past_limit not in ("infeasible", "deny"):
+    raise ValueError(
+        f"velocity_bounds: past_limit must be 'infeasible' or 'deny', got {past_limit!r}")
+  dtype = limits.dtype
+  dt = _checks.positive_scalar("dt", dt)
+  q = _checks.joint_vector("q", q, limits.n, dtype)
+  qdot = _checks.joint_vector("qdot", qdot, limits.n, dtype)
+  q_min, q_max, v_min, v_max, a_min, a_max = _rounding_safe_limits(limits, dt)
+  past_max = q > q_max
+  past_min = q < q_min
+  if past_limit == "deny":
+    q_max = jnp.maximum(q, q_max)
+    q_min = jnp.minimum(q, q_min)
+  if position == "compatible":
+    lb_p, ub_p = compatible_position_bounds(q, q_min, q_max, a_min, a_max, dt)
+    # Between q_M' (30) and q_M exact arithmetic never goes, but rounding can
+    # (float32 resolves ~1e-7 rad, a_m dt^2 / 8 is ~5e-7 rad at 2 ms): there
+    # (26) would demand moving back at a speed (32) may not reach from rest.
+    # Standing still stays admissible, which keeps F_P' ∩ F_A non-empty.
+    ub_p = jnp.where(q <= q_max, jnp.maximum(ub_p, 0.0), ub_p)
+    lb_p = jnp.where(q >= q_min, jnp.minimum(lb_p, 0.0), lb_p)
+  else:
+    lb_p, ub_p = naive_position_bounds(q, q_min, q_max, dt)
+  # F_A is not shrunk: the maximum-deceleration command (32) lies on it.
+  lb_a, ub_a = acceleration_bounds(limits, qdot, dt)
+  # jnp.maximum propagates NaN, so non-finite input keeps NaN bounds.
+  lb = jnp.maximum(jnp.maximum(lb_p, v_min), lb_a)
+  ub = jnp.minimum(jnp.minimum(ub_p, v_max), ub_a)
+  if past_limit == "infeasible":
+    past = past_max | past_min
+    lb = jnp.where(past, jnp.inf, lb)
+    ub = jnp.where(past, -jnp.inf, ub)
+  return lb, ub
+
+
+def _rounding_safe_limits(limits: JointLimits, dt):
+  """Controller limits nudged inward so that rounding cannot make them optimistic.
+
+  Positions are shrunk by a few ulps of their magnitude and velocities by a few
+  ulps; F_P' is built for a deceleration reduced by ``16 eps (v_max/(a dt) + 1)``
+  so that Proposition 4 holds with a slack of ~16 ulps of ``v_max`` instead of
+  exactly, which keeps F_P' ∩ F_A non-empty in float32. In float64 the changes
+  are ~1e-12 relative.
+  """
+  eps = jnp.finfo(limits.dtype).eps
+  q_min, q_max = limits.controller_position_limits()
+  q_tol = 8 * eps * jnp.maximum(jnp.abs(limits.q_min), jnp.abs(limits.q_max))
+  v_max, v_min = limits.v_max * (1 - 8 * eps), limits.v_min * (1 - 8 * eps)
+  speed = jnp.maximum(limits.v_max, -limits.v_min)
+  a_min = limits.a_min * (1 - 16 * eps * (speed / (-limits.a_min * dt) + 1))
+  a_max = limits.a_max * (1 - 16 * eps * (speed / (limits.a_max * dt) + 1))
+  return q_min + q_tol, q_max - q_tol, v_min, v_max, a_min, a_max
+
+
+def is_incompatible(lb, ub):
+  """(n,) bool: the box is empty (``lb > ub``, e.g. condition (25)) or NaN."""
+  return ~(lb <= ub)

@@ -1,0 +1,277 @@
+"""Exact signed distances between MuJoCo geom primitives (single pair).
+
+Public API (one example; callers ``jax.vmap``):
+
+* :data:`SUPPORTED_GEOM_TYPES` -- ``mujoco.mjtGeom`` ints accepted.
+* :class:`GeomDistance` -- (distance, point_a, point_b, normal).
+* :func:`geom_distance` -- dispatch on the static geom types.
+* :func:`check_supported` -- load-time refusal of unsupported geoms.
+
+Conventions follow MuJoCo: sizes as ``mjModel.geom_size``; capsule (radius,
+half-length) and cylinder (radius, half-height) along local z; box half sizes;
+ellipsoid radii; plane = the half-space below its local-z normal (infinite,
+size ignored). Signed distance is negative when the geoms overlap; its
+magnitude is then the penetration depth, the length of the smallest translation
+that separates them (for the pairs where MuJoCo C computes something else in
+deep penetration, see the module notes of ``jaxsafe.distance``).
+
+Every kernel satisfies ``point_b - point_a == distance * normal`` up to the
+rounding margin below, with ``normal`` the unit vector from a to b; gradients of
+``distance`` with respect to poses equal the envelope-theorem value
+(``normal``-based).
+
+Rounding (float32 conservativeness): the returned distance is the computed one
+minus ``rounding_margin`` = ``64 * eps(dtype) * scale`` where ``scale`` is the
+sum of the position norms and size norms of the two geoms (plane sizes
+excluded) plus 1 m; this bounds the floating-point error of the closed-form
+kernels, so a float32 distance is never larger than the exact one (tested
+against float64). In float64 the margin is ~1e-13 m.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import mujoco
+
+from jaxsafe.distance import closed_form as cf
+from jaxsafe.distance._types import GeomDistance
+from jaxsafe.distance.support import support
+
+__all__ = [
+    "SUPPORTED_GEOM_TYPES",
+    "GeomDistance",
+    "geom_distance",
+    "check_supported",
+    "rounding_margin",
+    "is_supported_pair",
+]
+
+Array = jax.Array
+G = mujoco.mjtGeom
+
+_PLANE = int(G.mjGEOM_PLANE)
+_SPHERE = int(G.mjGEOM_SPHERE)
+_CAPSULE = int(G.mjGEOM_CAPSULE)
+_ELLIPSOID = int(G.mjGEOM_ELLIPSOID)
+_CYLINDER = int(G.mjGEOM_CYLINDER)
+_BOX = int(G.mjGEOM_BOX)
+_MESH = int(G.mjGEOM_MESH)
+
+_TYPE_NAMES = {int(v): k for k, v in G.__members__.items()}
+
+# ----------------------------------------------------------------------------
+# kernels for canonical pairs (type_a <= type_b in mjtGeom numbering)
+# ----------------------------------------------------------------------------
+
+
+def _capsule_segment(size, pos, mat):
+  """Start point and direction of the capsule/cylinder axis segment."""
+  axis = mat[:, 2] * size[1]
+  return pos - axis, 2.0 * axis
+
+
+def _plane_sphere(sa, pa, ma, sb, pb, mb, da, db):
+  return cf.dilate(*cf.plane_point(pa, ma, pb), radius_b=sb[0])
+
+
+def _plane_capsule(sa, pa, ma, sb, pb, mb, da, db):
+  p0, u = _capsule_segment(sb, pb, mb)
+  return cf.dilate(*cf.plane_segment(pa, ma, p0, u), radius_b=sb[0])
+
+
+def _plane_convex(type_b):
+  def kernel(sa, pa, ma, sb, pb, mb, da, db):
+    low = support(type_b, sb, pb, mb, -ma[:, 2], db)
+    return cf.dilate(*cf.plane_support(pa, ma, low))
+  return kernel
+
+
+def _sphere_sphere(sa, pa, ma, sb, pb, mb, da, db):
+  return cf.dilate(*cf.point_point(pa, pb), radius_a=sa[0], radius_b=sb[0])
+
+
+def _sphere_capsule(sa, pa, ma, sb, pb, mb, da, db):
+  p0, u = _capsule_segment(sb, pb, mb)
+  # segment (capsule) as a, point (sphere) as b, then swap
+  res = cf.dilate(*cf.segment_point(p0, u, pa), radius_a=sb[0], radius_b=sa[0])
+  return res.swapped()
+
+
+def _capsule_capsule(sa, pa, ma, sb, pb, mb, da, db):
+  p1, d1 = _capsule_segment(sa, pa, ma)
+  p2, d2 = _capsule_segment(sb, pb, mb)
+  return cf.dilate(*cf.segment_segment(p1, d1, p2, d2), radius_a=sa[0],
+                   radius_b=sb[0])
+
+
+def _sphere_box(sa, pa, ma, sb, pb, mb, da, db):
+  return cf.dilate(*cf.box_point(pb, mb, sb, pa), radius_b=sa[0]).swapped()
+
+
+def _capsule_box(sa, pa, ma, sb, pb, mb, da, db):
+  p0, u = _capsule_segment(sa, pa, ma)
+  return cf.dilate(*cf.box_segment(pb, mb, sb, p0, u), radius_b=sa[0]).swapped()
+
+
+def _sphere_cylinder(sa, pa, ma, sb, pb, mb, da, db):
+  res = cf.cylinder_point(pb, mb, sb[0], sb[1], pa)
+  return cf.dilate(*res, radius_b=sa[0]).swapped()
+
+
+_KERNELS: dict[tuple[int, int], Callable[..., GeomDistance]] = {
+    (_PLANE, _SPHERE): _plane_sphere,
+    (_PLANE, _CAPSULE): _plane_capsule,
+    (_PLANE, _ELLIPSOID): _plane_convex(_ELLIPSOID),
+    (_PLANE, _CYLINDER): _plane_convex(_CYLINDER),
+    (_PLANE, _BOX): _plane_convex(_BOX),
+    (_PLANE, _MESH): _plane_convex(_MESH),
+    (_SPHERE, _SPHERE): _sphere_sphere,
+    (_SPHERE, _CAPSULE): _sphere_capsule,
+    (_SPHERE, _BOX): _sphere_box,
+    (_SPHERE, _CYLINDER): _sphere_cylinder,
+    (_CAPSULE, _CAPSULE): _capsule_capsule,
+    (_CAPSULE, _BOX): _capsule_box,
+}
+
+
+def _register_optional_kernels():
+  """Adds the kernels of the optional modules (box-box, convex pairs)."""
+  try:
+    from jaxsafe.distance import polytope  # noqa: F401
+    _KERNELS.update(polytope.KERNELS)
+  except ImportError:  # pragma: no cover - module not written yet
+    pass
+  try:
+    from jaxsafe.distance import convex  # noqa: F401
+    for key, fn in convex.KERNELS.items():
+      _KERNELS.setdefault(key, fn)
+  except ImportError:  # pragma: no cover
+    pass
+
+
+_register_optional_kernels()
+
+
+def _has_kernel(ta: int, tb: int) -> bool:
+  return (ta, tb) in _KERNELS or (tb, ta) in _KERNELS
+
+
+def _closed_type_set() -> frozenset[int]:
+  """Largest set of types whose every pair (plane-plane excepted) has a kernel."""
+  types = {t for pair in _KERNELS for t in pair}
+  while True:
+    missing = {t: sum(not _has_kernel(t, s) for s in types
+                      if not (t == s == _PLANE)) for t in types}
+    worst = max(missing, key=missing.get)
+    if missing[worst] == 0:
+      return frozenset(types)
+    types.discard(worst)
+
+
+SUPPORTED_GEOM_TYPES: frozenset[int] = _closed_type_set()
+
+
+def is_supported_pair(type_a: int, type_b: int) -> bool:
+  """Whether :func:`geom_distance` accepts this pair of types."""
+  return _has_kernel(int(type_a), int(type_b))
+
+
+def _type_name(type_id: int) -> str:
+  return _TYPE_NAMES.get(int(type_id), f"unknown type {type_id}")
+
+
+def check_supported(type_id: int, geom_name: str) -> None:
+  """Raises ValueError if geoms of ``type_id`` cannot be handled.
+
+  Args:
+    type_id: ``mujoco.mjtGeom`` value (``mjModel.geom_type[i]``).
+    geom_name: the geom's name, used in the message.
+
+  Raises:
+    ValueError: naming the geom and its type, and listing supported types.
+  """
+  if int(type_id) not in SUPPORTED_GEOM_TYPES:
+    names = ", ".join(sorted(_type_name(t) for t in SUPPORTED_GEOM_TYPES))
+    raise ValueError(
+        f"geom {geom_name!r} has type {_type_name(type_id)} ({int(type_id)}), "
+        f"which jaxsafe distances do not support (supported: {names})")
+
+
+def _pair_kernel(type_a: int, type_b: int):
+  """(kernel, swap) for a pair of static types; raises on unsupported pairs."""
+  ta, tb = int(type_a), int(type_b)
+  known = {t for pair in _KERNELS for t in pair}
+  for t in (ta, tb):
+    if t not in known:
+      raise ValueError(f"geom type {_type_name(t)} ({t}) is not supported by "
+                       "jaxsafe distances")
+  if ta == tb == _PLANE:
+    raise ValueError("no distance between two planes (MuJoCo does not collide"
+                     " planes with planes either)")
+  if (ta, tb) in _KERNELS:
+    return _KERNELS[(ta, tb)], False
+  if (tb, ta) in _KERNELS:
+    return _KERNELS[(tb, ta)], True
+  raise ValueError(
+      f"no distance kernel for the geom pair {_type_name(ta)} - {_type_name(tb)}")
+
+
+def rounding_margin(size_a: Array, pos_a: Array, size_b: Array, pos_b: Array,
+                    type_a: int = -1, type_b: int = -1) -> Array:
+  """Upper bound on the floating-point error of a kernel's distance [m].
+
+  ``64 * eps(dtype) * (1 + |pos_a| + |pos_b| + |size_a| + |size_b|)`` (plane
+  sizes excluded). Subtracted from every returned distance so that a float32
+  result never exceeds the exact distance.
+  """
+  dt = pos_a.dtype
+  def nrm(x):
+    return jnp.sqrt(jnp.sum(x * x))
+  scale = 1.0 + nrm(pos_a) + nrm(pos_b)
+  if type_a != _PLANE:
+    scale = scale + nrm(size_a)
+  if type_b != _PLANE:
+    scale = scale + nrm(size_b)
+  return 64.0 * jnp.finfo(dt).eps * jax.lax.stop_gradient(scale)
+
+
+def geom_distance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b,
+                  mat_b, *, data_a=None, data_b=None) -> GeomDistance:
+  """Exact signed distance between two geoms (one pair; vmap for batches).
+
+  Args:
+    type_a: static ``mujoco.mjtGeom`` int of geom a.
+    size_a: (3,) ``geom_size`` of a [m].
+    pos_a: (3,) world position of a [m] (``mjData.geom_xpos``).
+    mat_a: (3, 3) world rotation of a (``mjData.geom_xmat`` reshaped).
+    type_b, size_b, pos_b, mat_b: the same for geom b.
+    data_a, data_b: static extras; for meshes the (k, 3) vertices of the convex
+      hull in the geom frame.
+
+  Returns:
+    GeomDistance with distance [m] (negative = penetration depth), witness
+    points [m] and unit normal from a to b, in the dtype of the inputs.
+
+  Raises:
+    ValueError: if a type or the pair is not supported.
+  """
+  kernel, swap = _pair_kernel(type_a, type_b)
+  dt = jnp.result_type(jnp.asarray(pos_a), jnp.asarray(pos_b), jnp.asarray(mat_a),
+                       jnp.asarray(mat_b))
+  if not jnp.issubdtype(dt, jnp.floating):
+    dt = jnp.float32
+  sa = jnp.asarray(size_a, dt)
+  pa = jnp.asarray(pos_a, dt)
+  ma = jnp.asarray(mat_a, dt).reshape(3, 3)
+  sb = jnp.asarray(size_b, dt)
+  pb = jnp.asarray(pos_b, dt)
+  mb = jnp.asarray(mat_b, dt).reshape(3, 3)
+  if swap:
+    res = kernel(sb, pb, mb, sa, pa, ma, data_b, data_a).swapped()
+  else:
+    res = kernel(sa, pa, ma, sb, pb, mb, data_a, data_b)
+  margin = rounding_margin(sa, pa, sb, pb, int(type_a), int(type_b))
+  return res._replace(distance=res.distance - margin)

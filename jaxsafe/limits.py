@@ -1,0 +1,152 @@
+"""Joint limits of a serial robot: positions, velocities, accelerations and envelopes.
+
+The limits are the e-state constraint bounds (10)-(15) of Rubrecht et al. (2012).
+The controller works with positions shrunk by an envelope ``e_j`` (Sect. 5.1.2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["JointLimits"]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class JointLimits:
+  """Per-joint limits; a pytree usable under ``jit`` and ``vmap``.
+
+  Build it with :meth:`JointLimits.create`, which validates the values; the
+  plain constructor does not (it is what ``jax.tree_util`` uses).
+
+  Attributes:
+    q_min: (n,) minimum joint position q_m [rad].
+    q_max: (n,) maximum joint position q_M [rad].
+    v_min: (n,) minimum joint velocity (negative) [rad/s].
+    v_max: (n,) maximum joint velocity (positive) [rad/s].
+    a_min: (n,) minimum joint acceleration (negative) [rad/s^2].
+    a_max: (n,) maximum joint acceleration (positive) [rad/s^2].
+    envelope: (n,) envelope e_j the controller keeps from q_min and q_max [rad].
+    names: joint names (static), used in error messages.
+  """
+
+  q_min: jax.Array
+  q_max: jax.Array
+  v_min: jax.Array
+  v_max: jax.Array
+  a_min: jax.Array
+  a_max: jax.Array
+  envelope: jax.Array
+  names: tuple[str, ...] = dataclasses.field(
+      default=(), metadata=dict(static=True))
+
+  @classmethod
+  def create(
+      cls,
+      q_min,
+      q_max,
+      v_max,
+      a_max,
+      v_min=None,
+      a_min=None,
+      envelope=0.0,
+      names: Sequence[str] | None = None,
+      dtype=None,
+  ) -> "JointLimits":
+    """Validates the limits and builds them.
+
+    Scalars are broadcast to the number of joints given by the longest input.
+    ``v_min = -v_max`` and ``a_min = -a_max`` when not given.
+
+    Raises:
+      ValueError: naming the joint and the field, when lengths differ, a value
+        is not finite, ``q_min >= q_max``, ``v_min >= 0``, ``v_max <= 0``,
+        ``a_min >= 0``, ``a_max <= 0``, or the envelope is negative or leaves
+        no room between the shrunk position limits.
+    """
+    raw = dict(q_min=q_min, q_max=q_max, v_max=v_max, a_max=a_max)
+    raw["v_min"] = None if v_min is None else v_min
+    raw["a_min"] = None if a_min is None else a_min
+    raw["envelope"] = envelope
+    arrays = {}
+    for field, value in raw.items():
+      if value is None:
+        continue
+      arr = np.asarray(value, dtype=np.float64)
+      if arr.ndim > 1:
+        raise ValueError(
+            f"JointLimits.{field} must be a scalar or a 1-D array, got shape "
+            f"{arr.shape}")
+      arrays[field] = arr
+    lengths = {f: a.shape[0] for f, a in arrays.items() if a.ndim == 1}
+    n = max(lengths.values(), default=1)
+    bad = {f: m for f, m in lengths.items() if m != n}
+    if bad:
+      raise ValueError(
+          f"JointLimits fields have mismatched lengths: {lengths} (expected all "
+          f"{n} or scalars)")
+    arrays = {f: np.broadcast_to(a, (n,)).copy() for f, a in arrays.items()}
+    if "v_min" not in arrays:
+      arrays["v_min"] = -arrays["v_max"]
+    if "a_min" not in arrays:
+      arrays["a_min"] = -arrays["a_max"]
+    names = tuple(names) if names is not None else tuple(
+        f"joint{i}" for i in range(n))
+    if len(names) != n:
+      raise ValueError(f"JointLimits.names has {len(names)} entries, expected {n}")
+
+    def fail(i, message):
+      raise ValueError(f"JointLimits: joint {i} ({names[i]!r}): {message}")
+
+    for field, arr in arrays.items():
+      for i in np.flatnonzero(~np.isfinite(arr)):
+        fail(i, f"{field} = {arr[i]} is not finite")
+    a = arrays
+    for i in range(n):
+      if not a["q_min"][i] < a["q_max"][i]:
+        fail(i, f"q_min = {a['q_min'][i]} must be < q_max = {a['q_max'][i]}")
+      if not a["v_max"][i] > 0:
+        fail(i, f"v_max = {a['v_max'][i]} must be > 0")
+      if not a["v_min"][i] < 0:
+        fail(i, f"v_min = {a['v_min'][i]} must be < 0")
+      if not a["a_max"][i] > 0:
+        fail(i, f"a_max = {a['a_max'][i]} must be > 0")
+      if not a["a_min"][i] < 0:
+        fail(i, f"a_min = {a['a_min'][i]} must be < 0")
+      if not a["envelope"][i] >= 0:
+        fail(i, f"envelope = {a['envelope'][i]} must be >= 0")
+      if not a["q_min"][i] + a["envelope"][i] < a["q_max"][i] - a["envelope"][i]:
+        fail(i, f"envelope = {a['envelope'][i]} leaves no room in "
+             f"[{a['q_min'][i]}, {a['q_max'][i]}]")
+    dtype = dtype or jnp.result_type(float)
+    return cls(**{f: jnp.asarray(v, dtype=dtype) for f, v in a.items()},
+               names=names)
+
+  @property
+  def n(self) -> int:
+    """Number of joints."""
+    return self.q_min.shape[-1]
+
+  @property
+  def dtype(self):
+    return self.q_min.dtype
+
+  def astype(self, dtype) -> "JointLimits":
+    """The same limits in another floating dtype."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
+
+  def replace(self, **changes) -> "JointLimits":
+    return dataclasses.replace(self, **changes)
+
+  def controller_position_limits(self) -> tuple[jax.Array, jax.Array]:
+    """Position limits the controller enforces: shrunk by the envelope e_j."""
+    return self.q_min + self.envelope, self.q_max - self.envelope
+
+  def scaled_accelerations(self, alpha) -> "JointLimits":
+    """Limits with accelerations scaled by ``alpha`` (ASB2, Sect. 4.5.2)."""
+    return self.replace(a_min=self.a_min * alpha, a_max=self.a_max * alpha)
