@@ -43,8 +43,6 @@ def plot_sweep(result: SweepResult, boundaries: Boundaries | None = None,
   if show_naive and naive.any():
     ax.contourf(result.q, result.v, naive.T.astype(float), levels=[0.5, 1.5],
                 colors="none", hatches=["xxxx"])
-    ax.contour(result.q, result.v, naive.T.astype(float), levels=[0.5],
-               colors="k", linewidths=0.6)
     handles.append(Patch(facecolor="none", edgecolor="k", hatch="xxxx",
                          label="naive F_P ∩ F_V ∩ F_A empty, (25)"))
   if boundaries is not None:

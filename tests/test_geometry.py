@@ -145,19 +145,32 @@ def brute_force_distance(A, B):
 # ----------------------------------------------------------------------------
 
 
-def mujoco_exact(ta, tb, dist):
-  """Whether mj_geomDistance is exact for this pair at this signed distance.
+def np_segment_box_gap(pc, mc, half_len, pbox, mbox, hbox):
+  """Sampled distance between a capsule axis and a box (>= the exact one)."""
+  ts = np.linspace(-1.0, 1.0, 4001)
+  pts = pc + ts[:, None] * (mc[:, 2] * half_len)
+  loc = (pts - pbox) @ mbox
+  e = np.maximum(np.abs(loc) - np.asarray(hbox), 0.0)
+  return np.sqrt((e * e).sum(-1)).min()
+
+
+def mujoco_exact(ta, tb, mj_dist, pa, ma, pb, mb):
+  """Whether mj_geomDistance is exact for this pair and pose.
 
   Measured (see module docstring): MuJoCo's capsule-box collider reports the
   depth of a sphere at the closest axis point, which is the minimal translation
-  only while the capsule's axis segment stays outside the box (dist > -radius).
-  Box-box in MuJoCo fails in deep penetration; we trust it while shallow.
+  only while the capsule's axis segment stays outside the box (checked here by
+  sampling the axis). MuJoCo's box-box collider is exact (measured on 2000
+  random poses, deep penetration included) except when one box contains the
+  other, where it returns exactly 0.
   """
   pair = {ta, tb}
   if pair == {CAPSULE, BOX}:
-    return dist > -SIZES[CAPSULE][0] + 1e-9
+    if ta == BOX:
+      pa, ma, pb, mb = pb, mb, pa, ma
+    return np_segment_box_gap(pa, ma, SIZES[CAPSULE][1], pb, mb, SIZES[BOX]) > 1e-3
   if pair == {BOX}:
-    return dist > -0.02
+    return mj_dist != 0.0
   return True
 
 
@@ -243,11 +256,11 @@ def run(ta, tb, dtype):
 def reference(ta, tb):
   """Per case: reference distance (MuJoCo where exact, else brute force)."""
   c = cases(ta, tb)
-  ours = run(ta, tb, jnp.float64).distance
   ref = c["mj"].copy()
   src = np.zeros(len(ref), bool)  # True where brute force was used
   for i in range(len(ref)):
-    if not mujoco_exact(ta, tb, min(ours[i], ref[i])):
+    if not mujoco_exact(ta, tb, ref[i], c["pa"][i], c["ma"][i], c["pb"][i],
+                        c["mb"][i]):
       A = (ta, SIZES[ta], c["pa"][i], c["ma"][i])
       B = (tb, SIZES[tb], c["pb"][i], c["mb"][i])
       ref[i] = brute_force_distance(A, B)
