@@ -4,7 +4,7 @@ An implementation of Rubrecht, Padois et al. (2012), "Motion safety and
 constraints compatibility for multibody robots", in JAX and MuJoCo MJX.
 """
 
-from jaxsafe.constraints import (ESTATE_CONSTRAINTS, EStateCheck,
+from jaxsafe.constraints import (ESTATE_CONSTRAINTS, EStateCheck, describe_violations,
                                  acceleration_bounds,
                                  compatible_position_bounds, estate_check,
                                  is_incompatible, naive_position_bounds,
@@ -25,7 +25,7 @@ __version__ = "0.1.0"
 __all__ = [
     "JointLimits",
     # e-state and control constraints
-    "ESTATE_CONSTRAINTS", "EStateCheck", "estate_check",
+    "ESTATE_CONSTRAINTS", "EStateCheck", "estate_check", "describe_violations",
     "naive_position_bounds", "compatible_position_bounds",
     "velocity_limit_bounds", "acceleration_bounds", "velocity_bounds",
     "is_incompatible", "reduced_position_limits",

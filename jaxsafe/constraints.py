@@ -27,6 +27,7 @@ from typing import Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxsafe import _checks
 from jaxsafe.limits import JointLimits
@@ -35,6 +36,7 @@ __all__ = [
     "ESTATE_CONSTRAINTS",
     "EStateCheck",
     "estate_check",
+    "describe_violations",
     "naive_position_bounds",
     "compatible_position_bounds",
     "velocity_limit_bounds",
@@ -63,11 +65,11 @@ class EStateCheck(NamedTuple):
   """E-state constraints (10)-(15) evaluated on one e-state.
 
   Attributes:
-    margin: (6, n) constraint values ``g`` with ``g <= 0`` meaning satisfied,
+    margin: (..., 6, n) constraint values ``g`` with ``g <= 0`` meaning satisfied,
       rows in the order of ``ESTATE_CONSTRAINTS``; positive entries are the
       amount of violation [rad, rad/s, rad/s^2].
-    violated: (6, n) bool; NaN margins count as violated.
-    instant_safe: () bool, all constraints satisfied (Sect. 2.2).
+    violated: (..., 6, n) bool; NaN margins count as violated.
+    instant_safe: (...) bool, all constraints satisfied (Sect. 2.2).
   """
 
   margin: jax.Array
@@ -91,9 +93,9 @@ def estate_check(limits: JointLimits, q, qdot, qddot=None,
 
   Args:
     limits: joint limits.
-    q: (n,) joint positions [rad].
-    qdot: (n,) joint velocities [rad/s].
-    qddot: optional (n,) joint accelerations [rad/s^2]; when omitted the
+    q: (..., n) joint positions [rad]; leading batch axes broadcast.
+    qdot: (..., n) joint velocities [rad/s].
+    qddot: optional (..., n) joint accelerations [rad/s^2]; when omitted the
       acceleration rows are -inf (not checked).
     use_envelope: check against the envelope-shrunk position limits.
 
@@ -101,8 +103,8 @@ def estate_check(limits: JointLimits, q, qdot, qddot=None,
     :class:`EStateCheck`.
   """
   dtype = limits.dtype
-  q = _checks.joint_vector("q", q, limits.n, dtype)
-  qdot = _checks.joint_vector("qdot", qdot, limits.n, dtype)
+  q = _checks.joint_vector("q", q, limits.n, dtype, batched=True)
+  qdot = _checks.joint_vector("qdot", qdot, limits.n, dtype, batched=True)
   if use_envelope:
     q_min, q_max = limits.controller_position_limits()
   else:
@@ -110,18 +112,34 @@ def estate_check(limits: JointLimits, q, qdot, qddot=None,
   if qddot is None:
     acc_max = acc_min = jnp.full_like(q, -jnp.inf)
   else:
-    qddot = jnp.asarray(qddot, dtype)
+    qddot = _checks.joint_vector("qddot", qddot, limits.n, dtype, batched=True)
     acc_max, acc_min = qddot - limits.a_max, limits.a_min - qddot
-  margin = jnp.stack([
+  margin = jnp.stack(jnp.broadcast_arrays(
       q - q_max,
       q_min - q,
       qdot - limits.v_max,
       limits.v_min - qdot,
       acc_max,
       acc_min,
-  ])
+  ), axis=-2)
   violated = ~(margin <= 0)
-  return EStateCheck(margin, violated, ~jnp.any(violated))
+  return EStateCheck(margin, violated, ~jnp.any(violated, axis=(-2, -1)))
+
+
+def describe_violations(limits: JointLimits, check: EStateCheck) -> list[str]:
+  """Readable list of the violated constraints of one e-state (not jit-able).
+
+  Example: ``["position_max (10) on joint 'elbow' by 0.031"]``.
+  """
+  margin = np.asarray(check.margin)
+  if margin.ndim != 2:
+    raise ValueError(f"describe_violations takes one e-state, got margins of shape {margin.shape}")
+  out = []
+  for row, col in zip(*np.nonzero(np.asarray(check.violated))):
+    amount = margin[row, col]
+    how = "by a non-finite amount" if not np.isfinite(amount) else f"by {amount:.6g}"
+    out.append(f"{ESTATE_CONSTRAINTS[row]} on joint {limits.names[col]!r} {how}")
+  return out
 
 
 def naive_position_bounds(q, q_min, q_max, dt):

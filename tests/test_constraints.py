@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxsafe.constraints import (acceleration_bounds, compatible_position_bounds,
+from jaxsafe.constraints import (acceleration_bounds, compatible_position_bounds, describe_violations,
                                  estate_check, is_incompatible,
                                  naive_position_bounds, reduced_position_limits,
                                  velocity_bounds)
@@ -31,6 +31,27 @@ def test_estate_check_margins_and_nan():
   assert bool(ok.instant_safe)
   nan = estate_check(limits, jnp.array([jnp.nan, 0.0]), jnp.zeros(2))
   assert not bool(nan.instant_safe)
+  assert describe_violations(limits, c) == [
+      "position_max (10) on joint 'joint0' by 0.2",
+      "velocity_min (13) on joint 'joint1' by 0.5",
+      "acceleration_max (14) on joint 'joint1' by 1"]
+  assert describe_violations(limits, nan) == [
+      "position_max (10) on joint 'joint0' by a non-finite amount",
+      "position_min (11) on joint 'joint0' by a non-finite amount"]
+
+
+def test_estate_check_on_a_batch_equals_per_state():
+  rng = np.random.default_rng(4)
+  limits = JointLimits.create([-1, -2, -1], [1, 2, 1], 1.5, 2.0)
+  q = rng.uniform(-2.2, 2.2, (500, 3))
+  qdot = rng.uniform(-2, 2, (500, 3))
+  batch = jax.jit(lambda a, b: estate_check(limits, a, b))(q, qdot)
+  assert batch.margin.shape == (500, 6, 3)
+  for i in range(0, 500, 50):
+    one = estate_check(limits, q[i], qdot[i])
+    np.testing.assert_array_equal(batch.violated[i], one.violated)
+  brute = np.all((q >= [-1, -2, -1]) & (q <= [1, 2, 1]) & (np.abs(qdot) <= 1.5), axis=1)
+  np.testing.assert_array_equal(batch.instant_safe, brute)
 
 
 def test_naive_velocity_and_acceleration_bounds_match_paper():
