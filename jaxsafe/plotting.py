@@ -9,7 +9,7 @@ from matplotlib.patches import Patch
 
 from jaxsafe.sweep import LABEL_NAMES, Boundaries, SweepResult
 
-__all__ = ["plot_sweep", "REGION_COLORS"]
+__all__ = ["plot_sweep", "plot_asb_summary", "REGION_COLORS"]
 
 # VS, IVS, viable.
 REGION_COLORS = ("#d9534f", "#f0ad4e", "#5cb85c")
@@ -71,3 +71,55 @@ def region_counts_text(result: SweepResult) -> str:
   total = result.label.size
   return ", ".join(f"{n}: {counts[n]} ({100 * counts[n] / total:.1f} %)"
                    for n in LABEL_NAMES)
+
+
+def plot_asb_summary(min_distance, reason, reason_names, clearance, stop_time=None,
+                     title: str | None = None):
+  """ASB verdicts of a batch: minimum clearance along each stop, by verdict.
+
+  Args:
+    min_distance: (B,) smallest pair distance along each stop [m].
+    reason: (B,) int reason codes (0 = safe).
+    reason_names: names of the reason codes.
+    clearance: the required clearance e_c [m], drawn as a line.
+    stop_time: optional (B,) stop durations [s] for a second panel.
+    title: figure title.
+
+  Returns:
+    The matplotlib figure.
+  """
+  min_distance = np.asarray(min_distance, np.float64)
+  reason = np.asarray(reason)
+  ncols = 2 if stop_time is not None else 1
+  fig, axes = plt.subplots(1, ncols, figsize=(6.5 * ncols, 4.5), constrained_layout=True,
+                           squeeze=False)
+  ax = axes[0, 0]
+  finite = np.isfinite(min_distance)
+  lo = np.nanmin(min_distance[finite]) if finite.any() else -0.1
+  hi = np.nanmax(min_distance[finite]) if finite.any() else 1.0
+  bins = np.linspace(min(lo, 0.0), max(hi, clearance * 1.5), 60)
+  present = [r for r in range(len(reason_names)) if np.any(reason == r)]
+  colors = plt.get_cmap("tab10")
+  data = [np.clip(min_distance[(reason == r) & finite], bins[0], bins[-1]) for r in present]
+  labels = [f"{reason_names[r]} ({int(np.sum(reason == r))})" for r in present]
+  ax.hist(data, bins=bins, stacked=True, label=labels,
+          color=[("#5cb85c" if r == 0 else colors(r % 10)) for r in present])
+  ax.axvline(clearance, color="k", ls="--", lw=1.2, label=f"clearance e_c = {clearance:g} m")
+  ax.set_xlabel("minimum distance along the stop [m]")
+  ax.set_ylabel("candidates")
+  ax.legend(fontsize=8)
+  ax.set_title("maximum-deceleration stops (ASB): verdicts")
+  if stop_time is not None:
+    ax2 = axes[0, 1]
+    stop_time = np.asarray(stop_time, np.float64)
+    for r, lab in zip(present, labels):
+      sel = (reason == r) & finite
+      ax2.scatter(stop_time[sel], min_distance[sel], s=6, label=lab,
+                  color=("#5cb85c" if r == 0 else colors(r % 10)))
+    ax2.axhline(clearance, color="k", ls="--", lw=1.2)
+    ax2.set_xlabel("stop duration [s]")
+    ax2.set_ylabel("minimum distance along the stop [m]")
+    ax2.legend(fontsize=8, markerscale=2)
+  if title:
+    fig.suptitle(title)
+  return fig

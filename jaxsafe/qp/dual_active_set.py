@@ -11,17 +11,20 @@ is the minimizer over a working set ``A`` of rows held as equalities,
 ``u`` (> 0 on an upper side, < 0 on a lower side). An iteration takes one
 violated row ``j`` and raises its multiplier until either ``j`` is satisfied
 (full step: ``j`` joins ``A``) or an active multiplier reaches zero (partial
-step: that row leaves ``A`` and ``j`` stays in progress). The dual objective
-increases strictly, so no working set repeats: the method is exact after
-finitely many steps (Goldfarb and Idnani 1983, the method of quadprog). A
-violated row that depends linearly on ``A`` and admits no partial step proves
-infeasibility.
+step: that row leaves ``A``, ``j`` stays in progress). The dual objective
+increases strictly, so no working set repeats and the method is exact after
+finitely many steps (Goldfarb and Idnani 1983; quadprog implements it). A
+violated row that depends linearly on ``A`` and admits no partial step
+proves infeasibility.
 
-The iterations live in constraint space with ``W = C P^{-1} C^T``, formed
-once: a step solves ``W_AA r = W_Aj`` with a masked Cholesky of fixed size
-``p = n + m``, so every step does the same work, and the loop runs until all
-lanes of a batch are done or ``max_iter`` steps. Vectors are lists of
-scalars (see :mod:`jaxsafe.qp.linalg`).
+The iterations live in constraint space with ``W = C P^{-1} C^T`` formed
+once, and keep ``H = (W_AA)^{-1}`` (zero off ``A``) by rank-one updates:
+bordering when a row joins, a Schur downdate when one leaves. Every step
+does the same O(p^2) work (p = n + m), so the loop vmaps without
+data-dependent shapes; it runs until all lanes of a batch are done or
+``max_iter`` steps. Rounding in ``H`` can only mislead the choice of working
+set: the caller recomputes the minimizer on the final set exactly and checks
+the KKT conditions, so an error shows as a status, never as a wrong answer.
 """
 
 from __future__ import annotations
@@ -31,125 +34,125 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxsafe.qp import linalg as la
-
 __all__ = ["ActiveSetResult", "dual_active_set"]
 
 
 class ActiveSetResult(NamedTuple):
-  """Final working set (one example; lists of p scalars)."""
+  """Final working set of :func:`dual_active_set` (one example)."""
 
-  active: list           # p bool: rows held as equalities
-  side: list             # p: +1 upper side (C_k x = up_k), -1 lower side
+  u: jax.Array           # (p,) signed multipliers (> 0 upper side), 0 off A
+  H: jax.Array           # (p, p) (W_AA)^{-1}, zero off the working set
+  active: jax.Array      # (p,) bool, rows held as equalities
+  side: jax.Array        # (p,) +1 upper side (C_k x = up_k), -1 lower side
   infeasible: jax.Array  # bool: a violated row depends on the working set
   iterations: jax.Array  # int32: working-set changes
 
 
 class _State(NamedTuple):
-  u: list                # p signed multipliers, 0 off the working set
-  active: list           # p bool
-  side: list             # p, +-1
-  current: list          # p bool, one-hot row j in progress (after a partial step)
-  has_current: jax.Array  # bool
+  u: jax.Array           # (p,) signed multipliers, 0 off the working set
+  H: jax.Array           # (p, p) inverse of W_AA, zero off A
+  active: jax.Array      # (p,) bool
+  side: jax.Array        # (p,) +-1
+  j: jax.Array           # int32 row in progress after a partial step, -1 none
   sj: jax.Array          # side of row j (+1: it violates up)
-  done: jax.Array
-  infeasible: jax.Array
+  done: jax.Array        # bool
+  infeasible: jax.Array  # bool
   it: jax.Array          # int32
 
 
-def dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter: int):
+def dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter: int,
+                    num_vars: int):
   """Runs the dual active-set iterations on one problem.
 
   Args:
-    W: p x p lists, ``C P^{-1} C^T``.
-    v0: p, ``C x0`` (constraint values at the unconstrained minimizer).
-    lo, up: p row bounds, may be infinite; ``lo <= up``.
-    row_norm: p Euclidean norms of the rows of C (1 for zero rows).
-    equality: p bool, ``lo == up``: such rows are never dropped.
+    W: (p, p) ``C P^{-1} C^T``.
+    v0: (p,) ``C x0``, constraint values at the unconstrained minimizer.
+    lo, up: (p,) row bounds, may be infinite; ``lo <= up``.
+    row_norm: (p,) Euclidean norms of the rows of C (1 for zero rows).
+    equality: (p,) bool, ``lo == up``: such rows are never dropped.
     tol: scaled violation under which a row counts as satisfied.
     max_iter: static, most working-set changes.
+    num_vars: static, n; at most n rows can be held (independent).
 
   Returns:
     ActiveSetResult.
   """
-  p = len(W)
-  dtype = v0[0].dtype
+  p = W.shape[-1]
+  dtype = W.dtype
   eps = jnp.finfo(dtype).eps
-  dep_tol = 100 * p * eps
-  pivot_floor = eps * p * la.max_of([jnp.abs(W[i][i]) for i in range(p)])
-  threshold = []
-  for i in range(p):
-    mag = jnp.where(jnp.isfinite(up[i]), jnp.abs(up[i]),
-                    jnp.where(jnp.isfinite(lo[i]), jnp.abs(lo[i]), 0.0))
-    threshold.append(tol * (row_norm[i] + mag))
-  inv_norm = [1.0 / r for r in row_norm]
+  dep_tol = 10 * p * eps
+  bound_mag = jnp.where(jnp.isfinite(up), jnp.abs(up),
+                        jnp.where(jnp.isfinite(lo), jnp.abs(lo), 0))
+  threshold = tol * (row_norm + bound_mag)
+  idx = jnp.arange(p)
 
   def body(s: _State) -> _State:
-    v = [v0[i] - la.dot(W[i], s.u) for i in range(p)]
-    over = [v[i] - up[i] for i in range(p)]
-    under = [lo[i] - v[i] for i in range(p)]
-    cand = [jnp.where(s.active[i], -jnp.inf,
-                      (jnp.maximum(over[i], under[i]) - threshold[i]) * inv_norm[i])
-            for i in range(p)]
-    best = la.max_of(cand)
-    pick = la.first_true([c == best for c in cand])
-    none_left = best <= 0
-    need = ~s.has_current
-    e = [jnp.where(need, pick[i], s.current[i]) for i in range(p)]
-    over_j = la.dot([jnp.where(e[i], 1.0, 0.0) for i in range(p)], over)
-    under_j = la.dot([jnp.where(e[i], 1.0, 0.0) for i in range(p)], under)
-    sj = jnp.where(need, jnp.where(over_j > under_j, 1.0, -1.0).astype(dtype), s.sj)
-    converged_now = need & none_left
+    v = v0 - W @ s.u
+    over = v - up
+    under = lo - v
+    cand = jnp.where(s.active, -jnp.inf, (jnp.maximum(over, under) - threshold) / row_norm)
+    pick = jnp.argmax(cand).astype(jnp.int32)
+    need = s.j < 0
+    converged_now = need & (cand[pick] <= 0)
+    j = jnp.where(need, pick, s.j)
+    e = idx == j
+    sj = jnp.where(need, jnp.where(over[pick] > under[pick], 1, -1).astype(dtype), s.sj)
 
     # Direction: raise u_j by sj while the working set stays satisfied.
-    wj = [la.dot([jnp.where(e[k], W[i][k], 0.0) for k in range(p)], [1.0] * p)
-          for i in range(p)]
-    w_jj = la.dot([jnp.where(e[i], 1.0, 0.0) for i in range(p)], wj)
-    La, _ = la.cholesky(la.masked(W, s.active), pivot_floor)
-    r = la.cho_solve(La, [jnp.where(s.active[i], wj[i], 0.0) for i in range(p)])
-    r = [jnp.where(s.active[i], r[i], 0.0) for i in range(p)]
-    schur = w_jj - la.dot(wj, r)
-    du = [jnp.where(e[i], sj, -sj * r[i]) for i in range(p)]
-
-    viol_j = jnp.where(sj > 0, over_j, under_j)
-    dependent = schur <= dep_tol * w_jj
+    wj = W[:, j]
+    r = s.H @ wj                                   # zero off A
+    w_jj = wj[j]
+    schur = w_jj - wj @ r
+    du = jnp.where(e, sj, -sj * r)
+    viol_j = jnp.where(sj > 0, over[j], under[j])
+    # Dependent on the working set: the Schur complement vanishes (relative
+    # to the terms it is computed from), or n rows are already held (p rows
+    # in n unknowns: n held ones span everything).
+    n_held = jnp.sum(s.active.astype(jnp.int32))
+    dependent = ((schur <= dep_tol * (w_jj + jnp.sum(jnp.abs(wj * r))))
+                 | (n_held >= num_vars))
     t_full = jnp.where(dependent, jnp.inf,
-                       jnp.maximum(viol_j, 0) / jnp.where(dependent, 1.0, schur))
-    ratio = []
-    for i in range(p):
-      shrink = s.active[i] & ~equality[i] & (s.side[i] * du[i] < 0)
-      ratio.append(jnp.where(
-          shrink, jnp.maximum(s.side[i] * s.u[i], 0) / jnp.where(shrink, -s.side[i] * du[i], 1.0),
-          jnp.inf))
-    t_part = la.min_of(ratio)
-    drop = la.first_true([rt == t_part for rt in ratio])
+                       jnp.maximum(viol_j, 0) / jnp.where(dependent, 1, schur))
+    shrink = s.active & ~equality & (s.side * du < 0)
+    ratio = jnp.where(shrink, jnp.maximum(s.side * s.u, 0) / jnp.where(shrink, -s.side * du, 1),
+                      jnp.inf)
+    drop = jnp.argmin(ratio)
+    t_part = ratio[drop]
     infeasible_now = ~converged_now & (t_full == jnp.inf) & (t_part == jnp.inf)
     partial = t_part < t_full
-    t = jnp.where(infeasible_now, 0.0, jnp.minimum(t_full, t_part))
-
+    t = jnp.where(infeasible_now, 0, jnp.minimum(t_full, t_part))
     step = ~s.done & ~converged_now & ~infeasible_now
-    u, active, side, current = [], [], [], []
-    for i in range(p):
-      dropped = partial & drop[i]
-      added = ~partial & e[i]
-      u.append(jnp.where(step, jnp.where(dropped, 0.0, s.u[i] + t * du[i]), s.u[i]))
-      active.append(jnp.where(step, (s.active[i] & ~dropped) | added, s.active[i]))
-      side.append(jnp.where(step & added, sj, s.side[i]))
-      current.append(jnp.where(step, partial & e[i], s.current[i]))
+
+    d = idx == drop
+    u = s.u + t * du
+    u = jnp.where(partial & d, 0, u)
+    # H update, one rank-one term: bordering when j joins (g = r - e_j,
+    # coefficient 1/schur), Schur downdate when row `drop` leaves
+    # (g = H[:, drop], coefficient -1/H[drop, drop]).
+    hd = s.H[:, drop]
+    g = jnp.where(partial, hd, jnp.where(e, -1, r))
+    pivot = jnp.where(partial, -hd[drop], schur)
+    coef = jnp.where(step & (pivot != 0), 1 / jnp.where(pivot != 0, pivot, 1), 0)
+    H = s.H + coef * jnp.outer(g, g)
+    out = step & partial & d
+    H = jnp.where(out[:, None] | out[None, :], 0, H)
+    active = jnp.where(partial, s.active & ~d, s.active | e)
+    side = jnp.where(~partial & e, sj, s.side)
+    j_next = jnp.where(partial, j, -1).astype(jnp.int32)
+
+    keep = lambda new, old: jnp.where(step, new, old)
     return _State(
-        u=u, active=active, side=side, current=current,
-        has_current=jnp.where(step, partial, s.has_current),
-        sj=jnp.where(step, sj, s.sj),
+        u=keep(u, s.u), H=H, active=keep(active, s.active),
+        side=keep(side, s.side), j=keep(j_next, s.j), sj=keep(sj, s.sj),
         done=s.done | converged_now | infeasible_now,
         infeasible=s.infeasible | (~s.done & infeasible_now),
         it=s.it + step.astype(jnp.int32))
 
-  zero = jnp.zeros((), dtype)
   init = _State(
-      u=[zero] * p, active=[jnp.asarray(False)] * p, side=[zero + 1] * p,
-      current=[jnp.asarray(False)] * p, has_current=jnp.asarray(False),
-      sj=zero + 1, done=jnp.asarray(False), infeasible=jnp.asarray(False),
+      u=jnp.zeros(p, dtype), H=jnp.zeros((p, p), dtype), active=jnp.zeros(p, bool),
+      side=jnp.ones(p, dtype), j=jnp.asarray(-1, jnp.int32), sj=jnp.asarray(1, dtype),
+      done=jnp.asarray(False), infeasible=jnp.asarray(False),
       it=jnp.asarray(0, jnp.int32))
   # A lane that spends its last change is judged by the caller's KKT check.
   final = jax.lax.while_loop(lambda s: ~s.done & (s.it < max_iter), body, init)
-  return ActiveSetResult(final.active, final.side, final.infeasible, final.it)
+  return ActiveSetResult(final.u, final.H, final.active, final.side, final.infeasible, final.it)

@@ -9,7 +9,7 @@ held as equalities, free variables ``F``) the minimizer solves::
 :func:`reduced_kkt_solve` solves it with a Cholesky of ``P_FF`` and one of
 the Schur complement ``G_RF P_FF^{-1} G_RF^T``, both masked to static shapes.
 The matrix is symmetric, so the same solve gives the adjoint used by
-implicit differentiation. Vectors are lists of scalars (:mod:`linalg`).
+implicit differentiation.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxsafe.qp import linalg as la
+from jaxsafe.qp import linalg
 
 __all__ = ["KKTResiduals", "reduced_kkt_solve", "kkt_residuals"]
 
@@ -28,37 +28,35 @@ def reduced_kkt_solve(P, G, free, rows, r1, r2):
   """Solves the reduced KKT system above for right-hand side (r1, r2).
 
   Args:
-    P: n x n symmetric positive definite (lists).
-    G: m x n rows (lists; m may be 0).
-    free: n bool, free variables F.
-    rows: m bool, rows R in the working set.
-    r1: n, first block (read on F).
-    r2: m, second block (read on R).
+    P: (n, n) symmetric positive definite.
+    G: (m, n) rows (m may be 0).
+    free: (n,) bool, free variables F.
+    rows: (m,) bool, rows R in the working set.
+    r1: (n,) first block (read on F).
+    r2: (m,) second block (read on R).
 
   Returns:
-    (x, mu, ok): x (n, zero off F), mu (m, zero off R), ok: both
+    (x, mu, ok): x (n,) zero off F; mu (m,) zero off R; ok, both
     factorizations had positive pivots (``G_RF`` of full row rank).
   """
-  n = len(P)
-  m = len(G)
-  eps = jnp.finfo(P[0][0].dtype).eps
-  floor = eps * n * la.max_of([jnp.abs(P[i][i]) for i in range(n)])
-  L, ok = la.cholesky(la.masked(P, free), floor)
-  w = la.solve_lower(L, [jnp.where(free[i], r1[i], 0.0) for i in range(n)])
+  n = P.shape[-1]
+  m = G.shape[0]
+  eps = jnp.finfo(P.dtype).eps
+  floor = eps * n * jnp.max(jnp.abs(jnp.diagonal(P)))
+  L, ok = linalg.cholesky(linalg.masked_matrix(P, free), floor)
+  w = linalg.solve_lower(L, jnp.where(free, r1, 0))
   if m == 0:
-    x = la.solve_upper_transposed(L, w)
-    return [jnp.where(free[i], x[i], 0.0) for i in range(n)], [], ok
-  # Y = L^{-1} G_RF^T, column k for row k of G.
-  Y = [la.solve_lower(L, [jnp.where(rows[k] & free[i], G[k][i], 0.0) for i in range(n)])
-       for k in range(m)]                                   # Y[k] is a column
-  S = [[la.dot(Y[a], Y[b]) for b in range(m)] for a in range(m)]
-  floor_s = eps * (n + m) * la.max_of([jnp.abs(S[k][k]) for k in range(m)])
-  Ls, ok_s = la.cholesky(la.masked(S, rows), floor_s)
-  mu = la.cho_solve(Ls, [jnp.where(rows[k], la.dot(Y[k], w) - r2[k], 0.0) for k in range(m)])
-  mu = [jnp.where(rows[k], mu[k], 0.0) for k in range(m)]
-  w2 = [w[i] - la.dot([Y[k][i] for k in range(m)], mu) for i in range(n)]
-  x = la.solve_upper_transposed(L, w2)
-  return [jnp.where(free[i], x[i], 0.0) for i in range(n)], mu, ok & ok_s
+    x = linalg.solve_upper_transposed(L, w)
+    return jnp.where(free, x, 0), jnp.zeros((0,), P.dtype), ok
+  Gm = jnp.where(rows[:, None] & free[None, :], G, 0)
+  Y = linalg.solve_lower(L, Gm.T)                      # (n, m) L^{-1} G_RF^T
+  S = Y.T @ Y
+  floor_s = eps * (n + m) * jnp.max(jnp.abs(jnp.diagonal(S)))
+  Ls, ok_s = linalg.cholesky(linalg.masked_matrix(S, rows), floor_s)
+  mu = linalg.cho_solve(Ls, jnp.where(rows, Y.T @ w - r2, 0))
+  mu = jnp.where(rows, mu, 0)
+  x = linalg.solve_upper_transposed(L, w - Y @ mu)
+  return jnp.where(free, x, 0), mu, ok & ok_s
 
 
 class KKTResiduals(NamedTuple):
@@ -69,41 +67,38 @@ class KKTResiduals(NamedTuple):
 
 
 def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound):
-  """Scaled KKT residuals of ``(x, z, mu)`` (lists of scalars).
+  """Scaled KKT residuals of ``(x, z, mu)``.
 
   Stationarity ``P x + q + G^T mu + z = 0``; ``mu >= 0``; ``z_i >= 0`` at an
   upper bound, ``<= 0`` at a lower bound (any sign where ``lb_i == ub_i``),
-  0 where free; feasibility of box and rows. Complementarity holds by
+  0 where free; feasibility of the box and the rows. Complementarity holds by
   construction (multipliers live on the working set, held as equalities).
+
+  Args:
+    P, q, lb, ub, G, h: the problem.
+    x: (n,) candidate; z: (n,) bound multipliers; mu: (m,) row multipliers.
+    at_bound: (n,) int, -1 / +1 held at lb / ub, 0 free.
 
   Returns:
     KKTResiduals: box violations divided by ``1 + |bound|``, row violations
     by ``|G_k| + |h_k|``, dual errors by ``1 + |q| + |P| |x| + |G^T mu|``.
     NaN anywhere gives +inf.
   """
-  n = len(P)
-  m = len(G)
-  Gmu = la.matvec_transposed(G, mu, n) if m else [0.0] * n
-  Px = la.matvec(P, x)
-  g = [Px[i] + q[i] + Gmu[i] + z[i] for i in range(n)]
-  absmax = lambda vs: la.max_of([jnp.abs(v) for v in vs])
-  dual_scale = (1 + absmax(q) + la.max_of([absmax(row) for row in P]) * absmax(x)
-                + (absmax(Gmu) if m else 0.0))
-  errs = []
-  for i in range(n):
-    wrong = jnp.where(lb[i] == ub[i], 0.0, jnp.maximum(-at_bound[i] * z[i], 0))
-    errs.append(jnp.maximum(jnp.abs(g[i]), wrong))
-  errs += [jnp.maximum(-mu_k, 0) for mu_k in mu]
-  dual = la.max_of(errs) / dual_scale
-  viols = []
-  for i in range(n):
-    viols.append(jnp.where(jnp.isfinite(lb[i]), (lb[i] - x[i]) / (1 + jnp.abs(lb[i])), 0.0))
-    viols.append(jnp.where(jnp.isfinite(ub[i]), (x[i] - ub[i]) / (1 + jnp.abs(ub[i])), 0.0))
-  for k in range(m):
-    rn = jnp.sqrt(la.dot(G[k], G[k]))
-    viols.append(jnp.where(jnp.isfinite(h[k]),
-                           (la.dot(G[k], x) - h[k]) / (rn + jnp.abs(h[k]) + 1e-30), 0.0))
-  primal = jnp.maximum(la.max_of(viols), 0)
-  primal = jnp.where(jnp.isnan(primal), jnp.inf, primal)
+  Gmu = G.T @ mu
+  g = P @ x + q + Gmu + z
+  dual_scale = (1 + jnp.max(jnp.abs(q)) + jnp.max(jnp.abs(P)) * jnp.max(jnp.abs(x))
+                + jnp.max(jnp.abs(Gmu), initial=0))
+  wrong_sign = jnp.where(lb == ub, 0, jnp.maximum(-at_bound * z, 0))
+  dual = jnp.maximum(jnp.max(jnp.abs(g)), jnp.max(wrong_sign))
+  dual = jnp.maximum(dual, jnp.max(-mu, initial=0)) / dual_scale
+  box = jnp.maximum(
+      jnp.where(jnp.isfinite(lb), (lb - x) / (1 + jnp.abs(lb)), 0),
+      jnp.where(jnp.isfinite(ub), (x - ub) / (1 + jnp.abs(ub)), 0))
+  primal = jnp.maximum(jnp.max(box), 0)
+  if G.shape[0]:
+    rn = jnp.sqrt(jnp.sum(G * G, axis=1))
+    row = jnp.where(jnp.isfinite(h), (G @ x - h) / (rn + jnp.abs(h) + 1e-30), 0)
+    primal = jnp.maximum(primal, jnp.max(row))
+  primal = jnp.where(jnp.isnan(primal) | jnp.any(jnp.isnan(x)), jnp.inf, primal)
   dual = jnp.where(jnp.isnan(dual), jnp.inf, dual)
   return KKTResiduals(primal, dual)

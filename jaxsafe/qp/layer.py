@@ -11,19 +11,30 @@ law (2)-(3) of Rubrecht et al. (2012): ``P = A^T A + lambda I``,
 
 Method. (1) Input screening: non-finite data, an empty box or a row with
 ``h = -inf`` is reported before any iteration (the lane then runs on a
-harmless dummy problem). (2) A Cholesky of ``P`` decides positive definiteness.
+harmless dummy problem). (2) ``P^{-1}`` by Gauss-Jordan, whose pivots (the
+Cholesky pivots) decide positive definiteness.
 (3) Goldfarb-Idnani dual active-set iterations
 (:mod:`jaxsafe.qp.dual_active_set`) find the working set, or prove
 infeasibility, in at most ``max_iter`` changes. (4) The minimizer on that
-working set is recomputed from the reduced KKT system
-(:mod:`jaxsafe.qp.kkt`): variables in the working set are set to their bound
-exactly, so ``lb <= x <= ub`` holds to the last bit where a bound is active.
+working set: variables held at a bound are set to it exactly, so
+``lb <= x <= ub`` holds to the last bit where a bound is active; free
+variables are ``x0 - P^{-1} C^T u`` (box only) or, with rows, the solution of
+the reduced KKT system (:mod:`jaxsafe.qp.kkt`) with one refinement step.
 (5) A KKT check decides ``SOLVED``; otherwise ``x`` is NaN.
 
+Accuracy (tested against quadprog on 10^4 random problems, n = 2..12, random
+active sets, cond(P) up to ~1e3): float64 ``|x - x*|_inf <= 1e-8`` (observed
+~1e-13); float32 ``|x - x*|_inf <= 1e-4 (1 + |x*|_inf)`` box-only and
+``5e-3 (1 + |x*|_inf)`` with rows. In float32 with rows about 0.3% of such
+random problems end NOT_CONVERGED (the working set found in float32 fails the
+KKT check) rather than SOLVED with a larger error.
+
 Derivatives. ``x`` is differentiated by the implicit function theorem on the
-final working set: bounds and rows in it are held as equalities and the
-reduced KKT system, being symmetric, gives the adjoint with the same two
-Cholesky factorizations. Exact where the working set is locally stable (strict
+final working set A: bounds and rows in it are held as equalities; the
+reduced KKT system is symmetric, so its adjoint is ``k = H M^T xbar``,
+``a = P^{-1} xbar - M k`` with ``M = P^{-1} C^T`` and ``H = (C_A P^{-1}
+C_A^T)^{-1}`` kept by the iterations: the backward pass is a few
+matrix-vector products, no new factorization. Exact where the working set is locally stable (strict
 complementarity). Convention at degenerate points (a weakly active constraint,
 i.e. active with zero multiplier): the constraint is treated as held if and
 only if it is in the solver's final working set, so the result is the
@@ -43,8 +54,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsafe.qp import kkt
-from jaxsafe.qp import linalg as la
+from jaxsafe.qp import kkt, linalg
 from jaxsafe.qp.dual_active_set import dual_active_set
 from jaxsafe.qp.status import QPSolution, QPStatus, status_message
 
@@ -59,7 +69,7 @@ def default_tolerances(dtype):
   """
   if jnp.finfo(dtype).bits >= 64:
     return 1e-12, 1e-9
-  return 1e-5, 1e-3
+  return 1e-5, 1e-4
 
 
 def default_max_iter(n: int, m: int) -> int:
@@ -105,50 +115,59 @@ def _forward(P, q, lb, ub, G, h, options):
 
   P, q, lb, ub, G, h = sanitize(bad, P, q, lb, ub, G, h)
 
-  # (2) Positive definiteness of P.
-  Pl = la.rows_of(P)
-  diag_max = la.max_of([jnp.abs(Pl[i][i]) for i in range(n)])
-  _, pd = la.cholesky(Pl, 100 * n * eps * diag_max)
+  # (2) Positive definiteness of P, decided by the pivots of its inverse.
+  diag_max = jnp.max(jnp.abs(jnp.diagonal(P)))
+  Pinv, pd = linalg.spd_inverse(P, 100 * n * eps * diag_max)
   pd = pd & (diag_max > 0)
   P, q, lb, ub, G, h = sanitize(~pd, P, q, lb, ub, G, h)
-  Pl, ql, lbl, ubl = la.rows_of(P), la.entries_of(q), la.entries_of(lb), la.entries_of(ub)
-  Gl, hl = la.rows_of(G), la.entries_of(h)
-  Lp, _ = la.cholesky(Pl, 0.0)
+  Pinv = jnp.where(pd, Pinv, jnp.eye(n, dtype=dtype))
 
   # (3) Working set by dual active-set iterations, in constraint space.
-  eye = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
-  Linv_cols = [la.solve_lower(Lp, [eye[i][j] for i in range(n)]) for j in range(n)]
-  # Pinv[i][j] = sum_k Linv[k][i] Linv[k][j]; Linv_cols[j][k] = Linv[k][j].
-  Pinv = [[la.dot(Linv_cols[i], Linv_cols[j]) for j in range(n)] for i in range(n)]
-  x0 = [-v for v in la.matvec(Pinv, ql)]
-  PinvGt = [la.matvec(Pinv, Gl[k]) for k in range(m)]      # PinvGt[k] = P^-1 G_k
-  W = [Pinv[i] + [PinvGt[k][i] for k in range(m)] for i in range(n)]
-  W += [PinvGt[a] + [la.dot(Gl[b], PinvGt[a]) for b in range(m)] for a in range(m)]
-  v0 = x0 + [la.dot(Gl[k], x0) for k in range(m)]
-  lo = lbl + [jnp.asarray(-jnp.inf, dtype)] * m
-  up = ubl + hl
-  g_norm = [jnp.sqrt(la.dot(Gl[k], Gl[k])) for k in range(m)]
-  row_norm = [jnp.ones((), dtype)] * n + [jnp.where(g > 0, g, 1.0) for g in g_norm]
-  equality = [lbl[i] == ubl[i] for i in range(n)] + [jnp.asarray(False)] * m
-  ws = dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter)
+  x0 = -Pinv @ q
+  if m:
+    PinvGt = Pinv @ G.T                                 # (n, m)
+    W = jnp.block([[Pinv, PinvGt], [PinvGt.T, G @ PinvGt]])
+  else:
+    W = Pinv
+  v0 = jnp.concatenate([x0, G @ x0])
+  lo = jnp.concatenate([lb, jnp.full((m,), -jnp.inf, dtype)])
+  up = jnp.concatenate([ub, h])
+  g_norm = jnp.sqrt(jnp.sum(G * G, axis=1))
+  row_norm = jnp.concatenate([jnp.ones((n,), dtype), jnp.where(g_norm > 0, g_norm, 1)])
+  equality = jnp.concatenate([lb == ub, jnp.zeros((m,), bool)])
+  ws = dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter, n)
 
-  # (4) Exact minimizer on the working set.
-  at_bound = [jnp.where(ws.active[i], ws.side[i], 0.0) for i in range(n)]
-  free = [a == 0 for a in at_bound]
+  # (4) Minimizer on the working set, x = x0 - P^{-1} C^T u, recomputed from
+  # the multipliers (no accumulated drift); held bounds are set exactly.
+  M = jnp.concatenate([Pinv, PinvGt], axis=1) if m else Pinv   # (n, p) P^{-1} C^T
+  u = jnp.where(ws.active, ws.u, 0)
+  at_bound = jnp.where(ws.active[:n], ws.side[:n], 0).astype(jnp.int32)
   rows = ws.active[n:]
-  x_b = [jnp.where(at_bound[i] > 0, ubl[i], jnp.where(at_bound[i] < 0, lbl[i], 0.0))
-         for i in range(n)]
-  Pxb = la.matvec(Pl, x_b)
-  r1 = [-(ql[i] + Pxb[i]) for i in range(n)]
-  r2 = [jnp.where(rows[k], hl[k] - la.dot(Gl[k], x_b), 0.0) for k in range(m)]
-  x_f, mu, solve_ok = kkt.reduced_kkt_solve(Pl, Gl, free, rows, r1, r2)
-  x = [x_b[i] + x_f[i] for i in range(n)]
-  Px = la.matvec(Pl, x)
-  Gmu = la.matvec_transposed(Gl, mu, n) if m else [0.0] * n
-  z = [jnp.where(free[i], 0.0, -(Px[i] + ql[i] + Gmu[i])) for i in range(n)]
+  x_b = jnp.where(at_bound > 0, ub, jnp.where(at_bound < 0, lb, 0))
+  if m:
+    # With rows, W mixes P^{-1} and G: recompute the minimizer on the working
+    # set from the reduced KKT system (backward stable; matters in float32).
+    r1 = -(q + P @ x_b)
+    r2 = jnp.where(rows, h - G @ x_b, 0)
+    free = at_bound == 0
+    x_f, mu, solve_ok = kkt.reduced_kkt_solve(P, G, free, rows, r1, r2)
+    # One step of iterative refinement: the Schur complement is formed as a
+    # product (its condition is squared), which costs digits in float32.
+    e1 = jnp.where(free, r1 - P @ x_f - G.T @ mu, 0)
+    e2 = jnp.where(rows, r2 - G @ x_f, 0)
+    dx, dmu, _ = kkt.reduced_kkt_solve(P, G, free, rows, e1, e2)
+    x_f, mu = x_f + dx, mu + dmu
+    x = x_b + x_f
+    z = jnp.where(at_bound == 0, 0, -(P @ x + q + G.T @ mu))
+    u = jnp.concatenate([z, mu])
+  else:
+    x = jnp.where(at_bound != 0, x_b, x0 - M @ u)
+    z = u[:n]
+    mu = u[n:]
+    solve_ok = jnp.asarray(True)
 
   # (5) KKT check decides the status.
-  res = kkt.kkt_residuals(Pl, ql, lbl, ubl, Gl, hl, x, z, mu, at_bound)
+  res = kkt.kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound)
   kkt_ok = solve_ok & (res.primal <= kkt_tol) & (res.dual <= kkt_tol)
   status = jnp.where(
       nonfinite, QPStatus.NONFINITE_INPUT,
@@ -160,11 +179,6 @@ def _forward(P, q, lb, ub, G, h, options):
                                                         QPStatus.NOT_CONVERGED))))))
   status = status.astype(jnp.int32)
   solved = status == QPStatus.SOLVED
-  x = la.to_array(x, dtype)
-  mu = la.to_array(mu, dtype)
-  z = la.to_array(z, dtype)
-  at_bound = la.to_array(at_bound, dtype).astype(jnp.int32)
-  rows = la.to_array(rows, bool) if m else jnp.zeros((0,), bool)
   sol = QPSolution(
       x=jnp.where(solved, x, jnp.nan),
       status=status,
@@ -175,7 +189,7 @@ def _forward(P, q, lb, ub, G, h, options):
       primal_residual=res.primal,
       dual_residual=res.dual,
       iterations=ws.iterations)
-  saved = (P, G, jnp.where(solved, x, 0), jnp.where(solved, mu, 0), at_bound, rows,
+  saved = (Pinv, M, ws.H, jnp.where(solved, x, 0), jnp.where(solved, u, 0), at_bound,
            solved, lb == ub)
   return sol, saved
 
@@ -190,25 +204,25 @@ def _solve_fwd(P, q, lb, ub, G, h, options):
 
 
 def _solve_bwd(options, saved, cotangent):
+  """Implicit differentiation on the working set A (rows C_A x = d_A held).
+
+  ``x = P^{-1}(-q - C_A^T u)`` with ``u = H (C_A x0 - d_A)``, ``H = (W_AA)^{-1}``,
+  so for a cotangent ``xbar``: ``k = H M^T xbar`` and
+  ``a = P^{-1} xbar - M k`` (the reduced-KKT adjoint), and
+  ``xbar . dx = a . (-dq - dP x - dC^T u) + k . (dd - dC x)``.
+  """
   del options
-  P, G, x, mu, at_bound, rows, solved, equality = saved
-  n = P.shape[0]
-  m = G.shape[0]
-  dtype = P.dtype
-  free = at_bound == 0
+  Pinv, M, H, x, u, at_bound, solved, equality = saved
+  n = Pinv.shape[0]
   xbar = jnp.where(solved, jnp.nan_to_num(cotangent.x), 0)
-  # Adjoint: K [a; a_mu] = [xbar_F; 0] with the reduced KKT matrix K.
-  Pl, Gl = la.rows_of(P), la.rows_of(G)
-  a, a_mu, _ = kkt.reduced_kkt_solve(
-      Pl, Gl, la.entries_of(free), la.entries_of(rows) if m else [],
-      la.entries_of(xbar), [jnp.zeros((), dtype)] * m)
-  a = la.to_array(a, dtype)
-  a_mu = la.to_array(a_mu, dtype)
+  k = H @ (M.T @ xbar)
+  a = Pinv @ xbar - M @ k
   P_bar = -0.5 * (jnp.outer(a, x) + jnp.outer(x, a))
   q_bar = -a
-  G_bar = -(jnp.outer(mu, a) + jnp.outer(a_mu, x))
-  h_bar = a_mu
-  held = jnp.where(free, 0, xbar - (P @ a + G.T @ a_mu))
+  mu, k_rows = u[n:], k[n:]
+  G_bar = -(jnp.outer(mu, a) + jnp.outer(k_rows, x))
+  h_bar = k_rows
+  held = k[:n]
   lb_bar = jnp.where(equality, 0.5 * held, jnp.where(at_bound < 0, held, 0))
   ub_bar = jnp.where(equality, 0.5 * held, jnp.where(at_bound > 0, held, 0))
   return P_bar, q_bar, lb_bar, ub_bar, G_bar, h_bar

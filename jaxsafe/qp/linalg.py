@@ -1,169 +1,124 @@
-"""Small dense linear algebra on matrices stored as lists of scalars.
+"""Small dense linear algebra for one matrix, unrolled over its static size.
 
-The QP layer factors matrices of size 1..~24 several times per solve. XLA's
-LAPACK calls on CPU cost about a microsecond per matrix however small, and
-array code on ``(B, p, p)`` blocks reads strided memory for every element.
-Here a vector is a Python list of 0-d arrays and a matrix a list of rows:
-under ``jax.vmap`` every entry becomes one contiguous ``(B,)`` array and the
-unrolled factorization is a chain of elementwise operations that XLA fuses
-into a few SIMD loops over the batch, on CPU and GPU alike. Sizes are static.
+The QP layer factors matrices of size 1..~24 a few times per solve. XLA's
+LAPACK calls on CPU cost about a microsecond per matrix however small, so a
+batch of thousands of tiny factorizations would be all call overhead. Written
+as ``p`` column operations (``p`` static), the same code vectorizes across the
+batch under ``jax.vmap`` on CPU and GPU.
 
 Functions take ONE matrix; ``jax.vmap`` the caller. No pivoting: they are for
-symmetric positive definite matrices; a masked matrix (identity on switched
-off rows and columns) stays positive definite.
+symmetric positive definite matrices. A masked matrix (identity on the rows
+and columns switched off) stays positive definite.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = [
-    "rows_of",
-    "entries_of",
-    "to_array",
-    "masked",
-    "cholesky",
-    "solve_lower",
-    "solve_upper_transposed",
-    "cho_solve",
-    "matvec",
-    "matvec_transposed",
-    "dot",
-    "max_of",
-    "min_of",
-    "first_true",
-]
+__all__ = ["masked_matrix", "spd_inverse", "cholesky", "solve_lower", "solve_upper_transposed", "cho_solve"]
 
 
-def entries_of(v):
-  """(p,) array -> list of p scalars."""
-  return [v[i] for i in range(v.shape[0])]
+def masked_matrix(M, mask):
+  """``M`` where both row and column are selected, identity elsewhere.
 
+  Args:
+    M: (p, p) symmetric matrix.
+    mask: (p,) bool.
 
-def rows_of(M):
-  """(r, c) array -> list of r lists of c scalars."""
-  return [[M[i, j] for j in range(M.shape[1])] for i in range(M.shape[0])]
-
-
-def to_array(entries, dtype=None):
-  """List of scalars (or list of lists) -> array."""
-  if entries and isinstance(entries[0], list):
-    return jnp.stack([jnp.stack(r) if r else jnp.zeros((0,), dtype) for r in entries])
-  return jnp.stack(entries) if entries else jnp.zeros((0,), dtype)
-
-
-def masked(M, mask):
-  """``M`` where both row and column are selected, identity elsewhere."""
-  p = len(M)
-  return [[jnp.where(mask[i] & mask[j], M[i][j], 1.0 if i == j else 0.0)
-           for j in range(p)] for i in range(p)]
+  Returns:
+    (p, p) ``diag(mask) M diag(mask) + diag(1 - mask)``.
+  """
+  both = mask[:, None] & mask[None, :]
+  eye = jnp.eye(M.shape[-1], dtype=bool)
+  return jnp.where(both, M, jnp.where(eye, 1, 0).astype(M.dtype))
 
 
 def cholesky(M, pivot_floor):
   """Lower Cholesky factor ``M = L L^T`` with a definiteness test.
 
   Args:
-    M: p x p symmetric matrix (lists; the lower triangle is read).
-    pivot_floor: scalar; a pivot at or below it marks M as not (numerically)
-      positive definite. Such a pivot is replaced by 1 to keep L finite.
+    M: (p, p) symmetric matrix.
+    pivot_floor: scalar; a pivot ``M_jj - sum_k L_jk^2`` at or below it marks
+      M as not (numerically) positive definite; it is replaced by 1 so that L
+      stays finite.
 
   Returns:
-    (L, ok): L lower triangular (entries above the diagonal are None);
-    ok, bool scalar, all pivots > pivot_floor.
+    (L, ok): L (p, p) lower triangular; ok, bool, all pivots > pivot_floor.
   """
-  p = len(M)
-  L = [[None] * p for _ in range(p)]
+  p = M.shape[-1]
+  cols = []
   ok = jnp.asarray(True)
+  rows = jnp.arange(p)
   for j in range(p):
-    d = M[j][j]
+    acc = M[:, j]
     for k in range(j):
-      d = d - L[j][k] * L[j][k]
+      acc = acc - cols[k] * cols[k][j]
+    d = acc[j]
     good = d > pivot_floor
     ok = ok & good
-    root = jnp.sqrt(jnp.where(good, d, 1.0))
-    L[j][j] = root
-    inv = 1.0 / root
-    for i in range(j + 1, p):
-      a = M[i][j]
-      for k in range(j):
-        a = a - L[i][k] * L[j][k]
-      L[i][j] = a * inv
-  return L, ok
+    root = jnp.sqrt(jnp.where(good, d, jnp.ones_like(d)))
+    col = jnp.where(rows > j, acc / root, jnp.where(rows == j, root, 0)).astype(M.dtype)
+    cols.append(col)
+  return jnp.stack(cols, axis=1), ok
 
 
 def solve_lower(L, b):
-  """``L y = b`` by forward substitution (b: list of scalars)."""
-  p = len(L)
-  y = [None] * p
+  """Solves ``L y = b`` by forward substitution; b is (p,) or (p, k)."""
+  p = L.shape[-1]
+  ys = []
   for i in range(p):
-    a = b[i]
+    acc = b[i]
     for k in range(i):
-      a = a - L[i][k] * y[k]
-    y[i] = a / L[i][i]
-  return y
+      acc = acc - L[i, k] * ys[k]
+    ys.append(acc / L[i, i])
+  return jnp.stack(ys, axis=0)
 
 
 def solve_upper_transposed(L, y):
-  """``L^T x = y`` by back substitution."""
-  p = len(L)
-  x = [None] * p
+  """Solves ``L^T x = y`` by back substitution; y is (p,) or (p, k)."""
+  p = L.shape[-1]
+  xs = [None] * p
   for i in reversed(range(p)):
-    a = y[i]
+    acc = y[i]
     for k in range(i + 1, p):
-      a = a - L[k][i] * x[k]
-    x[i] = a / L[i][i]
-  return x
+      acc = acc - L[k, i] * xs[k]
+    xs[i] = acc / L[i, i]
+  return jnp.stack(xs, axis=0)
 
 
 def cho_solve(L, b):
-  """``L L^T x = b``."""
+  """Solves ``L L^T x = b``; b is (p,) or (p, k)."""
   return solve_upper_transposed(L, solve_lower(L, b))
 
 
-def dot(a, b):
-  """Sum of products of two equal-length lists (0 for empty lists)."""
-  acc = 0.0
-  for x, y in zip(a, b):
-    acc = acc + x * y
-  return acc
+def spd_inverse(M, pivot_floor):
+  """Inverse of a symmetric matrix by Gauss-Jordan without pivoting.
 
+  For a symmetric positive definite M the pivots are the Cholesky pivots
+  (the successive Schur complements' diagonals), all positive, and no
+  pivoting is needed; a pivot at or below ``pivot_floor`` marks M as not
+  (numerically) positive definite and is replaced by 1 to keep the result
+  finite. ``p`` rank-one updates of the whole matrix: cheaper under vmap than
+  a Cholesky followed by triangular solves.
 
-def matvec(M, v):
-  """``M v`` for M a list of rows."""
-  return [dot(row, v) for row in M]
+  Args:
+    M: (p, p) symmetric matrix.
+    pivot_floor: scalar threshold for the pivots.
 
-
-def matvec_transposed(M, v, ncols):
-  """``M^T v`` for M a list of rows with ``ncols`` columns."""
-  out = []
-  for j in range(ncols):
-    acc = 0.0
-    for i in range(len(M)):
-      acc = acc + M[i][j] * v[i]
-    out.append(acc)
-  return out
-
-
-def max_of(values):
-  acc = values[0]
-  for v in values[1:]:
-    acc = jnp.maximum(acc, v)
-  return acc
-
-
-def min_of(values):
-  acc = values[0]
-  for v in values[1:]:
-    acc = jnp.minimum(acc, v)
-  return acc
-
-
-def first_true(flags):
-  """One-hot list marking the first true flag (all False if none)."""
-  taken = jnp.asarray(False)
-  out = []
-  for f in flags:
-    e = f & ~taken
-    taken = taken | f
-    out.append(e)
-  return out
+  Returns:
+    (Minv, ok): (p, p) inverse; ok, bool, all pivots > pivot_floor.
+  """
+  p = M.shape[-1]
+  idx = jnp.arange(p)
+  ok = jnp.asarray(True)
+  A = M
+  for k in range(p):
+    piv = A[k, k]
+    good = piv > pivot_floor
+    ok = ok & good
+    piv = jnp.where(good, piv, jnp.ones_like(piv))
+    ek = idx == k
+    row = jnp.where(ek, 1, A[k, :]) / piv
+    col = jnp.where(ek, -1, A[:, k])
+    A = jnp.where(ek[:, None] | ek[None, :], 0, A) - jnp.outer(col, row)
+  return A, ok

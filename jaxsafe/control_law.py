@@ -1,0 +1,174 @@
+"""The control law (2)-(3) of Rubrecht et al. (2012) as one differentiable call.
+
+At each control step the next joint velocity command ``qdot(k+1)`` is the
+damped least-squares solution closest to the desired task velocity under the
+control constraints::
+
+    min  1/2 |J_T qdot - xdot_des|^2 + 1/2 lambda |qdot|^2              (2)
+    s.t. lb <= qdot <= ub        F_P' (26)-(29), F_V (20)-(21), F_A (23)-(24)
+         G_O qdot <= h_O         F_O (22): J_AB qdot <= d_AB / dt
+         G_C qdot <= h_C         F_C (36): smooth avoidance (SAT), optional   (3)
+
+The box comes from :func:`jaxsafe.constraints.velocity_bounds`. Following
+Algorithm 2 (Sect. 4.5.2), the smooth-avoidance rows F_C are a desired
+behaviour, not a safety constraint: when the maximum-deceleration command
+(32) violates them they are dropped for this step. When the QP has no
+solution the command is the maximum-deceleration command (32), clipped to
+the box; the status says so. The returned command is always inside
+``[lb, ub]`` unless the box itself is empty (status ``INCOMPATIBLE_BOX``:
+the state is not safe).
+
+Written for ONE state; ``jax.vmap`` it over batches of states.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxsafe.constraints import is_incompatible, velocity_bounds
+from jaxsafe.deceleration import max_deceleration_command
+from jaxsafe.limits import JointLimits
+from jaxsafe.qp import QPSolution, QPStatus, solve_least_squares
+
+__all__ = ["CommandStatus", "CommandResult", "project_command"]
+
+
+class CommandStatus(enum.IntEnum):
+  """What :func:`project_command` did (``CommandResult.status``, int32)."""
+
+  SOLVED = 0
+  """The QP with every given row was solved; the command is its solution."""
+  SOLVED_WITHOUT_SMOOTH_ROWS = 1
+  """The maximum-deceleration command violated the smooth-avoidance rows F_C
+  (36), so they were dropped (Algorithm 2) and the QP was solved without them."""
+  FALLBACK_DECELERATION = 2
+  """The QP was not solved (``qp.status`` says why: infeasible obstacle rows,
+  not converged, singular without damping, ...). The command is the
+  maximum-deceleration command (32) clipped to ``[lb, ub]``."""
+  INCOMPATIBLE_BOX = 3
+  """Some joint has an empty box (``lb > ub``) or a non-finite bound: no
+  admissible command exists, the state is NOT safe. The command is the
+  maximum-deceleration command (32), unclipped (NaN for non-finite input)."""
+
+
+class CommandResult(NamedTuple):
+  """Result of one control step.
+
+  Attributes:
+    command: (n,) next joint velocity command qdot(k+1) [rad/s].
+    status: int32, a :class:`CommandStatus`.
+    qp: the :class:`jaxsafe.qp.QPSolution` of the control QP.
+    lb, ub: (n,) the box on qdot(k+1) [rad/s] used.
+    rows_satisfied: bool, the command satisfies the obstacle rows F_O (22)
+      (always True without them); a fallback command need not, since F_O and
+      F_A can be incompatible (Proposition 5): the caller's ASB must act.
+    smooth_rows_used: bool, the F_C rows were part of the QP.
+  """
+
+  command: jax.Array
+  status: jax.Array
+  qp: QPSolution
+  lb: jax.Array
+  ub: jax.Array
+  rows_satisfied: jax.Array
+  smooth_rows_used: jax.Array
+
+
+def _rows(rows, n, dtype, name):
+  if rows is None:
+    return jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)
+  G, h = rows
+  G = jnp.asarray(G, dtype)
+  h = jnp.asarray(h, dtype)
+  if G.ndim != 2 or G.shape[1] != n or h.shape != (G.shape[0],):
+    raise ValueError(
+        f"project_command: {name} must be (G (k, {n}), h (k,)), got shapes "
+        f"{G.shape} and {h.shape}")
+  return G, h
+
+
+def project_command(
+    limits: JointLimits,
+    q,
+    qdot,
+    dt,
+    jacobian,
+    desired_velocity,
+    damping,
+    obstacle_rows=None,
+    smooth_rows=None,
+    *,
+    position: str = "compatible",
+    past_limit: str = "infeasible",
+    alpha: float = 1.0,
+    max_iter: int | None = None,
+) -> CommandResult:
+  """One step of the control law (2)-(3): the safe command closest to the task.
+
+  Args:
+    limits: joint limits of the n joints.
+    q: (n,) joint positions q(k) [rad].
+    qdot: (n,) joint velocities qdot(k) [rad/s].
+    dt: control period [s].
+    jacobian: (m, n) task Jacobian J_T(q(k)).
+    desired_velocity: (m,) desired task velocity xdot_des(k+1).
+    damping: scalar lambda >= 0 [same units as J^T J]; differentiable. With
+      a redundant or singular J_T, ``damping > 0`` is needed.
+    obstacle_rows: optional ``(G, h)``, G (k, n), h (k,): F_O (22) rows
+      ``J_AB qdot <= d_AB / dt``, one per robot body; ``h = +inf`` disables a
+      row. Hard constraints.
+    smooth_rows: optional ``(G, h)``: F_C (36) rows (SAT), dropped for this
+      step when the maximum-deceleration command violates one of them.
+    position, past_limit: passed to :func:`jaxsafe.constraints.velocity_bounds`.
+    alpha: deceleration scale of the fallback command (32) (1 for ASB1).
+    max_iter: iteration budget of the QP (default of :func:`jaxsafe.qp.solve_qp`).
+
+  Returns:
+    :class:`CommandResult`. ``command`` is differentiable (with respect to
+    the Jacobian, the desired velocity, the damping, the state and the rows).
+  """
+  dtype = limits.dtype
+  n = limits.q_min.shape[0]
+  J = jnp.asarray(jacobian, dtype)
+  xdot_des = jnp.asarray(desired_velocity, dtype)
+  if J.ndim != 2 or J.shape[1] != n or xdot_des.shape != (J.shape[0],):
+    raise ValueError(
+        f"project_command: jacobian must be (m, {n}) and desired_velocity (m,), got "
+        f"{J.shape} and {xdot_des.shape}")
+  G_o, h_o = _rows(obstacle_rows, n, dtype, "obstacle_rows")
+  G_c, h_c = _rows(smooth_rows, n, dtype, "smooth_rows")
+
+  lb, ub = velocity_bounds(limits, q, qdot, dt, position=position, past_limit=past_limit)
+  qdec = max_deceleration_command(limits, qdot, dt, alpha)
+  box_empty = jnp.any(is_incompatible(lb, ub))
+
+  # Algorithm 2: keep F_C only if the maximum deceleration satisfies it.
+  smooth_ok = jnp.all(G_c @ qdec <= h_c) if G_c.shape[0] else jnp.asarray(True)
+  h_c = jnp.where(smooth_ok, h_c, jnp.inf)
+  G = jnp.concatenate([G_o, G_c], axis=0)
+  h = jnp.concatenate([h_o, h_c], axis=0)
+  qp = solve_least_squares(J, xdot_des, lb, ub, damping, G, h, max_iter=max_iter)
+  solved = qp.status == QPStatus.SOLVED
+
+  fallback = jnp.where(box_empty, qdec, jnp.clip(qdec, lb, ub))
+  # Where the box is fine, clip the QP solution too: it is exact at active
+  # bounds, the clip only guards rounding of free variables (float32).
+  command = jnp.where(solved & ~box_empty, jnp.clip(jnp.nan_to_num(qp.x), lb, ub), fallback)
+  status = jnp.where(
+      box_empty, CommandStatus.INCOMPATIBLE_BOX,
+      jnp.where(~solved, CommandStatus.FALLBACK_DECELERATION,
+                jnp.where(smooth_ok | (G_c.shape[0] == 0), CommandStatus.SOLVED,
+                          CommandStatus.SOLVED_WITHOUT_SMOOTH_ROWS))).astype(jnp.int32)
+  if G_o.shape[0]:
+    scale = jnp.sqrt(jnp.sum(G_o * G_o, axis=1)) * jnp.max(jnp.abs(command)) + jnp.abs(h_o)
+    tol = 100 * jnp.finfo(dtype).eps * scale
+    rows_satisfied = jnp.all(G_o @ command <= h_o + tol)
+  else:
+    rows_satisfied = jnp.asarray(True)
+  return CommandResult(command=command, status=status, qp=qp, lb=lb, ub=ub,
+                       rows_satisfied=rows_satisfied,
+                       smooth_rows_used=smooth_ok & (G_c.shape[0] > 0))
