@@ -202,7 +202,7 @@ def main():
       results.append(rec)
       tqdm.write(f"n={n} rows={rows} batch={batch:6d} {method:15s} "
                  f"fwd {rec['forward']['run_ms']:9.3f} ms  fwd+bwd {rec['forward_backward']['run_ms']:9.3f} ms  "
-                 f"|x-x*| {rec['x_err_max']!s:>9.9}  grad err {rec['grad_q_rel_err_max']:.1e}")
+                 f"|x-x*| {rec['x_err_max'] if rec['x_err_max'] is not None else float('nan'):.1e}  grad err {rec['grad_q_rel_err_max']:.1e}")
       bar.update()
   bar.close()
   # Side-by-side ratios against jaxsafe.

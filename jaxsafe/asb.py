@@ -69,6 +69,8 @@ __all__ = [
     "summarize",
     "run_asb_check_cli",
     "add_asb_arguments",
+    "random_candidates",
+    "default_stages",
 ]
 
 
@@ -105,7 +107,9 @@ class AsbResult(NamedTuple):
     certified_until: (B,) time up to which the stop is known to be safe [s].
     min_distance: (B,) smallest signed pair distance evaluated along the stop
       [m] (certified mode: at the evaluated times only, an upper estimate of
-      the continuous minimum, which is >= clearance whenever ``safe``).
+      the continuous minimum, which is >= clearance whenever ``safe``; a
+      negative value may understate the depth of a capsule-cylinder/box
+      penetration, see ``jaxsafe.geometry.geom_clearance``).
     min_distance_pair: (B,) int32 pair index of ``min_distance``.
     stop_time: (B,) duration of the stop until rest [s].
     evaluations: (B,) int32 distance evaluations used (FK + all pairs each).
@@ -171,15 +175,29 @@ def _joint_limit_violation(limits, q0, qdot0, dt, alpha, k_end, lo, hi):
 
 
 class _Eval(NamedTuple):
-  d: jax.Array      # (P,)
-  dmin: jax.Array
-  pmin: jax.Array
+  d: jax.Array          # (P,) distances, lower bounds where not exact
+  dmin: jax.Array       # smallest exact distance
+  pmin: jax.Array       # its pair
+  hit: jax.Array        # an exact distance < clearance: a real violation
+  unsure: jax.Array     # a lower bound < clearance (cannot decide this time)
 
 
-def _evaluate(scene: Scene, q) -> _Eval:
-  d = scene.pair_distance_values(q)
-  p = jnp.argmin(d)
-  return _Eval(d, d[p], p.astype(jnp.int32))
+def _evaluate(scene: Scene, q, c_eff, exact_per_group) -> _Eval:
+  """Pair values of one evaluation (:meth:`Scene.clearance_values`).
+
+  Evaluated values are exact (within rounding, never above) when positive; a
+  negative one may be an upper bound of a deeper penetration (capsule axis
+  inside a cylinder or box). So: evaluated and below ``c_eff`` is a real violation;
+  a lower bound below ``c_eff`` is undecidable; and a negative value that is
+  NOT below ``c_eff`` (only possible with a negative clearance) is not a lower
+  bound either, hence undecidable too.
+  """
+  d, exact = scene.clearance_values(q, exact_per_group)
+  d_exact = jnp.where(exact, d, jnp.inf)
+  p = jnp.argmin(d_exact)
+  below = d < c_eff
+  unsure = jnp.any(below & ~exact) | jnp.any(exact & ~below & (d < 0))
+  return _Eval(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact), unsure)
 
 
 def _initial_checks(scene, limits, q, qdot, dt, alpha, clearance):
@@ -197,11 +215,23 @@ def _initial_checks(scene, limits, q, qdot, dt, alpha, clearance):
   return reason.astype(jnp.int32)
 
 
-def asb_check_one(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
-                  clearance=None, *, mode: str = "certified", budget: int = 48,
-                  num_steps: int | None = None, advance: float = 1.0,
-                  tolerance=None, min_substep: float = 2.0**-12) -> AsbResult:
-  """ASB check of ONE candidate (see :func:`asb_check` for the batched API)."""
+class _Context(NamedTuple):
+  """Per-candidate constants of a check (sanitised inputs and joint-limit results)."""
+  q: jax.Array          # (n,) start position (sanitised)
+  qdot: jax.Array       # (n,)
+  dt: jax.Array
+  alpha: jax.Array
+  c_eff: jax.Array      # clearance + tolerance [m]
+  ok0: jax.Array        # start state passes the input / limit checks
+  reason0: jax.Array
+  k_end: jax.Array      # steps until rest (float)
+  tau_end: jax.Array    # steps to check collisions (up to a joint-limit violation)
+  jl_bad: jax.Array
+  jl_time: jax.Array
+  jl_joint: jax.Array
+
+
+def _prepare(scene, limits, q, qdot, dt, alpha, clearance, tolerance) -> _Context:
   dtype = limits.dtype
   q = jnp.asarray(q, dtype)
   qdot = jnp.asarray(qdot, dtype)
@@ -210,180 +240,252 @@ def asb_check_one(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   clearance = jnp.asarray(scene.clearance if clearance is None else clearance, dtype)
   if tolerance is None:
     tolerance = 0.0 if dtype == jnp.float64 else 1e-5
-  c_eff = clearance + tolerance
-
   reason0 = _initial_checks(scene, limits, q, qdot, dt, alpha, clearance)
   ok0 = reason0 == Reason.SAFE
-  # sanitize so that the closed forms below stay finite for rejected inputs
+  # sanitise so that the closed forms below stay finite for rejected inputs
   q_s = jnp.where(ok0, q, 0.5 * (limits.q_min + limits.q_max))
   qdot_s = jnp.where(ok0, qdot, 0.0)
   dt_s = jnp.where(ok0, dt, 1.0)
   alpha_s = jnp.where(ok0, alpha, 1.0)
-
   steps = deceleration.stop_steps(limits, qdot_s, dt_s, alpha_s)
   k_end = jnp.max(steps).astype(dtype)
-  stop_time = k_end * dt_s
   lo, hi = limits.controller_position_limits()
   jl_bad, jl_step, jl_joint = _joint_limit_violation(limits, q_s, qdot_s, dt_s, alpha_s,
                                                      k_end, lo, hi)
   jl_step = jl_step.astype(dtype)
-  # collisions only matter up to the first joint-limit violation
   tau_end = jnp.where(jl_bad, jl_step, k_end)
+  return _Context(q_s, qdot_s, dt_s, alpha_s, jnp.where(ok0, clearance + tolerance, 0.0),
+                  ok0, reason0, k_end, tau_end, jl_bad,
+                  jnp.where(jl_bad, jl_step * dt_s, jnp.inf), jl_joint)
 
-  if mode == "certified":
-    col = _certified(scene, limits, q_s, qdot_s, dt_s, alpha_s, c_eff, tau_end,
-                     budget, advance, min_substep)
-  elif mode == "sampled":
-    if num_steps is None:
-      num_steps = stop_horizon_steps(limits, dt, alpha)
-    col = _sampled(scene, limits, q_s, qdot_s, dt_s, alpha_s, c_eff, tau_end, num_steps)
-  else:
-    raise ValueError(f"mode must be 'certified' or 'sampled', got {mode!r}")
+
+def _finalize(ctx: _Context, col, mode, num_steps) -> AsbResult:
   (c_reason, c_time, c_pair, cert_until, dmin, pmin, evals) = col
-
-  # combine (definite violations by time; undecided last)
-  jl_time = jnp.where(jl_bad, jl_step * dt_s, jnp.inf)
+  stop_time = ctx.k_end * ctx.dt
   col_definite = (c_reason == Reason.COLLISION) | (c_reason == Reason.INITIAL_COLLISION)
-  use_jl = jl_bad & ~(col_definite & (c_time <= jl_time))
+  use_jl = ctx.jl_bad & ~(col_definite & (c_time <= ctx.jl_time))
   reason = jnp.where(use_jl, Reason.POSITION_LIMIT, c_reason)
   if mode == "sampled":
-    horizon_bad = k_end > num_steps
-    reason = jnp.where((reason == Reason.SAFE) & horizon_bad, Reason.HORIZON_EXCEEDED, reason)
-  reason = jnp.where(ok0, reason, reason0).astype(jnp.int32)
+    reason = jnp.where((reason == Reason.SAFE) & (ctx.k_end > num_steps),
+                       Reason.HORIZON_EXCEEDED, reason)
+  reason = jnp.where(ctx.ok0, reason, ctx.reason0).astype(jnp.int32)
   safe = reason == Reason.SAFE
-  vtime = jnp.where(use_jl, jl_time, c_time)
-  vtime = jnp.where(safe | (reason == Reason.UNDECIDED) | (reason == Reason.HORIZON_EXCEEDED)
-                    | ~ok0, jnp.inf, vtime)
+  definite = ((reason == Reason.COLLISION) | (reason == Reason.INITIAL_COLLISION)
+              | (reason == Reason.POSITION_LIMIT))
+  vtime = jnp.where(use_jl, ctx.jl_time, c_time)
+  vtime = jnp.where(definite, vtime, jnp.inf)
   vtime = jnp.where(reason == Reason.INITIAL_COLLISION, 0.0, vtime)
   vpair = jnp.where((reason == Reason.COLLISION) | (reason == Reason.INITIAL_COLLISION),
                     c_pair, -1).astype(jnp.int32)
-  vjoint = jnp.where(reason == Reason.POSITION_LIMIT, jl_joint, -1).astype(jnp.int32)
-  cert_until = jnp.where(safe, stop_time, jnp.minimum(cert_until, jnp.where(use_jl, jl_time, jnp.inf)))
-  cert_until = jnp.where(ok0, cert_until, 0.0)
+  vjoint = jnp.where(reason == Reason.POSITION_LIMIT, ctx.jl_joint, -1).astype(jnp.int32)
+  cert_until = jnp.where(safe, stop_time,
+                         jnp.minimum(cert_until, jnp.where(use_jl, ctx.jl_time, jnp.inf)))
+  cert_until = jnp.where(ctx.ok0, cert_until, 0.0)
   return AsbResult(
       safe=safe, reason=reason, violation_time=vtime, violation_pair=vpair,
       violation_joint=vjoint, certified_until=cert_until,
-      min_distance=jnp.where(ok0, dmin, jnp.nan), min_distance_pair=jnp.where(ok0, pmin, -1),
-      stop_time=jnp.where(ok0, stop_time, jnp.nan),
-      evaluations=jnp.where(ok0, evals, 0).astype(jnp.int32))
+      min_distance=jnp.where(ctx.ok0, dmin, jnp.nan),
+      min_distance_pair=jnp.where(ctx.ok0, pmin, -1).astype(jnp.int32),
+      stop_time=jnp.where(ctx.ok0, stop_time, jnp.nan),
+      evaluations=jnp.where(ctx.ok0, evals, 0).astype(jnp.int32))
 
 
-def _certified(scene, limits, q0, qdot0, dt, alpha, c_eff, tau_end, budget, advance,
-               min_substep):
-  """Conservative advancement with two-endpoint certification (module docstring)."""
-  dtype = q0.dtype
-  L = jnp.asarray(scene.motion_bound, dtype)          # (G, n)
-  pg = jnp.asarray(scene.pair_robot_geom)             # (P,)
-  G = L.shape[0]
+def asb_check_one(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
+                  clearance=None, *, mode: str = "certified", budget: int = 48,
+                  num_steps: int | None = None, advance: float = 1.0,
+                  tolerance=None, exact_per_group: int = 2) -> AsbResult:
+  """ASB check of ONE candidate, ``q``, ``qdot`` of shape (n,) (see :func:`asb_check`).
 
-  def q_at(tau):
-    return _interp_q(limits, q0, qdot0, dt, tau, alpha)
+  In certified mode the candidate gets the whole ``budget`` of evaluations.
+  """
+  ctx = _prepare(scene, limits, q, qdot, dt, alpha, clearance, tolerance)
+  if mode == "certified":
+    cert = _Certifier(scene, limits, advance, exact_per_group)
+    st = cert.init(ctx)
+    st = jax.lax.while_loop(lambda s: (s["status"] < 0) & (s["evals"] < budget),
+                            lambda s: cert.step(ctx, s), st)
+    col = cert.outcome(ctx, st)
+  elif mode == "sampled":
+    if num_steps is None:
+      num_steps = stop_horizon_steps(limits, dt, alpha)
+    col = _sampled(scene, limits, ctx, num_steps, exact_per_group)
+  else:
+    raise ValueError(f"mode must be 'certified' or 'sampled', got {mode!r}")
+  return _finalize(ctx, col, mode, num_steps)
 
-  def motion(qa, qb):
-    return L @ jnp.abs(qb - qa)                       # (G,)
 
-  def geom_slack(d):
-    s = jnp.full((G,), jnp.inf, dtype).at[pg].min(d)
-    return s - c_eff
+class _Certifier:
+  """Conservative advancement with two-endpoint certification (module docstring).
 
-  def propose(tau0, q_tau0, d0):
-    slack = geom_slack(d0) * advance
+  ``init`` / ``step`` / ``outcome`` act on ONE candidate; the batched driver
+  vmaps them and compacts the still-running candidates between stages.
+  """
+
+  def __init__(self, scene: Scene, limits: JointLimits, advance: float,
+               exact_per_group: int = 2, min_substep: float = 2.0**-12,
+               bisection_steps: int = 24):
+    self.scene = scene
+    self.exact_per_group = exact_per_group
+    self.limits = limits
+    self.advance = advance
+    self.min_substep = min_substep
+    self.bisection_steps = bisection_steps
+    dtype = limits.dtype
+    self.L = jnp.asarray(scene.motion_bound, dtype)      # (G, n)
+    self.pg = jnp.asarray(scene.pair_robot_geom)         # (P,)
+
+  def q_at(self, ctx, tau):
+    return _interp_q(self.limits, ctx.q, ctx.qdot, ctx.dt, tau, ctx.alpha)
+
+  def motion(self, qa, qb):
+    return self.L @ jnp.abs(qb - qa)                     # (G,)
+
+  def propose(self, ctx, tau0, q_tau0, d0):
+    """Farthest tau with M_g(tau0, tau) <= advance * slack_g, at least the next sample."""
+    G = self.L.shape[0]
+    slack = (jnp.full((G,), jnp.inf, d0.dtype).at[self.pg].min(d0) - ctx.c_eff) * self.advance
     def fits(tau):
-      return jnp.all(motion(q_tau0, q_at(tau)) <= slack)
+      return jnp.all(self.motion(q_tau0, self.q_at(ctx, tau)) <= slack)
     def body(_, ab):
       a, b = ab
       mid = 0.5 * (a + b)
       f = fits(mid)
       return jnp.where(f, mid, a), jnp.where(f, b, mid)
-    all_fit = fits(tau_end)
-    a, _ = jax.lax.fori_loop(0, 24, body, (tau0, tau_end))
-    t_adv = jnp.where(all_fit, tau_end, a)
-    t_next_sample = jnp.minimum(jnp.floor(tau0) + 1.0, tau_end)
+    a, _ = jax.lax.fori_loop(0, self.bisection_steps, body, (tau0, ctx.tau_end))
+    t_adv = jnp.where(fits(ctx.tau_end), ctx.tau_end, a)
+    t_next_sample = jnp.minimum(jnp.floor(tau0) + 1.0, ctx.tau_end)
     return jnp.maximum(t_adv, t_next_sample)
 
-  e0 = _evaluate(scene, q0)
-  finite0 = jnp.all(jnp.isfinite(e0.d))
-  init_bad = e0.dmin < c_eff
-  at_rest = tau_end <= 0
-  # status: 0 running, else a Reason
-  status0 = jnp.where(~finite0, Reason.NON_FINITE_DISTANCE,
-                      jnp.where(init_bad, Reason.INITIAL_COLLISION,
-                                jnp.where(at_rest, Reason.SAFE, -1))).astype(jnp.int32)
-  tau1_0 = jnp.where(status0 < 0, propose(jnp.zeros((), dtype), q0, e0.d), 0.0)
-  carry0 = dict(status=status0, tau0=jnp.zeros((), dtype), q_tau0=q0, d0=e0.d,
-                tau1=tau1_0, evals=jnp.ones((), jnp.int32), dmin=e0.dmin, pmin=e0.pmin,
-                vtime=jnp.where(init_bad, 0.0, jnp.inf).astype(dtype),
-                vpair=jnp.where(init_bad, e0.pmin, -1).astype(jnp.int32))
+  def init(self, ctx):
+    """State before any evaluation (the first ``step`` evaluates t = 0)."""
+    dtype = ctx.q.dtype
+    P = self.pg.shape[0]
+    zero = jnp.zeros((), dtype)
+    status = jnp.where(ctx.ok0, -1, Reason.NON_FINITE_INPUT).astype(jnp.int32)
+    return dict(status=status, started=jnp.asarray(False), tau0=zero, q_tau0=ctx.q,
+                d0=jnp.full((P,), jnp.inf, dtype), tau1=zero,
+                evals=jnp.zeros((), jnp.int32), dmin=jnp.asarray(jnp.inf, dtype),
+                pmin=jnp.int32(-1), vtime=jnp.asarray(jnp.inf, dtype), vpair=jnp.int32(-1))
 
-  def cond(c):
-    return (c["status"] < 0) & (c["evals"] < budget)
-
-  def body(c):
+  def step(self, ctx, c):
+    """One distance evaluation at ``tau1``; a no-op for a candidate that is done."""
+    running0 = c["status"] < 0
+    first = ~c["started"]
     tau0, tau1 = c["tau0"], c["tau1"]
-    q1 = q_at(tau1)
-    e1 = _evaluate(scene, q1)
-    evals = c["evals"] + 1
-    dmin = jnp.minimum(c["dmin"], e1.dmin)
-    pmin = jnp.where(e1.dmin < c["dmin"], e1.pmin, c["pmin"])
+    q1 = self.q_at(ctx, tau1)
+    e1 = _evaluate(self.scene, q1, ctx.c_eff, self.exact_per_group)
     finite = jnp.all(jnp.isfinite(e1.d))
-    hit = e1.dmin < c_eff
-    m = motion(c["q_tau0"], q1)[pg]                 # (P,)
+    hit = e1.hit
+    m = self.motion(c["q_tau0"], q1)[self.pg]            # (P,)
+    # d(t) >= (d0 + d1 - M) / 2 on [tau0, tau1] (1-Lipschitz, monotone joints)
     lb = jnp.minimum(0.5 * (c["d0"] + e1.d - m), jnp.minimum(c["d0"], e1.d))
-    certified = jnp.all(lb >= c_eff)
-    reached_end = certified & (tau1 >= tau_end)
-    # next proposal
+    certified = first | jnp.all(lb >= ctx.c_eff)
+    reached_end = certified & (tau1 >= ctx.tau_end)
+    too_fine = (~certified) & ((tau1 - tau0) < 2 * self.min_substep)
+    status = jnp.where(~finite, Reason.NON_FINITE_DISTANCE,
+                       jnp.where(hit, jnp.where(first, Reason.INITIAL_COLLISION,
+                                                Reason.COLLISION),
+                                 # an undecidable value is never certified away
+                                 # (the first evaluation is "certified" as a point)
+                                 jnp.where(e1.unsure, Reason.UNDECIDED,
+                                           jnp.where(reached_end, Reason.SAFE,
+                                                     jnp.where(too_fine,
+                                                               Reason.UNDECIDED, -1)))))
     new_tau0 = jnp.where(certified, tau1, tau0)
     new_q0 = jnp.where(certified, q1, c["q_tau0"])
     new_d0 = jnp.where(certified, e1.d, c["d0"])
-    bisect = 0.5 * (tau0 + tau1)
-    too_fine = (~certified) & ((tau1 - tau0) < 2 * min_substep)
-    status = jnp.where(~finite, Reason.NON_FINITE_DISTANCE,
-                       jnp.where(hit, Reason.COLLISION,
-                                 jnp.where(reached_end, Reason.SAFE,
-                                           jnp.where(too_fine, Reason.UNDECIDED, -1))))
-    status = status.astype(jnp.int32)
-    running = status < 0
-    nxt = propose(new_tau0, new_q0, new_d0)
-    new_tau1 = jnp.where(certified & running, nxt, jnp.where(running, bisect, tau1))
-    return dict(status=status, tau0=new_tau0, q_tau0=new_q0, d0=new_d0, tau1=new_tau1,
-                evals=evals, dmin=dmin, pmin=pmin,
-                vtime=jnp.where(hit, tau1 * dt, c["vtime"]),
-                vpair=jnp.where(hit, e1.pmin, c["vpair"]).astype(jnp.int32))
+    nxt = self.propose(ctx, new_tau0, new_q0, new_d0)
+    new = dict(status=status.astype(jnp.int32), started=jnp.asarray(True),
+               tau0=new_tau0, q_tau0=new_q0, d0=new_d0,
+               tau1=jnp.where(certified, nxt, 0.5 * (tau0 + tau1)),
+               evals=c["evals"] + 1,
+               dmin=jnp.minimum(c["dmin"], e1.dmin),
+               pmin=jnp.where(e1.dmin < c["dmin"], e1.pmin, c["pmin"]),
+               vtime=jnp.where(hit, tau1 * ctx.dt, c["vtime"]),
+               vpair=jnp.where(hit, e1.pmin, c["vpair"]).astype(jnp.int32))
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(running0, a, b), new, c)
 
-  c = jax.lax.while_loop(cond, body, carry0)
-  status = jnp.where(c["status"] < 0, Reason.UNDECIDED, c["status"]).astype(jnp.int32)
-  cert_until = c["tau0"] * dt
-  return status, c["vtime"], c["vpair"], cert_until, c["dmin"], c["pmin"], c["evals"]
+  def outcome(self, ctx, c):
+    status = jnp.where(c["status"] < 0, Reason.UNDECIDED, c["status"]).astype(jnp.int32)
+    return (status, c["vtime"], c["vpair"], c["tau0"] * ctx.dt, c["dmin"], c["pmin"],
+            c["evals"])
 
 
-def _sampled(scene, limits, q0, qdot0, dt, alpha, c_eff, tau_end, num_steps):
+def _certified_batched(scene, limits, ctx, stages, advance, exact_per_group):
+  """Runs the certifier on a batch in stages, compacting running candidates.
+
+  ``stages`` is a static tuple of (capacity, iterations): stage s runs at most
+  ``iterations`` evaluations on at most ``capacity`` still-running candidates
+  (the first ones in batch order); candidates left running -- not admitted to
+  a stage or out of iterations -- end UNDECIDED.
+  """
+  cert = _Certifier(scene, limits, advance, exact_per_group)
+  st = jax.vmap(cert.init)(ctx)
+  B = ctx.q.shape[0]
+  step = jax.vmap(cert.step)
+
+  def run(ctx_s, st_s, iters):
+    def cond(c):
+      return (c[1] < iters) & jnp.any(c[0]["status"] < 0)
+    def body(c):
+      return step(ctx_s, c[0]), c[1] + 1
+    return jax.lax.while_loop(cond, body, (st_s, jnp.int32(0)))[0]
+
+  for cap, iters in stages:
+    cap = int(min(cap, B))
+    if cap <= 0 or iters <= 0:
+      continue
+    if cap >= B:
+      st = run(ctx, st, iters)
+      continue
+    running = st["status"] < 0
+    idx = jnp.argsort(~running, stable=True)[:cap]       # running candidates first
+    take = lambda x: x[idx]
+    sub = run(jax.tree_util.tree_map(take, ctx), jax.tree_util.tree_map(take, st), iters)
+    st = jax.tree_util.tree_map(lambda full, part: full.at[idx].set(part), st, sub)
+  return jax.vmap(cert.outcome)(ctx, st)
+
+
+def default_stages(batch: int, budget: int = 48):
+  """Default work plan of :func:`asb_check`: every candidate gets 8
+  evaluations; then the still-running ones, up to max(B/4, 64), get the rest
+  of ``budget``."""
+  b1 = min(8, budget)
+  return ((batch, b1), (max(batch // 4, 64), budget - b1))
+
+
+def _sampled(scene, limits, ctx: _Context, num_steps, exact_per_group=2):
   """Distances at every control sample k = 0..num_steps (the paper's check)."""
-  dtype = q0.dtype
+  dtype = ctx.q.dtype
 
   def step(carry, k):
-    first_k, first_p, dmin, pmin, nonfinite = carry
-    qk, _ = deceleration.stop_state(limits, q0, qdot0, dt, k, alpha)
-    e = _evaluate(scene, qk)
-    active = k.astype(dtype) <= tau_end
-    hit = active & (e.dmin < c_eff) & (first_k < 0)
+    first_k, first_p, dmin, pmin, nonfinite, unsure = carry
+    qk, _ = deceleration.stop_state(limits, ctx.q, ctx.qdot, ctx.dt, k, ctx.alpha)
+    e = _evaluate(scene, qk, ctx.c_eff, exact_per_group)
+    active = k.astype(dtype) <= ctx.tau_end
+    unsure = unsure | (active & e.unsure & (first_k < 0))
+    hit = active & e.hit & (first_k < 0)
     first_p = jnp.where(hit, e.pmin, first_p)
     first_k = jnp.where(hit, k, first_k)
     better = active & (e.dmin < dmin)
     dmin = jnp.where(better, e.dmin, dmin)
     pmin = jnp.where(better, e.pmin, pmin)
     nonfinite = nonfinite | (active & ~jnp.all(jnp.isfinite(e.d)))
-    return (first_k, first_p, dmin, pmin, nonfinite), None
+    return (first_k, first_p, dmin, pmin, nonfinite, unsure), None
 
   init = (jnp.int32(-1), jnp.int32(-1), jnp.asarray(jnp.inf, dtype), jnp.int32(-1),
-          jnp.asarray(False))
-  (first_k, first_p, dmin, pmin, nonfinite), _ = jax.lax.scan(
+          jnp.asarray(False), jnp.asarray(False))
+  (first_k, first_p, dmin, pmin, nonfinite, unsure), _ = jax.lax.scan(
       step, init, jnp.arange(num_steps + 1, dtype=jnp.int32))
   hit = first_k >= 0
   status = jnp.where(nonfinite, Reason.NON_FINITE_DISTANCE,
                      jnp.where(hit & (first_k == 0), Reason.INITIAL_COLLISION,
-                               jnp.where(hit, Reason.COLLISION, Reason.SAFE))).astype(jnp.int32)
-  vtime = jnp.where(hit, first_k.astype(dtype) * dt, jnp.inf)
-  cert_until = jnp.where(hit, 0.0, jnp.minimum(tau_end, num_steps) * dt)  # samples only
+                               jnp.where(hit, Reason.COLLISION,
+                                         jnp.where(unsure, Reason.UNDECIDED,
+                                                   Reason.SAFE)))).astype(jnp.int32)
+  vtime = jnp.where(hit, first_k.astype(dtype) * ctx.dt, jnp.inf)
+  # samples only: nothing is certified between samples
+  cert_until = jnp.zeros((), dtype)
   evals = jnp.full((), num_steps + 1, jnp.int32)
   return status, vtime, first_p, cert_until, dmin, pmin, evals
 
@@ -391,7 +493,7 @@ def _sampled(scene, limits, q0, qdot0, dt, alpha, c_eff, tau_end, num_steps):
 def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
               clearance=None, *, mode: str = "certified", budget: int = 48,
               num_steps: int | None = None, advance: float = 1.0,
-              tolerance=None) -> AsbResult:
+              tolerance=None, stages=None, exact_per_group: int = 2) -> AsbResult:
   """Batched ASB check: is the maximum-deceleration stop of each candidate safe?
 
   Args:
@@ -407,12 +509,25 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
     mode: ``"certified"`` (continuous time, Definition 2) or ``"sampled"``
       (control samples only).
     budget: certified mode: maximum distance evaluations per candidate (static).
+    stages: certified mode: static ((capacity, iterations), ...) work plan
+      (default :func:`default_stages`): after each stage only the still-running
+      candidates (up to the next capacity, in batch order) continue. A
+      candidate that is not admitted, or runs out, is UNDECIDED (not safe).
     num_steps: sampled mode: number of samples after the start (static);
       default :func:`stop_horizon_steps` (needs concrete limits).
     advance: certified mode: fraction (0, 2) of the distance slack used per
       conservative step (1 is always certifiable; larger is greedier).
     tolerance: extra distance margin [m] covering forward-kinematics rounding
       (default 0 in float64, 1e-5 m in float32).
+    exact_per_group: distances come from :meth:`Scene.clearance_values`
+      (``jaxsafe.geometry.geom_clearance``: capsule-cylinder and capsule-box
+      pairs use a fast kernel, exact when separated). Pairs that still need the iterative
+      convex kernel (a robot capsule/box with an environment ellipsoid, a
+      robot box with an environment cylinder) are bounded below by boxes; this
+      many per type group, the nearest by the bound, get exact distances at
+      each evaluation. A bound below the clearance that is not resolved
+      exactly makes the candidate UNDECIDED. No effect on scenes without such
+      pairs (the bundled ones).
 
   Returns:
     :class:`AsbResult` with leading axis B.
@@ -433,10 +548,17 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
     raise ValueError(f"mode must be 'certified' or 'sampled', got {mode!r}")
   if mode == "sampled" and num_steps is None:
     num_steps = stop_horizon_steps(limits, dt, alpha)
-  one = functools.partial(asb_check_one, scene, mode=mode, budget=budget,
-                          num_steps=num_steps, advance=advance, tolerance=tolerance)
-  return jax.vmap(one, in_axes=(None, 0, 0, None, None, None))(
-      limits, q, qdot, dt, alpha, clearance)
+  vm = lambda f: jax.vmap(f, in_axes=(0, 0, None, None, None))
+  ctx = vm(functools.partial(_prepare, scene, limits, tolerance=tolerance))(
+      q, qdot, dt, alpha, clearance)
+  if mode == "certified":
+    if stages is None:
+      stages = default_stages(np.shape(q)[0], budget)
+    col = _certified_batched(scene, limits, ctx, stages, advance, exact_per_group)
+  else:
+    col = jax.vmap(functools.partial(_sampled, scene, limits, num_steps=num_steps,
+                                     exact_per_group=exact_per_group))(ctx)
+  return jax.vmap(functools.partial(_finalize, mode=mode, num_steps=num_steps))(ctx, col)
 
 
 def mixable_asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha,
@@ -453,7 +575,7 @@ def mixable_asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha,
 
 def make_asb_checker(scene: Scene, *, mode: str = "certified", budget: int = 48,
                      num_steps: int | None = None, advance: float = 1.0,
-                     tolerance=None):
+                     tolerance=None, stages=None, exact_per_group: int = 2):
   """A jitted ``check(limits, q, qdot, dt, alpha, clearance) -> AsbResult``.
 
   ``limits``, ``dt``, ``alpha`` and ``clearance`` are traced (no recompilation
@@ -467,7 +589,8 @@ def make_asb_checker(scene: Scene, *, mode: str = "certified", budget: int = 48,
   def check(limits, q, qdot, dt, alpha=1.0, clearance=scene.clearance):
     return asb_check(scene, limits, q, qdot, dt, alpha, clearance, mode=mode,
                      budget=budget, num_steps=num_steps, advance=advance,
-                     tolerance=tolerance)
+                     tolerance=tolerance, stages=stages,
+                     exact_per_group=exact_per_group)
   return check
 
 

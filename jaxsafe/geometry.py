@@ -5,6 +5,10 @@ Public API (one example; callers ``jax.vmap``):
 * :data:`SUPPORTED_GEOM_TYPES` -- ``mujoco.mjtGeom`` ints accepted.
 * :class:`GeomDistance` -- (distance, point_a, point_b, normal).
 * :func:`geom_distance` -- dispatch on the static geom types.
+* :func:`geom_clearance` -- the same, with fast conservative kernels for
+  capsule-cylinder and capsule-box: exact when separated, a negative upper
+  bound of the signed distance when the capsule axis penetrates (for safety
+  checks).
 * :func:`check_supported` -- load-time refusal of unsupported geoms.
 
 Conventions follow MuJoCo: sizes as ``mjModel.geom_size``; capsule (radius,
@@ -19,6 +23,25 @@ Every kernel satisfies ``point_b - point_a == distance * normal`` up to the
 rounding margin below, with ``normal`` the unit vector from a to b; gradients of
 ``distance`` with respect to poses equal the envelope-theorem value
 (``normal``-based).
+
+Pairs and methods (all exact up to rounding unless noted):
+
+* sphere/capsule vs sphere/capsule: point/segment closest points (5 exact
+  candidates for segment-segment), minus the radii.
+* plane vs anything: support point of the geom along -normal.
+* sphere/capsule vs box: point-box closed form; segment-box: minimiser of the
+  convex piecewise-quadratic distance over 15 candidate parameters when
+  separated, 6 separating axes (exact for box - segment zonotope) when not.
+* sphere vs cylinder: point-cylinder closed form.
+* box-box: closest feature pairs when separated, 15 separating axes when not.
+* cylinder vs capsule/box/cylinder, ellipsoid vs sphere/capsule/ellipsoid/
+  cylinder/box: general convex solver (``jaxsafe.distance.convex``): certified
+  lower bound max_n g(n) found by GJK + structural search + ascent; measured
+  within 1e-6 m (tests). About 100x costlier than the closed forms.
+* :func:`geom_clearance` only, capsule vs cylinder and capsule vs box:
+  bisection on the convex, 1-Lipschitz point-solid signed distance along the
+  capsule axis (``jaxsafe.distance.segment_cylinder``); exact unless the axis
+  segment enters the solid, where it is a negative upper bound.
 
 Rounding (float32 conservativeness): the returned distance is the computed one
 minus ``rounding_margin`` = ``64 * eps(dtype) * scale`` where ``scale`` is the
@@ -37,6 +60,8 @@ import jax.numpy as jnp
 import mujoco
 
 from jaxsafe.distance import closed_form as cf
+from jaxsafe.distance import convex, polytope
+from jaxsafe.distance import segment_cylinder as segcyl
 from jaxsafe.distance._types import GeomDistance
 from jaxsafe.distance.support import support
 
@@ -44,6 +69,8 @@ __all__ = [
     "SUPPORTED_GEOM_TYPES",
     "GeomDistance",
     "geom_distance",
+    "geom_clearance",
+    "is_fast_clearance_pair",
     "check_supported",
     "rounding_margin",
     "is_supported_pair",
@@ -121,6 +148,16 @@ def _sphere_cylinder(sa, pa, ma, sb, pb, mb, da, db):
   return cf.dilate(*res, radius_b=sa[0]).swapped()
 
 
+def _capsule_cylinder_clearance(sa, pa, ma, sb, pb, mb, da, db):
+  res = segcyl.segment_cylinder(pb, mb, sb[0], sb[1], pa, ma[:, 2], sa[1])
+  return cf.dilate(*res, radius_b=sa[0]).swapped()
+
+
+def _capsule_box_clearance(sa, pa, ma, sb, pb, mb, da, db):
+  res = segcyl.segment_box(pb, mb, sb, pa, ma[:, 2], sa[1])
+  return cf.dilate(*res, radius_b=sa[0]).swapped()
+
+
 _KERNELS: dict[tuple[int, int], Callable[..., GeomDistance]] = {
     (_PLANE, _SPHERE): _plane_sphere,
     (_PLANE, _CAPSULE): _plane_capsule,
@@ -137,22 +174,26 @@ _KERNELS: dict[tuple[int, int], Callable[..., GeomDistance]] = {
 }
 
 
-def _register_optional_kernels():
-  """Adds the kernels of the optional modules (box-box, convex pairs)."""
-  try:
-    from jaxsafe.distance import polytope  # noqa: F401
-    _KERNELS.update(polytope.KERNELS)
-  except ImportError:  # pragma: no cover - module not written yet
-    pass
-  try:
-    from jaxsafe.distance import convex  # noqa: F401
-    for key, fn in convex.KERNELS.items():
-      _KERNELS.setdefault(key, fn)
-  except ImportError:  # pragma: no cover
-    pass
+# box-box (exact polytope kernel), then the general convex solver for every
+# remaining pair of convex primitives (closed forms above take precedence)
+_KERNELS.update(polytope.KERNELS)
+for _key, _fn in convex.KERNELS.items():
+  _KERNELS.setdefault(_key, _fn)
 
 
-_register_optional_kernels()
+# geom_clearance: conservative kernels replacing iterative exact ones
+_CLEARANCE_KERNELS: dict[tuple[int, int], Callable[..., GeomDistance]] = {
+    (_CAPSULE, _CYLINDER): _capsule_cylinder_clearance,
+    (_CAPSULE, _BOX): _capsule_box_clearance,
+}
+
+
+def is_fast_clearance_pair(type_a: int, type_b: int) -> bool:
+  """Whether :func:`geom_clearance` uses a fast kernel (not the convex solver)."""
+  ta, tb = int(type_a), int(type_b)
+  key = (ta, tb) if (ta, tb) in _KERNELS else (tb, ta)
+  return (key in _CLEARANCE_KERNELS
+          or (key in _KERNELS and _KERNELS[key] is not convex.KERNELS.get(key)))
 
 
 def _has_kernel(ta: int, tb: int) -> bool:
@@ -254,11 +295,60 @@ def geom_distance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b,
   Returns:
     GeomDistance with distance [m] (negative = penetration depth), witness
     points [m] and unit normal from a to b, in the dtype of the inputs.
+    Non-finite inputs give a NaN distance (callers must treat NaN as "not
+    safe").
 
   Raises:
     ValueError: if a type or the pair is not supported.
   """
   kernel, swap = _pair_kernel(type_a, type_b)
+  return _evaluate(kernel, swap, type_a, size_a, pos_a, mat_a, type_b, size_b, pos_b,
+                   mat_b, data_a, data_b)
+
+
+def geom_clearance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b,
+                   mat_b, *, data_a=None, data_b=None) -> GeomDistance:
+  """Signed distance for safety checks: exact when separated, fast (one pair).
+
+  Identical to :func:`geom_distance` except for capsule-cylinder and
+  capsule-box pairs, which use the conservative bisection kernels of
+  ``jaxsafe.distance.segment_cylinder`` (minimum of the convex, 1-Lipschitz
+  point-to-solid signed distance along the capsule axis) instead of the
+  general convex solver (capsule-cylinder: ~100x cheaper, compiles in well
+  under a second) and of the exact piecewise-quadratic / separating-axis
+  kernel (capsule-box: ~3x cheaper):
+
+  * separated pairs: the exact distance to ~1e-14 m in float64, never above
+    it (bracket half-width and rounding margin subtracted); float32 results
+    never above the exact value either (rounding margin);
+  * pairs whose capsule skin (not its axis segment) overlaps the other geom:
+    exact as well (dilation by the radius is exact for convex sets);
+  * pairs whose capsule axis segment touches or enters the cylinder/box: a
+    NEGATIVE UPPER bound of the true signed distance, i.e. the true
+    penetration is at least as deep. Any value below a clearance ``e_c >= 0``
+    is therefore a real violation, which is all a safety verdict needs; do not
+    use the value as a penetration depth (use :func:`geom_distance`).
+
+  Witness points and normal follow :class:`GeomDistance` (for the bisection
+  kernels: the capsule's surface point at the minimising axis point, and the
+  cylinder/box point nearest to that axis point); gradients
+  are the envelope-theorem ones. Args, returns and errors as
+  :func:`geom_distance`.
+  """
+  ta, tb = int(type_a), int(type_b)
+  if (ta, tb) in _CLEARANCE_KERNELS:
+    kernel, swap = _CLEARANCE_KERNELS[(ta, tb)], False
+  elif (tb, ta) in _CLEARANCE_KERNELS:
+    kernel, swap = _CLEARANCE_KERNELS[(tb, ta)], True
+  else:
+    kernel, swap = _pair_kernel(ta, tb)
+  return _evaluate(kernel, swap, type_a, size_a, pos_a, mat_a, type_b, size_b, pos_b,
+                   mat_b, data_a, data_b)
+
+
+def _evaluate(kernel, swap, type_a, size_a, pos_a, mat_a, type_b, size_b, pos_b, mat_b,
+              data_a, data_b) -> GeomDistance:
+  """Casts, runs a canonical kernel, subtracts the rounding margin, NaN-guards."""
   dt = jnp.result_type(jnp.asarray(pos_a), jnp.asarray(pos_b), jnp.asarray(mat_a),
                        jnp.asarray(mat_b))
   if not jnp.issubdtype(dt, jnp.floating):
@@ -274,4 +364,9 @@ def geom_distance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b,
   else:
     res = kernel(sa, pa, ma, sb, pb, mb, data_a, data_b)
   margin = rounding_margin(sa, pa, sb, pb, int(type_a), int(type_b))
-  return res._replace(distance=res.distance - margin)
+  # non-finite inputs must never produce a finite (possibly "safe") distance
+  finite = (jnp.all(jnp.isfinite(sa)) & jnp.all(jnp.isfinite(pa))
+            & jnp.all(jnp.isfinite(ma)) & jnp.all(jnp.isfinite(sb))
+            & jnp.all(jnp.isfinite(pb)) & jnp.all(jnp.isfinite(mb)))
+  dist = jnp.where(finite, res.distance - margin, jnp.nan)
+  return res._replace(distance=dist)

@@ -42,7 +42,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from jaxsafe.geometry import GeomDistance, geom_distance
+from jaxsafe.geometry import GeomDistance, geom_clearance, geom_distance, is_fast_clearance_pair
 from jaxsafe.limits import JointLimits
 
 __all__ = ["Scene", "SceneDistances", "load_bundled_scene", "BUNDLED_SCENES",
@@ -143,6 +143,7 @@ class Scene:
   _limits: JointLimits | None
   _limits_error: str | None
   _groups: tuple  # ((type_a, type_b, pair indices np.ndarray), ...)
+  _fk: dict  # static data of the fast forward kinematics (see _fk_plan)
 
   # ------------------------------------------------------------------ loading
   @classmethod
@@ -220,6 +221,15 @@ class Scene:
       raise ValueError("no (robot geom, environment geom) collision pair in the model:"
                        " check contype/conaffinity, <exclude> and the robot joints")
     G = mujoco.mjtObj.mjOBJ_GEOM
+    no_data = {int(mujoco.mjtGeom.mjGEOM_MESH), int(mujoco.mjtGeom.mjGEOM_HFIELD),
+               int(mujoco.mjtGeom.mjGEOM_SDF)}
+    for g in np.unique(pairs):
+      if int(m.geom_type[g]) in no_data:
+        raise ValueError(
+            f"collision geom {_name(m, G, g)!r} has type "
+            f"{mujoco.mjtGeom(m.geom_type[g]).name[7:].lower()}, which jaxsafe scenes do not "
+            "support (use sphere, capsule, box, cylinder, ellipsoid or plane primitives, or "
+            "make it visual with contype=conaffinity=0)")
     for ga in np.unique(pairs[:, 0]):
       if m.geom_type[ga] == _PLANE:
         raise ValueError(f"geom {_name(m, G, ga)!r}: a plane cannot be a robot geom")
@@ -248,6 +258,7 @@ class Scene:
 
     limits, limits_error, clearance = _limits_from_model(m, joint_ids, names)
     mjx_model = _put_model(m)
+    fk = _fk_plan(m, joint_ids, is_robot, robot_geoms, pairs)
     return cls(mj_model=m, mjx_model=mjx_model, joint_names=names,
                joint_ids=joint_ids, qpos_adr=m.jnt_qposadr[joint_ids].copy(),
                pairs=pairs, robot_bodies=robot_bodies, pair_body=pair_body,
@@ -255,7 +266,7 @@ class Scene:
                motion_bound=motion_bound,
                joint_ancestor=ancestor[robot_bodies],
                clearance=clearance, _limits=limits, _limits_error=limits_error,
-               _groups=groups)
+               _groups=groups, _fk=fk)
 
   # --------------------------------------------------------------- properties
   @property
@@ -320,30 +331,162 @@ class Scene:
     d = self._base_data(q.dtype).replace(qpos=self._qpos(q))
     return mjx.kinematics(m, d)
 
-  def _pair_distances(self, geom_xpos, geom_xmat) -> GeomDistance:
-    dtype = geom_xpos.dtype
-    size = jnp.asarray(self.mj_model.geom_size, dtype)
+  def robot_kinematics(self, q):
+    """Fast forward kinematics of the robot geoms only (same maths as ``mjx.kinematics``).
+
+    The environment is static, so only the robot bodies carrying pair geoms
+    and their ancestors are computed, with rotation matrices; tested equal to
+    ``mjx.kinematics`` and ``mujoco.mj_kinematics``.
+
+    Args:
+      q: (n,) robot joint positions.
+
+    Returns:
+      (geom_xpos (G, 3), geom_xmat (G, 3, 3), joint_anchor (n, 3), joint_axis (n, 3))
+      for ``robot_geoms`` and the robot joints, in the dtype of ``q``.
+    """
+    q = jnp.asarray(q)
+    if not jnp.issubdtype(q.dtype, jnp.floating):
+      q = q.astype(jnp.result_type(float))
+    dt = q.dtype
+    fk = self._fk
+    pos, rot = {}, {}
+    anchors = [None] * self.n
+    axes = [None] * self.n
+    for b, parent, bpos, brot, joints in fk["bodies"]:
+      if parent in pos:
+        pp, rp = pos[parent], rot[parent]
+      else:
+        pp, rp = (jnp.asarray(x, dt) for x in fk["static_pose"][parent])
+      p = pp + rp @ jnp.asarray(bpos, dt)
+      r = rp @ jnp.asarray(brot, dt)
+      for k, jtype, jpos, jaxis, q0 in joints:
+        angle = q[k] - q0
+        jpos = jnp.asarray(jpos, dt)
+        jaxis = jnp.asarray(jaxis, dt)
+        anchor = p + r @ jpos
+        axis_w = r @ jaxis
+        anchors[k], axes[k] = anchor, axis_w
+        if jtype == _HINGE:
+          r = r @ _axis_angle_matrix(jaxis, angle)
+          p = anchor - r @ jpos
+        else:
+          p = p + axis_w * angle
+      pos[b], rot[b] = p, r
+    gpos = jnp.stack([pos[b] + rot[b] @ jnp.asarray(gp, dt) for b, gp, _ in fk["geoms"]])
+    gmat = jnp.stack([rot[b] @ jnp.asarray(gr, dt) for b, _, gr in fk["geoms"]])
+    zero = jnp.zeros(3, dt)
+    anchors = jnp.stack([a if a is not None else zero for a in anchors])
+    axes = jnp.stack([a if a is not None else zero for a in axes])
+    return gpos, gmat, anchors, axes
+
+  def _pair_distances(self, gpos, gmat) -> GeomDistance:
+    """Distances of all pairs from the robot geom poses (G, 3), (G, 3, 3)."""
+    dtype = gpos.dtype
+    m = self.mj_model
     P = self.num_pairs
     out_d = jnp.zeros((P,), dtype)
     out_pa = jnp.zeros((P, 3), dtype)
     out_pb = jnp.zeros((P, 3), dtype)
     out_n = jnp.zeros((P, 3), dtype)
+    env_pos, env_mat = self._fk["env_pose"]
     for ta, tb, idx in self._groups:
-      ga = self.pairs[idx, 0]
+      ra = self.pair_robot_geom[idx]
       gb = self.pairs[idx, 1]
       fn = jax.vmap(functools.partial(_distance_ab, ta, tb))
-      res = fn(size[ga], geom_xpos[ga], geom_xmat[ga].reshape(-1, 3, 3),
-               size[gb], geom_xpos[gb], geom_xmat[gb].reshape(-1, 3, 3))
+      res = fn(jnp.asarray(m.geom_size[self.pairs[idx, 0]], dtype), gpos[ra], gmat[ra],
+               jnp.asarray(m.geom_size[gb], dtype), jnp.asarray(env_pos[gb], dtype),
+               jnp.asarray(env_mat[gb], dtype))
       out_d = out_d.at[idx].set(res.distance)
       out_pa = out_pa.at[idx].set(res.point_a)
       out_pb = out_pb.at[idx].set(res.point_b)
       out_n = out_n.at[idx].set(res.normal)
     return GeomDistance(out_d, out_pa, out_pb, out_n)
 
+  def screened_distance_values(self, q, exact_per_group: int = 2):
+    """Pair distances where costly pairs are bounded below, exact only where it matters.
+
+    A pair of a robot capsule or box with an environment cylinder or
+    ellipsoid needs the iterative convex kernel of ``jaxsafe.geometry``. Such a pair gets a lower bound instead: the
+    cylinder/ellipsoid lies inside two boxes (its bounding box and the same
+    box turned 45 degrees about its axis), so its distance is at least the
+    larger of the two box distances. In each such type group the
+    ``exact_per_group`` pairs with the smallest bounds get the exact distance.
+
+    Args:
+      q: (n,) robot joint positions.
+      exact_per_group: exact evaluations per screened type group (static).
+
+    Returns:
+      (d (P,), exact (P,) bool): ``d <= true distance`` everywhere, equal where
+      ``exact``.
+    """
+    return self._screened_values(q, exact_per_group, clearance=False)
+
+  def clearance_values(self, q, exact_per_group: int = 2):
+    """Pair values for safety checks (the ASB hot path): fast, never "too safe".
+
+    Every pair gets :func:`jaxsafe.geometry.geom_clearance`: the exact signed
+    distance, except capsule-cylinder / capsule-box pairs whose capsule axis
+    enters the cylinder / box, which get a negative upper bound of it (so a value below a
+    clearance ``>= 0`` is always a real violation). Pairs that would still need
+    the iterative convex kernel (a robot capsule/box with an environment
+    ellipsoid, a robot box with an environment cylinder) are screened as in
+    :meth:`screened_distance_values`; in the bundled scenes there are none.
+
+    Args:
+      q: (n,) robot joint positions.
+      exact_per_group: evaluations of the iterative kernel per screened type
+        group (static).
+
+    Returns:
+      (d (P,), evaluated (P,) bool): where ``evaluated``, ``d`` is the
+      ``geom_clearance`` value (a lower bound within rounding when ``d > 0``);
+      elsewhere a box lower bound of the distance.
+    """
+    return self._screened_values(q, exact_per_group, clearance=True)
+
+  def _screened_values(self, q, exact_per_group, clearance):
+    dist_fn = _clearance_ab if clearance else _distance_ab
+    gpos, gmat, _, _ = self.robot_kinematics(q)
+    dtype = gpos.dtype
+    m = self.mj_model
+    P = self.num_pairs
+    out_d = jnp.zeros((P,), dtype)
+    exact = jnp.zeros((P,), bool)
+    env_pos, env_mat = self._fk["env_pose"]
+    for ta, tb, idx in self._groups:
+      ra = self.pair_robot_geom[idx]
+      gb = self.pairs[idx, 1]
+      sa = jnp.asarray(m.geom_size[self.pairs[idx, 0]], dtype)
+      pa, ma = gpos[ra], gmat[ra]
+      sb = jnp.asarray(m.geom_size[gb], dtype)
+      pb = jnp.asarray(env_pos[gb], dtype)
+      mb = jnp.asarray(env_mat[gb], dtype)
+      screen = _screened(ta, tb) and not (clearance and is_fast_clearance_pair(ta, tb))
+      if not screen or exact_per_group >= len(idx):
+        res = jax.vmap(functools.partial(dist_fn, ta, tb))(sa, pa, ma, sb, pb, mb)
+        out_d = out_d.at[idx].set(res.distance)
+        exact = exact.at[idx].set(True)
+        continue
+      box1, box2, rot2 = _bounding_boxes(tb, m.geom_size[gb], env_mat[gb])
+      box_fn = jax.vmap(functools.partial(_distance_ab, ta, _BOX))
+      lb = jnp.maximum(
+          box_fn(sa, pa, ma, jnp.asarray(box1, dtype), pb, mb).distance,
+          box_fn(sa, pa, ma, jnp.asarray(box2, dtype), pb, jnp.asarray(rot2, dtype)).distance)
+      _, sel = jax.lax.top_k(-lb, exact_per_group)
+      res = jax.vmap(functools.partial(dist_fn, ta, tb))(
+          sa[sel], pa[sel], ma[sel], sb[sel], pb[sel], mb[sel])
+      # never above the bound's certified value (both are lower/exact values)
+      d_group = lb.at[sel].set(res.distance)
+      out_d = out_d.at[idx].set(d_group)
+      exact = exact.at[jnp.asarray(idx)[sel]].set(True)
+    return out_d, exact
+
   def pair_distance_values(self, q) -> jax.Array:
     """(P,) signed pair distances [m] at ``q`` (the cheapest query)."""
-    d = self.kinematics(q)
-    return self._pair_distances(d.geom_xpos, d.geom_xmat).distance
+    gpos, gmat, _, _ = self.robot_kinematics(q)
+    return self._pair_distances(gpos, gmat).distance
 
   def distances(self, q) -> SceneDistances:
     """Signed distances of all pairs at ``q``, and the closest pair per robot body.
@@ -354,8 +497,8 @@ class Scene:
     Returns:
       :class:`SceneDistances` (arrays in the dtype of ``q``).
     """
-    d = self.kinematics(q)
-    res = self._pair_distances(d.geom_xpos, d.geom_xmat)
+    gpos, gmat, _, _ = self.robot_kinematics(q)
+    res = self._pair_distances(gpos, gmat)
     body_d, body_p = self._per_body(res.distance)
     return SceneDistances(res.distance, res.point_a, res.point_b, res.normal,
                           body_d, body_p)
@@ -368,17 +511,16 @@ class Scene:
     has = mask.any(axis=1)
     return body_d, jnp.where(has, body_p, -1)
 
-  def point_jacobian(self, data, point, body_index):
+  def point_jacobian(self, anchors, axes, point, body_index):
     """(3, n) Jacobian of a world point rigidly attached to robot body ``body_index``.
 
     ``J[:, j] = axis_j x (point - anchor_j)`` for hinges, ``axis_j`` for
-    slides, 0 for joints that do not move the body.
+    slides, 0 for joints that do not move the body (world anchors and axes
+    from :meth:`robot_kinematics`).
     """
-    axis = data.xaxis[self.joint_ids]      # (n, 3)
-    anchor = data.xanchor[self.joint_ids]  # (n, 3)
     types = self.mj_model.jnt_type[self.joint_ids]
-    hinge = jnp.cross(axis, point[None, :] - anchor)
-    cols = jnp.where(jnp.asarray(types == _HINGE)[:, None], hinge, axis)
+    hinge = jnp.cross(axes, point[None, :] - anchors)
+    cols = jnp.where(jnp.asarray(types == _HINGE)[:, None], hinge, axes)
     moves = jnp.asarray(self.joint_ancestor)[body_index]  # (n,)
     return jnp.where(moves[:, None], cols, 0.0).T
 
@@ -387,7 +529,7 @@ class Scene:
 
     ``J_AB = normal^T J_A`` is the line Jacobian of the robot witness point A
     of the body's closest pair along the direction A -> B; it equals
-    ``-d distance / d q`` for that pair.
+    ``-d distance / d q`` for that pair (environment static).
 
     Args:
       q: (n,) robot joint positions.
@@ -395,16 +537,100 @@ class Scene:
     Returns:
       (J_AB (nbody, n), d (nbody,) [m]); bodies are ``scene.robot_bodies``.
     """
-    data = self.kinematics(q)
-    res = self._pair_distances(data.geom_xpos, data.geom_xmat)
+    gpos, gmat, anchors, axes = self.robot_kinematics(q)
+    res = self._pair_distances(gpos, gmat)
     body_d, body_p = self._per_body(res.distance)
     p = jnp.maximum(body_p, 0)
     pa = res.point_a[p]
     nrm = res.normal[p]
-    jac = jax.vmap(lambda pt, b: self.point_jacobian(data, pt, b))(
+    jac = jax.vmap(lambda pt, b: self.point_jacobian(anchors, axes, pt, b))(
         pa, jnp.arange(len(self.robot_bodies)))
     rows = jnp.einsum("bi,bij->bj", nrm, jac)
     return rows, body_d
+
+
+_BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
+_SCREEN_ENV = {int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_ELLIPSOID)}
+_SCREEN_ROBOT = {int(mujoco.mjtGeom.mjGEOM_CAPSULE), _BOX}
+
+
+def _screened(ta, tb) -> bool:
+  return ta in _SCREEN_ROBOT and tb in _SCREEN_ENV
+
+
+def _bounding_boxes(tb, size, mat):
+  """Two boxes containing each cylinder/ellipsoid: (half sizes 1, half sizes 2,
+  world rotation of box 2 = geom frame turned 45 degrees about its z)."""
+  size = np.asarray(size, float)
+  if tb == int(mujoco.mjtGeom.mjGEOM_CYLINDER):
+    a = b = size[:, 0]
+    c = size[:, 1]
+  else:
+    a, b, c = size[:, 0], size[:, 1], size[:, 2]
+  box1 = np.stack([a, b, c], axis=1)
+  diag = np.sqrt(0.5 * (a**2 + b**2))  # extent of an ellipse along the diagonals
+  box2 = np.stack([diag, diag, c], axis=1)
+  cz, sz = np.cos(np.pi / 4), np.sin(np.pi / 4)
+  rz = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]])
+  rot2 = np.einsum("gij,jk->gik", np.asarray(mat).reshape(-1, 3, 3), rz)
+  return box1, box2, rot2
+
+
+def _axis_angle_matrix(axis, angle):
+  """Rotation matrix about a unit ``axis`` by ``angle`` (Rodrigues)."""
+  x, y, z = axis[0], axis[1], axis[2]
+  zero = jnp.zeros_like(angle)
+  K = jnp.stack([jnp.stack([zero, -z + zero, y + zero]),
+                 jnp.stack([z + zero, zero, -x + zero]),
+                 jnp.stack([-y + zero, x + zero, zero])])
+  s, c = jnp.sin(angle), jnp.cos(angle)
+  return jnp.eye(3, dtype=K.dtype) + s * K + (1 - c) * (K @ K)
+
+
+def _quat_to_mat(quat):
+  out = np.zeros(9)
+  mujoco.mju_quat2Mat(out, np.asarray(quat, float))
+  return out.reshape(3, 3)
+
+
+def _fk_plan(m, joint_ids, is_robot, robot_geoms, pairs):
+  """Static data for :meth:`Scene.robot_kinematics` (numpy, from the model)."""
+  d = mujoco.MjData(m)
+  mujoco.mj_kinematics(m, d)
+  J = mujoco.mjtObj.mjOBJ_JOINT
+  sel = {int(j): k for k, j in enumerate(joint_ids)}
+  needed = set()
+  for g in robot_geoms:
+    b = int(m.geom_bodyid[g])
+    while is_robot[b]:
+      needed.add(b)
+      b = int(m.body_parentid[b])
+  for j in joint_ids:  # bodies of the robot joints (for anchors / axes)
+    b = int(m.jnt_bodyid[j])
+    while is_robot[b]:
+      needed.add(b)
+      b = int(m.body_parentid[b])
+  bodies = []
+  static_pose = {}
+  for b in sorted(needed):
+    parent = int(m.body_parentid[b])
+    if not is_robot[parent]:
+      static_pose[parent] = (d.xpos[parent].copy(), d.xmat[parent].reshape(3, 3).copy())
+    joints = []
+    for jj in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+      t = int(m.jnt_type[jj])
+      if jj in sel:
+        joints.append((sel[jj], t, m.jnt_pos[jj].copy(), m.jnt_axis[jj].copy(),
+                       float(m.qpos0[m.jnt_qposadr[jj]])))
+      elif t == int(mujoco.mjtJoint.mjJNT_FREE):
+        raise ValueError(f"free joint {_name(m, J, jj)!r} inside the robot's kinematic tree"
+                         " is not supported")
+      # other joints are held at qpos0: identity transform
+    bodies.append((b, parent, m.body_pos[b].copy(), _quat_to_mat(m.body_quat[b]), tuple(joints)))
+  geoms = tuple((int(m.geom_bodyid[g]), m.geom_pos[g].copy(), _quat_to_mat(m.geom_quat[g]))
+                for g in robot_geoms)
+  env_pose = (d.geom_xpos.copy(), d.geom_xmat.reshape(-1, 3, 3).copy())
+  return dict(bodies=tuple(bodies), static_pose=static_pose, geoms=geoms, env_pose=env_pose)
 
 
 def _put_model(m: mujoco.MjModel):
@@ -425,6 +651,10 @@ def _put_model(m: mujoco.MjModel):
 
 def _distance_ab(ta, tb, sa, pa, ma, sb, pb, mb):
   return geom_distance(ta, sa, pa, ma, tb, sb, pb, mb)
+
+
+def _clearance_ab(ta, tb, sa, pa, ma, sb, pb, mb):
+  return geom_clearance(ta, sa, pa, ma, tb, sb, pb, mb)
 
 
 def _find_pairs(m: mujoco.MjModel, is_robot: np.ndarray) -> np.ndarray:

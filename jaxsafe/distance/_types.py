@@ -22,6 +22,10 @@ class GeomDistance(NamedTuple):
       ``-normal`` when penetrating).
     normal: (3,) unit vector from a to b: moving b along ``normal`` increases
       the distance at rate 1 (the envelope-theorem gradient direction).
+
+  For a robot geom a and a static obstacle b, the collision-avoidance row of
+  (22) is ``J_AB = normal^T J_A(point_a)`` (the line Jacobian of the robot
+  point along A -> B), and ``d distance / d q = -J_AB``.
   """
 
   distance: jax.Array

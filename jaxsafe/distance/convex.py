@@ -1,0 +1,420 @@
+"""Signed distance of general convex pairs from exact support functions.
+
+Used for the pairs without a closed form: cylinder vs capsule/box/cylinder and
+ellipsoid vs sphere/capsule/ellipsoid/cylinder/box.
+
+For convex A, B the signed distance (negative = minus the penetration depth,
+the smallest separating translation) is
+
+    sd = max_{|n| = 1} g(n),   g(n) = min_{b in B} n.b - max_{a in A} n.a
+
+(separating-axis duality, valid separated and penetrating). ``g`` is evaluated
+exactly with support functions, and every ``g(n)`` is a lower bound of ``sd``:
+whatever direction the search returns, the reported distance is never larger
+than the exact one (conservative by construction, up to rounding).
+
+Search (fixed iteration counts, no data-dependent Python control flow):
+  1. GJK (Gilbert-Johnson-Keerthi) with a branch-free simplex sub-problem
+     (all 15 faces of the tetrahedron enumerated), on the geoms and on copies
+     shrunk about their centres (factors 0.9, 0.6): separated pairs give the
+     exact direction; shrunk copies separate in shallow penetration.
+  2. Structural candidates: g is smooth except on the great circles
+     perpendicular to "kink axes" (box axes, cylinder/capsule axes: the
+     support point jumps there) and at isolated points (cylinder caps). The
+     maximum is at the intersection of two circles (cross products of axes,
+     face normals), on one circle (1-D search: 24 samples + golden section),
+     or at a smooth point.
+  3. Smooth ascent (gradient steps + a quadratic-model Newton step on the
+     tangent plane, monotone) from the best candidates and the GJK seeds.
+  4. Witness points: b is moved out along n until it clears a by a small gap,
+     GJK gives the closest points, moved back they are the contact pair.
+The distance's gradient is that of n.(point_b - point_a) with the witnesses
+fixed in their geoms' frames (envelope theorem), its value g(n).
+
+Accuracy (tests, random poses incl. grazing): separated pairs within 1e-7 m of
+MuJoCo C; penetrating pairs within 1e-6 m of the bracket [brute-force
+maximisation of g, MuJoCo's EPA value].
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from jax import lax
+
+from jaxsafe.distance._types import GeomDistance
+from jaxsafe.distance._util import normalize, safe_norm, tiny
+from jaxsafe.distance.support import support
+
+Array = jax.Array
+G = mujoco.mjtGeom
+_sg = lax.stop_gradient
+
+GJK_ITERATIONS = 32
+ASCENT_ITERATIONS = 30
+ASCENT_STARTS = 1
+SHRINK_FACTORS = (1.0, 0.9, 0.6)
+WITNESS_GAP = 1e-3  # relative to the geoms' size norms
+CIRCLE_SAMPLES = 24
+CIRCLE_ITERATIONS = 32
+
+# ----------------------------------------------------------------------------
+# simplex sub-problem
+# ----------------------------------------------------------------------------
+
+
+
+def _closest_on_subset(W: Array, idx: tuple[int, ...]):
+  """Projection of the origin on aff(W[idx]); (lambda (4,), feasible, sq).
+
+  Closed forms (Cramer's rule) for 1-4 points; infeasible when the projection
+  leaves the sub-simplex or the sub-simplex is degenerate.
+  """
+  dt = W.dtype
+  k = len(idx)
+  w0 = W[idx[0]]
+  lam = jnp.zeros(4, dt)
+  eps = 1e3 * jnp.finfo(dt).eps
+  if k == 1:
+    return lam.at[idx[0]].set(1.0), jnp.array(True), w0 @ w0
+  if k == 2:
+    e = W[idx[1]] - w0
+    ee = e @ e
+    ok = ee > tiny(dt)
+    mu = jnp.where(ok, -(w0 @ e) / jnp.where(ok, ee, 1.0), 0.0)
+    v = w0 + mu * e
+    lam = lam.at[idx[0]].set(1.0 - mu).at[idx[1]].set(mu)
+    return lam, ok & (mu >= 0) & (mu <= 1), v @ v
+  if k == 3:
+    e1 = W[idx[1]] - w0
+    e2 = W[idx[2]] - w0
+    a11, a12, a22 = e1 @ e1, e1 @ e2, e2 @ e2
+    b1, b2 = -(w0 @ e1), -(w0 @ e2)
+    det = a11 * a22 - a12 * a12
+    ok = det > eps * a11 * a22 + tiny(dt)
+    det_s = jnp.where(ok, det, 1.0)
+    m1 = (b1 * a22 - b2 * a12) / det_s
+    m2 = (a11 * b2 - a12 * b1) / det_s
+    v = w0 + m1 * e1 + m2 * e2
+    l0 = 1.0 - m1 - m2
+    lam = lam.at[idx[0]].set(l0).at[idx[1]].set(m1).at[idx[2]].set(m2)
+    return lam, ok & (m1 >= 0) & (m2 >= 0) & (l0 >= 0), v @ v
+  # k == 4: origin inside the tetrahedron?  barycentric by signed volumes
+  e1, e2, e3 = W[1] - W[0], W[2] - W[0], W[3] - W[0]
+  vol = e1 @ jnp.cross(e2, e3)
+  scale = jnp.sqrt((e1 @ e1) * (e2 @ e2) * (e3 @ e3)) + tiny(dt)
+  ok = jnp.abs(vol) > eps * scale
+  vol_s = jnp.where(ok, vol, 1.0)
+  r = -W[0]
+  m1 = (r @ jnp.cross(e2, e3)) / vol_s
+  m2 = (e1 @ jnp.cross(r, e3)) / vol_s
+  m3 = (e1 @ jnp.cross(e2, r)) / vol_s
+  l0 = 1.0 - m1 - m2 - m3
+  lam = jnp.stack([l0, m1, m2, m3])
+  return lam, ok & jnp.all(lam >= 0), jnp.zeros((), dt)
+
+
+_EDGES = jnp.array(list(itertools.combinations(range(4), 2)))  # (6, 2)
+_TRIS = jnp.array(list(itertools.combinations(range(4), 3)))  # (4, 3)
+
+
+def _edge(W, idx):
+  lam, ok, sq = _closest_on_subset(W[idx], (0, 1))
+  return jnp.zeros(4, W.dtype).at[idx].set(lam[:2]), ok, sq
+
+
+def _tri(W, idx):
+  lam, ok, sq = _closest_on_subset(W[idx], (0, 1, 2))
+  return jnp.zeros(4, W.dtype).at[idx].set(lam[:3]), ok, sq
+
+
+def closest_simplex_point(W: Array) -> Array:
+  """Barycentric weights (4,) of the closest point of conv(W) to the origin.
+
+  The 15 faces of the (possibly degenerate) tetrahedron are enumerated
+  (vmapped over edges and triangles); the nearest feasible projection is the
+  closest point of the hull.
+  """
+  dt = W.dtype
+  lam_v = jnp.eye(4, dtype=dt)
+  sq_v = jnp.sum(W * W, axis=-1)
+  lam_e, ok_e, sq_e = jax.vmap(_edge, (None, 0))(W, _EDGES)
+  lam_t, ok_t, sq_t = jax.vmap(_tri, (None, 0))(W, _TRIS)
+  lam_4, ok_4, sq_4 = _closest_on_subset(W, (0, 1, 2, 3))
+  lams = jnp.concatenate([lam_v, lam_e, lam_t, lam_4[None]])
+  sqs = jnp.concatenate([sq_v, jnp.where(ok_e, sq_e, jnp.inf),
+                         jnp.where(ok_t, sq_t, jnp.inf),
+                         jnp.where(ok_4, sq_4, jnp.inf)[None]])
+  lam = lams[jnp.argmin(sqs)]
+  lam = jnp.maximum(lam, 0.0)
+  return lam / jnp.sum(lam)
+
+
+# ----------------------------------------------------------------------------
+# GJK
+# ----------------------------------------------------------------------------
+
+
+def gjk(sup_a, sup_b, v0: Array, iterations: int = GJK_ITERATIONS):
+  """Closest points of A and B (separated case).
+
+  Args:
+    sup_a, sup_b: world support functions direction -> point.
+    v0: (3,) initial guess of b - a.
+
+  Returns:
+    (point_a, point_b, v): v = point_b - point_a (zero if the sets overlap).
+  """
+  dt = v0.dtype
+  pa0 = sup_a(v0)
+  pb0 = sup_b(-v0)
+  A = jnp.tile(pa0, (4, 1))
+  B = jnp.tile(pb0, (4, 1))
+  lam = jnp.array([1.0, 0.0, 0.0, 0.0], dt)
+
+  def body(_, state):
+    A, B, lam = state
+    v = lam @ (B - A)
+    d = normalize(v, jnp.array([0.0, 0.0, 1.0], dt))
+    na = sup_a(d)
+    nb = sup_b(-d)
+    slot = jnp.argmin(lam)
+    A = A.at[slot].set(na)
+    B = B.at[slot].set(nb)
+    lam = closest_simplex_point(B - A)
+    return A, B, lam
+
+  A, B, lam = lax.fori_loop(0, iterations, body, (A, B, lam))
+  A, B, lam = _sg(A), _sg(B), _sg(lam)
+  return lam @ A, lam @ B, lam @ (B - A)
+
+
+# ----------------------------------------------------------------------------
+# separation function and its ascent
+# ----------------------------------------------------------------------------
+
+
+def _separation(sup_a, sup_b, n: Array):
+  """g(n) = min_b n.b - max_a n.a, with the support points (a, b)."""
+  a = sup_a(n)
+  b = sup_b(-n)
+  return n @ (b - a), a, b
+
+
+def _tangent_basis(n: Array):
+  dt = n.dtype
+  e = jnp.where(jnp.abs(n[0]) < 0.9, jnp.array([1.0, 0.0, 0.0], dt),
+                jnp.array([0.0, 1.0, 0.0], dt))
+  t1 = normalize(jnp.cross(n, e), jnp.array([0.0, 0.0, 1.0], dt))
+  t2 = jnp.cross(n, t1)
+  return t1, t2
+
+
+def ascend(gfun, sup_a, sup_b, n0: Array, iterations: int = ASCENT_ITERATIONS,
+           radius0: float = 0.05) -> Array:
+  """Monotone ascent of g on the unit sphere from n0 (returns the best n).
+
+  Each iteration evaluates g at (i) steps of angle {2, 1, 1/2} x radius along
+  the projected supergradient (the tangential part of ``b - a``, which is the
+  gradient where g is smooth) and (ii) the Newton step of a quadratic model
+  fitted to g at n, n +- radius t1, n +- radius t2, n + radius (t1 + t2)/sqrt2
+  (fast final convergence at smooth maxima). The best candidate is kept if it
+  improves g; the radius then follows the accepted step, else shrinks by 4.
+  """
+  dt = n0.dtype
+
+  def move(n, t, ang):
+    m = n * jnp.cos(ang) + t * jnp.sin(ang)
+    return m / jnp.linalg.norm(m)
+
+  def body(_, state):
+    n, gval, rad = state
+    _, a, b = _separation(sup_a, sup_b, n)
+    w = b - a
+    t1, t2 = _tangent_basis(n)
+    tg = normalize(w - (w @ n) * n, t1)
+    # gradient steps and probes of a quadratic model on the tangent plane
+    # (coordinates x, y along t1, t2), evaluated in one batch
+    r = rad
+    d = 0.7071067811865476
+    first = jnp.stack([move(n, tg, rad * 2.0), move(n, tg, rad),
+                       move(n, tg, rad * 0.5), move(n, t1, r), move(n, -t1, r),
+                       move(n, t2, r), move(n, -t2, r),
+                       move(n, d * (t1 + t2), r)])
+    gf = jax.vmap(gfun)(first)
+    gp = gf[3:]
+    gx = (gp[0] - gp[1]) / (2 * r)
+    gy = (gp[2] - gp[3]) / (2 * r)
+    hxx = (gp[0] + gp[1] - 2 * gval) / (r * r)
+    hyy = (gp[2] + gp[3] - 2 * gval) / (r * r)
+    # g(d(1,1)r) = g0 + d r (gx+gy) + d^2 r^2 (hxx + 2 hxy + hyy)/2
+    hxy = ((gp[4] - gval - d * r * (gx + gy)) / (d * d * r * r)
+           - 0.5 * (hxx + hyy))
+    det = hxx * hyy - hxy * hxy
+    neg_def = (hxx < 0) & (det > 0)
+    det_s = jnp.where(neg_def, det, 1.0)
+    sx = jnp.where(neg_def, -(hyy * gx - hxy * gy) / det_s, 0.0)
+    sy = jnp.where(neg_def, -(hxx * gy - hxy * gx) / det_s, 0.0)
+    slen = jnp.sqrt(sx * sx + sy * sy)
+    lim = jnp.maximum(4.0 * r, 0.3)
+    fac = jnp.where(slen > lim, lim / jnp.where(slen > 0, slen, 1.0), 1.0)
+    sx, sy = sx * fac, sy * fac
+    slen = slen * fac
+    sdir = normalize(sx * t1 + sy * t2, tg)
+    c_newton = move(n, sdir, slen)
+    cands = jnp.concatenate([first, c_newton[None]])
+    angs = jnp.concatenate([rad * jnp.array([2.0, 1.0, 0.5], dt),
+                            jnp.full(5, r, dt), slen[None]])
+    gs = jnp.concatenate([gf, gfun(c_newton)[None]])
+    k = jnp.argmax(gs)
+    better = gs[k] > gval
+    new_rad = jnp.where(better, jnp.clip(1.5 * angs[k], 1e-9, 0.5), rad * 0.25)
+    return (jnp.where(better, cands[k], n), jnp.where(better, gs[k], gval),
+            jnp.maximum(new_rad, 1e-12))
+
+  n, _, _ = lax.fori_loop(0, iterations, body,
+                          (n0, gfun(n0), jnp.asarray(radius0, dt)))
+  return n
+
+
+_INV_PHI = 0.6180339887498949
+
+
+def circle_search(gfun, axis: Array, samples: int = CIRCLE_SAMPLES,
+                  iterations: int = CIRCLE_ITERATIONS) -> Array:
+  """Maximiser of g on the great circle perpendicular to ``axis``.
+
+  ``samples`` equally spaced angles, then golden-section search in the
+  bracket of two sample spacings around the best sample.
+  """
+  dt = axis.dtype
+  e1, e2 = _tangent_basis(normalize(axis, jnp.array([0.0, 0.0, 1.0], dt)))
+  circ = lambda psi: jnp.cos(psi) * e1 + jnp.sin(psi) * e2
+  psis = jnp.arange(samples, dtype=dt) * (2 * jnp.pi / samples)
+  vals = jax.vmap(lambda p: gfun(circ(p)))(psis)
+  j = jnp.argmax(vals)
+  step = 2 * jnp.pi / samples
+  lo, hi = psis[j] - step, psis[j] + step
+  x1 = hi - _INV_PHI * (hi - lo)
+  x2 = lo + _INV_PHI * (hi - lo)
+  f1, f2 = gfun(circ(x1)), gfun(circ(x2))
+
+  def body(_, st):
+    lo, hi, x1, x2, f1, f2 = st
+    left = f1 >= f2  # maximum in [lo, x2]
+    nlo = jnp.where(left, lo, x1)
+    nhi = jnp.where(left, x2, hi)
+    nx1 = jnp.where(left, nhi - _INV_PHI * (nhi - nlo), x2)
+    nx2 = jnp.where(left, x1, nlo + _INV_PHI * (nhi - nlo))
+    fnew = gfun(circ(jnp.where(left, nx1, nx2)))
+    nf1 = jnp.where(left, fnew, f2)
+    nf2 = jnp.where(left, f1, fnew)
+    return nlo, nhi, nx1, nx2, nf1, nf2
+
+  lo, hi, x1, x2, f1, f2 = lax.fori_loop(0, iterations, body,
+                                         (lo, hi, x1, x2, f1, f2))
+  best = jnp.where(f1 >= f2, x1, x2)
+  return circ(best)
+
+
+def _kink_axes(geom_type: int, mat: Array) -> list[Array]:
+  """Axes u such that the support function kinks on the circle n.u = 0."""
+  if geom_type == int(G.mjGEOM_BOX):
+    return [mat[:, 0], mat[:, 1], mat[:, 2]]
+  if geom_type in (int(G.mjGEOM_CYLINDER), int(G.mjGEOM_CAPSULE)):
+    return [mat[:, 2]]
+  return []
+
+
+def _point_directions(geom_type: int, mat: Array) -> list[Array]:
+  """Isolated kinks/structural directions (cylinder caps, ellipsoid axes)."""
+  if geom_type == int(G.mjGEOM_CYLINDER):
+    return [mat[:, 2]]
+  if geom_type == int(G.mjGEOM_ELLIPSOID):
+    return [mat[:, 0], mat[:, 1], mat[:, 2]]
+  return []
+
+
+def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
+                    ) -> GeomDistance:
+  """Signed distance of two convex geoms (see module docstring)."""
+  dt = pa.dtype
+  z = jnp.array([0.0, 0.0, 1.0], dt)
+  # search on constants (no gradient through the search)
+  sa_, pa_, ma_, sb_, pb_, mb_ = (_sg(x) for x in (sa, pa, ma, sb, pb, mb))
+  sup_a = lambda d: support(ta, sa_, pa_, ma_, d, da)
+  sup_b = lambda d: support(tb, sb_, pb_, mb_, d, db)
+  gfun = lambda n: _separation(sup_a, sup_b, n)[0]
+  # --- GJK on the geoms and on copies shrunk about their centres: the
+  # shrunk copies separate in shallow penetration and give the direction
+  c0 = pb_ - pa_
+  def gjk_scaled(f):
+    sa_f = lambda d: pa_ + f * (sup_a(d) - pa_)
+    sb_f = lambda d: pb_ + f * (sup_b(d) - pb_)
+    return gjk(sa_f, sb_f, c0)
+  factors = jnp.asarray(SHRINK_FACTORS, dt)
+  _, _, v_all = jax.vmap(gjk_scaled)(factors)
+  seeds = jax.vmap(lambda u: normalize(u, normalize(c0, z)))(v_all)
+  n_gjk = seeds[0]
+  # --- structural candidates: kink circles and their intersections
+  kinks = _kink_axes(ta, ma_) + _kink_axes(tb, mb_)
+  points = (_point_directions(ta, ma_) + _point_directions(tb, mb_) + [c0])
+  for i in range(len(kinks)):
+    for j in range(i + 1, len(kinks)):
+      points.append(jnp.cross(kinks[i], kinks[j]))
+  for u in _kink_axes(ta, ma_)[:1] if ta != int(G.mjGEOM_BOX) else []:
+    points.append(c0 - (c0 @ u) * u)
+  for u in _kink_axes(tb, mb_)[:1] if tb != int(G.mjGEOM_BOX) else []:
+    points.append(c0 - (c0 @ u) * u)
+  P = jnp.stack(points)
+  P = jax.vmap(lambda d: normalize(d, z))(P)
+  cands = [P, -P]
+  if kinks:
+    K = jnp.stack(kinks)
+    cands.append(jax.vmap(lambda u: circle_search(gfun, u))(K))
+  cands.append(seeds)
+  C = jnp.concatenate(cands)
+  gc = jax.vmap(gfun)(C)
+  # --- smooth ascent from the best candidates and from the GJK seeds
+  top = jnp.argsort(-gc)[:ASCENT_STARTS]
+  starts = jnp.concatenate([C[top], seeds])
+  S = jax.vmap(lambda m: ascend(gfun, sup_a, sup_b, m))(starts)
+  gs = jax.vmap(gfun)(S)
+  allc = jnp.concatenate([C, S])
+  gall = jnp.concatenate([gc, gs])
+  best = jnp.argmax(gall)
+  n = _sg(allc[best])
+  g = _sg(gall[best])
+  # --- witness points: move b out along n until it clears a by a small gap
+  # eps (possible since g <= sd) and take GJK's closest points; moved back,
+  # they are the contact pair (also where support sets are not unique:
+  # cylinder sides, box faces).
+  size_scale = jnp.sqrt(jnp.sum(sa_ * sa_)) + jnp.sqrt(jnp.sum(sb_ * sb_))
+  eps = WITNESS_GAP * size_scale
+  shift = (jnp.maximum(-g, 0.0) + eps) * n
+  xa, xb, _ = gjk(sup_a, lambda d: sup_b(d) + shift, c0 + shift)
+  xb = xb - shift
+  # --- differentiable distance: value g (a certified lower bound), gradient
+  # of n.(point_b - point_a) with the witnesses fixed in their geoms' frames
+  # (envelope theorem: d sd = n . (d point_b - d point_a)).
+  la = ma_.T @ (xa - pa_)
+  lb = mb_.T @ (xb - pb_)
+  wa = pa + ma @ la
+  wb = pb + mb @ lb
+  dw = n @ (wb - wa)
+  dist = g + (dw - _sg(dw))
+  return GeomDistance(dist, wb - dist * n, wb, n)
+
+
+def _kernel(ta, tb):
+  def k(sa, pa, ma, sb, pb, mb, da, db):
+    return convex_distance(ta, sa, pa, ma, tb, sb, pb, mb, da, db)
+  return k
+
+
+_CONVEX = [int(G.mjGEOM_SPHERE), int(G.mjGEOM_CAPSULE), int(G.mjGEOM_ELLIPSOID),
+           int(G.mjGEOM_CYLINDER), int(G.mjGEOM_BOX)]
+KERNELS = {(a, b): _kernel(a, b) for a in _CONVEX for b in _CONVEX if a <= b}

@@ -1,0 +1,330 @@
+"""ASB check (Sect. 4.5): hand-built cases with known answers, invalid inputs,
+and agreement with a slow MuJoCo-C reference loop (mj_kinematics +
+mj_geomDistance at every control step of an independently iterated stop (32))."""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from jaxsafe import asb
+from jaxsafe.asb import Reason
+from jaxsafe.limits import JointLimits
+from jaxsafe.scene import Scene, load_bundled_scene
+
+# One hinge about z; a 1 m thin link sweeping the horizontal plane; obstacles
+# placed at known angles (radius 0.8 m from the axis).
+def _sweep_xml(obstacle_angle, obstacle_radius=0.005, link_radius=0.005):
+  x, y = 0.8 * np.cos(obstacle_angle), 0.8 * np.sin(obstacle_angle)
+  return f"""
+  <mujoco>
+    <worldbody>
+      <geom name="post" type="sphere" size="{obstacle_radius}" pos="{x} {y} 0"/>
+      <body name="link">
+        <joint name="swing" axis="0 0 1" range="-3 3"/>
+        <geom name="rod" type="capsule" size="{link_radius}" fromto="0.1 0 0 1 0 0"/>
+      </body>
+    </worldbody>
+  </mujoco>"""
+
+
+def _sweep_limits(dtype=jnp.float64):
+  return JointLimits.create(q_min=[-3.0], q_max=[3.0], v_max=[2.0], a_max=[1.0],
+                            names=["swing"], dtype=dtype)
+
+
+def _np_stop(limits, q, qdot, dt, alpha=1.0, max_steps=100000):
+  """Independent reference of the stop (32): iterate the command sequence."""
+  a_min = np.asarray(limits.a_min) * alpha
+  a_max = np.asarray(limits.a_max) * alpha
+  qs, v = [np.array(q, float)], np.array(qdot, float)
+  for _ in range(max_steps):
+    if not np.any(v != 0):
+      break
+    v = np.where(v >= -a_min * dt, v + a_min * dt,
+                 np.where(v <= -a_max * dt, v + a_max * dt, 0.0))
+    qs.append(qs[-1] + dt * v)
+  return np.array(qs)
+
+
+def _mj_reference(scene, limits, q, qdot, dt, clearance, alpha=1.0):
+  """Slow reference: stop at every control step, MuJoCo C distances.
+
+  Returns per candidate (safe, reason in {"pos", "col", None}, first step).
+  A bounding-sphere lower bound skips pairs that are certainly far (exact maths:
+  distance >= |c_a - c_b| - r_a - r_b; for planes n.(c_a - p) - r_a).
+  """
+  m = scene.mj_model
+  m.opt.ccd_tolerance = 1e-12
+  m.opt.ccd_iterations = 1000
+  d = mujoco.MjData(m)
+  ft = np.zeros(6)
+  lo = np.asarray(limits.q_min + limits.envelope)
+  hi = np.asarray(limits.q_max - limits.envelope)
+  ga, gb = scene.pairs[:, 0], scene.pairs[:, 1]
+  rb = m.geom_rbound
+  plane = m.geom_type[gb] == mujoco.mjtGeom.mjGEOM_PLANE
+  out = []
+  for i in range(len(q)):
+    traj = _np_stop(limits, q[i], qdot[i], dt, alpha)
+    verdict = (True, None, -1)
+    for k, qk in enumerate(traj):
+      if np.any(qk < lo) or np.any(qk > hi):
+        verdict = (False, "pos", k)
+        break
+      d.qpos[scene.qpos_adr] = qk
+      mujoco.mj_kinematics(m, d)
+      ca, cb = d.geom_xpos[ga], d.geom_xpos[gb]
+      lb = np.linalg.norm(ca - cb, axis=1) - rb[ga] - rb[gb]
+      nz = d.geom_xmat[gb][:, 6:9]
+      lb = np.where(plane, np.einsum("ij,ij->i", nz, ca - cb) - rb[ga], lb)
+      hit = False
+      for p in np.flatnonzero(lb < clearance + 1e-9):
+        if mujoco.mj_geomDistance(m, d, ga[p], gb[p], 10.0, ft) < clearance:
+          hit = True
+          break
+      if hit:
+        verdict = (False, "col", k)
+        break
+    out.append(verdict)
+  return out
+
+
+def _mj_pair_distance(scene, q, p):
+  m = scene.mj_model
+  d = mujoco.MjData(m)
+  d.qpos[scene.qpos_adr] = q
+  mujoco.mj_kinematics(m, d)
+  return mujoco.mj_geomDistance(m, d, scene.pairs[p, 0], scene.pairs[p, 1], 10.0, np.zeros(6))
+
+
+# --------------------------------------------------------- hand-built cases
+DT = 0.1  # a coarse control period makes the between-sample case easy to build
+# Stop from qdot = 1 rad/s at 1 rad/s^2: commands 0.9, 0.8, ..., 0.1 -> q_k:
+Q_SAMPLES = np.cumsum([0.0] + [DT * v for v in np.arange(0.9, 0.05, -0.1)])
+
+
+@pytest.fixture(scope="module")
+def sweep_cases():
+  """Scenes + jitted checkers for: clears, hits, hits only between samples."""
+  stop_angle = Q_SAMPLES[-1]                        # 0.45 rad
+  mid = 0.5 * (Q_SAMPLES[2] + Q_SAMPLES[3])          # between samples 2 and 3
+  cases = {
+      "clear": _sweep_xml(stop_angle + 0.3),
+      "hit": _sweep_xml(0.5 * (Q_SAMPLES[4] + Q_SAMPLES[5]), obstacle_radius=0.06),
+      "between": _sweep_xml(mid),
+  }
+  out = {}
+  for name, xml in cases.items():
+    scene = Scene.from_mjcf(xml)
+    out[name] = (scene, asb.make_asb_checker(scene, budget=64),
+                 asb.make_asb_checker(scene, mode="sampled", num_steps=40))
+  return out
+
+
+def _run(checker, limits, q, qdot, dt=DT, clearance=0.0):
+  return checker(limits, jnp.asarray(q, limits.dtype), jnp.asarray(qdot, limits.dtype),
+                 dt, 1.0, clearance)
+
+
+def test_stop_that_clearly_clears(sweep_cases):
+  scene, cert, samp = sweep_cases["clear"]
+  lim = _sweep_limits()
+  for checker in (cert, samp):
+    r = _run(checker, lim, [[0.0]], [[1.0]])
+    assert bool(r.safe[0]), asb.describe(scene, r, 0)
+    assert float(r.stop_time[0]) == pytest.approx(1.0)
+  r = _run(cert, lim, [[0.0]], [[1.0]])
+  assert int(r.evaluations[0]) < 11  # fewer than the 11 samples of the stop
+
+
+def test_stop_that_clearly_hits(sweep_cases):
+  scene, cert, samp = sweep_cases["hit"]
+  lim = _sweep_limits()
+  ref = _mj_reference(scene, lim, np.array([[0.0]]), np.array([[1.0]]), DT, 0.0)[0]
+  assert ref[:2] == (False, "col")
+  for checker in (cert, samp):
+    r = _run(checker, lim, [[0.0]], [[1.0]])
+    assert not bool(r.safe[0])
+    assert int(r.reason[0]) == Reason.COLLISION
+    assert scene.pair_names(int(r.violation_pair[0])) == ("rod", "post")
+  r = _run(samp, lim, [[0.0]], [[1.0]])
+  assert float(r.violation_time[0]) == pytest.approx(ref[2] * DT)
+  r = _run(cert, lim, [[0.0]], [[1.0]])
+  # certified: first violation in (certified_until, violation_time]
+  assert float(r.certified_until[0]) < ref[2] * DT <= float(r.violation_time[0]) + DT
+  assert "collision of 'rod' with 'post'" in asb.describe(scene, r, 0)
+
+
+def test_hit_only_between_samples_is_caught(sweep_cases):
+  scene, cert, samp = sweep_cases["between"]
+  lim = _sweep_limits()
+  # the reference at control samples sees no violation ...
+  ref = _mj_reference(scene, lim, np.array([[0.0]]), np.array([[1.0]]), DT, 0.0)[0]
+  assert ref[0], "the construction must be clear at every sample"
+  rs = _run(samp, lim, [[0.0]], [[1.0]])
+  assert bool(rs.safe[0])  # the sampled mode misses it, as the paper's check would
+  # ... but the certified mode finds it, between samples 2 and 3
+  rc = _run(cert, lim, [[0.0]], [[1.0]])
+  assert not bool(rc.safe[0])
+  assert int(rc.reason[0]) == Reason.COLLISION
+  t = float(rc.violation_time[0])
+  assert 2 * DT < t < 3 * DT
+  # and MuJoCo C confirms the rod penetrates the post at that time
+  q_t = Q_SAMPLES[2] + (t / DT - 2) * (Q_SAMPLES[3] - Q_SAMPLES[2])
+  assert _mj_pair_distance(scene, [q_t], int(rc.violation_pair[0])) < 0
+
+
+def test_float32_is_conservative_on_hand_cases(sweep_cases):
+  lim32 = _sweep_limits(jnp.float32)
+  for name, (scene, _, _) in sweep_cases.items():
+    cert = asb.make_asb_checker(scene, budget=64)
+    r = _run(cert, lim32, [[0.0]], [[1.0]])
+    assert bool(r.safe[0]) == (name == "clear"), name
+
+
+def test_joint_limit_during_stop(sweep_cases):
+  scene, cert, samp = sweep_cases["clear"]
+  lim = JointLimits.create(q_min=[-3.0], q_max=[0.3], v_max=[2.0], a_max=[1.0],
+                           envelope=0.05, names=["swing"])
+  for checker in (cert, samp):
+    r = _run(checker, lim, [[0.0]], [[1.0]])
+    assert int(r.reason[0]) == Reason.POSITION_LIMIT
+    assert int(r.violation_joint[0]) == 0
+    k = int(np.argmax(Q_SAMPLES > 0.25))  # first sample beyond q_max - envelope
+    assert float(r.violation_time[0]) == pytest.approx(k * DT)
+
+
+def test_invalid_and_violating_inputs_are_not_safe(sweep_cases):
+  scene, cert, samp = sweep_cases["hit"]
+  lim = _sweep_limits()
+  q = np.array([[np.nan], [3.5], [0.0], [0.5 * (Q_SAMPLES[4] + Q_SAMPLES[5])], [-1.0], [0.0]])
+  qdot = np.array([[0.0], [0.0], [2.5], [0.0], [0.0], [np.inf]])
+  want = [Reason.NON_FINITE_INPUT, Reason.INITIAL_POSITION_LIMIT,
+          Reason.INITIAL_VELOCITY_LIMIT, Reason.INITIAL_COLLISION, Reason.SAFE,
+          Reason.NON_FINITE_INPUT]
+  for checker in (cert, samp):
+    r = _run(checker, lim, q, qdot)
+    assert [int(x) for x in r.reason] == [int(w) for w in want]
+    assert [bool(x) for x in r.safe] == [w == Reason.SAFE for w in want]
+  r = _run(cert, lim, q, qdot)
+  assert int(r.evaluations[4]) == 1  # at rest and clear: one evaluation
+  # non-finite dt / alpha
+  r = cert(lim, jnp.zeros((1, 1)), jnp.zeros((1, 1)), jnp.nan, 1.0, 0.0)
+  assert int(r.reason[0]) == Reason.NON_FINITE_INPUT
+  r = cert(lim, jnp.zeros((1, 1)), jnp.zeros((1, 1)), DT, 1.5, 0.0)
+  assert int(r.reason[0]) == Reason.NON_FINITE_INPUT
+  with pytest.raises(ValueError, match=r"shape \(B, 1\)"):
+    asb.asb_check(scene, lim, jnp.zeros((2, 3)), jnp.zeros((2, 3)), DT)
+  with pytest.raises(ValueError, match="mode"):
+    asb.asb_check(scene, lim, jnp.zeros((2, 1)), jnp.zeros((2, 1)), DT, mode="bogus")
+
+
+def test_tiny_budget_is_undecided_never_safe(sweep_cases):
+  scene, _, _ = sweep_cases["between"]
+  lim = _sweep_limits()
+  tiny = asb.make_asb_checker(scene, budget=2)
+  r = _run(tiny, lim, [[0.0]], [[1.0]])
+  assert not bool(r.safe[0])
+  assert int(r.reason[0]) == Reason.UNDECIDED
+  assert "undecided" in asb.describe(scene, r, 0)
+
+
+def test_asb2_reduced_deceleration_and_mixable(sweep_cases):
+  scene, _, _ = sweep_cases["clear"]
+  lim = _sweep_limits()
+  q, qdot = jnp.zeros((1, 1)), jnp.ones((1, 1))
+  r1, r2, both = asb.mixable_asb_check(scene, lim, q, qdot, DT, 0.5, 0.0)
+  assert float(r2.stop_time[0]) == pytest.approx(2 * float(r1.stop_time[0]))
+  ref2 = _np_stop(lim, [0.0], [1.0], DT, alpha=0.5)
+  assert len(ref2) - 1 == pytest.approx(float(r2.stop_time[0]) / DT)
+  # ASB2 goes farther: 0.95 rad vs 0.45 rad, the post at 0.75 rad is hit
+  assert bool(r1.safe[0]) and not bool(r2.safe[0]) and not bool(both[0])
+
+
+# ------------------------------------------------ agreement with reference
+@pytest.fixture(scope="module")
+def cutterhead():
+  scene = load_bundled_scene("cutterhead")
+  lim = scene.limits
+  # larger decelerations keep the reference loop short (stops <= 0.75 s)
+  lim = lim.replace(a_min=lim.a_min * 2, a_max=lim.a_max * 2)
+  return scene, lim
+
+
+def _candidates(scene, lim, count, seed):
+  q, qdot = asb.random_candidates(scene, lim, 4 * count, seed, speed_fraction=1.0)
+  # keep starts that are clear by MuJoCo C (the interesting ones)
+  m = scene.mj_model
+  d = mujoco.MjData(m)
+  keep = []
+  for i in range(len(q)):
+    d.qpos[scene.qpos_adr] = q[i]
+    mujoco.mj_kinematics(m, d)
+    if all(mujoco.mj_geomDistance(m, d, a, b, 10.0, None) > scene.clearance
+           for a, b in scene.pairs):
+      keep.append(i)
+    if len(keep) == count:
+      break
+  return q[keep], qdot[keep]
+
+
+def test_verdicts_agree_with_mujoco_c_reference_loop(cutterhead):
+  """Sampled mode == C loop; certified mode never safe when the C loop is not,
+  and every extra 'not safe' is a hit MuJoCo C confirms or an undecided case."""
+  scene, lim = cutterhead
+  dt = 0.01
+  n_cand = int(os.environ.get("JAXSAFE_ASB_REF_CANDIDATES", "100"))
+  q, qdot = _candidates(scene, lim, n_cand, seed=5)
+  ref = _mj_reference(scene, lim, q, qdot, dt, scene.clearance)
+  ref_safe = np.array([r[0] for r in ref])
+  num_steps = asb.stop_horizon_steps(lim, dt)
+  samp = asb.make_asb_checker(scene, mode="sampled", num_steps=num_steps)
+  cert = asb.make_asb_checker(scene)
+  rs = samp(lim, jnp.asarray(q), jnp.asarray(qdot), dt)
+  rc = cert(lim, jnp.asarray(q), jnp.asarray(qdot), dt)
+  s_safe, c_safe = np.asarray(rs.safe), np.asarray(rc.safe)
+  assert 0.1 < ref_safe.mean() < 0.95, ref_safe.mean()  # a mix of verdicts
+  np.testing.assert_array_equal(s_safe, ref_safe)
+  for i in np.flatnonzero(~ref_safe):  # same kind and step as the reference
+    kind = Reason.POSITION_LIMIT if ref[i][1] == "pos" else Reason.COLLISION
+    assert int(rs.reason[i]) == kind
+    assert float(rs.violation_time[i]) == pytest.approx(ref[i][2] * dt)
+  assert not np.any(c_safe & ~ref_safe)
+  for i in np.flatnonzero(~c_safe & ref_safe):
+    reason = int(rc.reason[i])
+    assert reason in (Reason.COLLISION, Reason.UNDECIDED), asb.describe(scene, rc, i)
+    if reason == Reason.COLLISION:  # a between-sample hit: confirm with MuJoCo C
+      t = float(rc.violation_time[i])
+      traj = _np_stop(lim, q[i], qdot[i], dt)
+      k = int(np.floor(t / dt))
+      q_t = traj[k] + (t / dt - k) * (traj[min(k + 1, len(traj) - 1)] - traj[k])
+      assert _mj_pair_distance(scene, q_t, int(rc.violation_pair[i])) < scene.clearance
+  assert np.mean(np.asarray(rc.reason) == Reason.UNDECIDED) < 0.05
+  # far fewer distance evaluations than sampling every dt
+  assert np.asarray(rc.evaluations).mean() < 0.5 * (num_steps + 1)
+
+
+
+def test_penetration_upper_bound_is_never_certified_safe(cutterhead):
+  """Capsule-box/cylinder values are negative UPPER bounds when the capsule axis
+  penetrates (geom_clearance). With a negative clearance between the exact
+  depth and that bound, a stationary robot must not be 'safe' (it violates);
+  with a clearance >= 0 it is a collision at t = 0."""
+  scene, lim = cutterhead
+  # tool capsule axis inside the side wall: exact -0.2363 m, clearance value -0.16 m
+  q = np.array([-1.77067824, 1.04596633, 1.09238011, 1.78321662, -0.02443621,
+                2.04822694])
+  exact = np.asarray(jax.jit(scene.pair_distance_values)(jnp.asarray(q)))
+  fast, _ = jax.jit(scene.clearance_values)(jnp.asarray(q))
+  p = int(np.argmin(exact))
+  assert exact[p] < -0.2 < float(np.min(np.asarray(fast)))  # the premise
+  check = asb.make_asb_checker(scene)  # (sampled mode uses the same _evaluate)
+  for clearance in (-0.2, 0.0):
+    r = check(lim, jnp.asarray(q[None]), jnp.zeros((1, scene.n)), 0.01, 1.0, clearance)
+    assert not bool(r.safe[0]), (clearance, asb.describe(scene, r, 0))
+    if clearance == 0.0:
+      assert int(r.reason[0]) == Reason.INITIAL_COLLISION

@@ -1,0 +1,402 @@
+"""Scene: pair finding (MuJoCo's rules), kinematics, distances, F_O rows (22).
+
+References: MuJoCo C (mj_kinematics, mj_geomDistance, mj_collision with large
+margins for the pair rules, mjx.kinematics), central finite differences.
+"""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from jaxsafe.scene import BUNDLED_SCENES, Scene, load_bundled_scene
+
+RNG_SEED = 1234
+
+# A different arm: 4 joints (slide + hinges with off-centre anchors and tilted
+# bodies), mounted on a fixed body, with its own obstacles; no jaxsafe numerics.
+OTHER_ARM = """
+<mujoco model="other_arm">
+  <worldbody>
+    <geom name="floor" type="plane" size="0 0 1"/>
+    <geom name="post" type="box" size="0.05 0.05 0.4" pos="0.6 0.3 0.4"/>
+    <geom name="ball" type="sphere" size="0.08" pos="-0.4 0.5 0.6"/>
+    <geom name="bar" type="capsule" size="0.03" fromto="-0.5 -0.6 0.2 0.5 -0.6 0.9"/>
+    <body name="mount" pos="0 0 0.1" euler="0 0 0.3">
+      <geom name="mount_geom" type="box" size="0.1 0.1 0.05" contype="0" conaffinity="0"/>
+      <body name="carriage" pos="0 0 0.1">
+        <joint name="lift" type="slide" axis="0 0 1" range="0 0.3"/>
+        <geom name="carriage_geom" type="box" size="0.06 0.06 0.04"/>
+        <body name="upper" pos="0 0 0.05" quat="0.9659 0 0.2588 0">
+          <joint name="shoulder" type="hinge" axis="0 1 0" pos="0 0 0.02" range="-2 2"/>
+          <geom name="upper_geom" type="capsule" size="0.04" fromto="0 0 0 0 0 0.4"/>
+          <body name="lower" pos="0.02 0 0.4">
+            <joint name="elbow" type="hinge" axis="1 0 0" pos="0 0.03 0" range="-2 2"/>
+            <geom name="lower_geom" type="capsule" size="0.035" fromto="0 0 0 0.3 0 0.1"/>
+            <body name="hand" pos="0.3 0 0.1">
+              <joint name="twist" type="hinge" axis="1 0 0" range="-3 3"/>
+              <geom name="hand_geom" type="sphere" size="0.05" pos="0.05 0 0"/>
+              <geom name="finger" type="box" size="0.04 0.01 0.02" pos="0.1 0.02 0"/>
+            </body>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def _random_q(scene, count, seed, lo=None, hi=None):
+  rng = np.random.default_rng(seed)
+  m = scene.mj_model
+  r = m.jnt_range[scene.joint_ids]
+  lo = r[:, 0] if lo is None else lo
+  hi = r[:, 1] if hi is None else hi
+  return rng.uniform(lo, hi, size=(count, scene.n))
+
+
+def _mj_distances(scene, q, distmax=50.0):
+  """Reference: MuJoCo C mj_kinematics + mj_geomDistance for every pair."""
+  m = scene.mj_model
+  m.opt.ccd_tolerance = 1e-12
+  m.opt.ccd_iterations = 1000
+  d = mujoco.MjData(m)
+  out = np.zeros((len(q), scene.num_pairs))
+  pts = np.zeros((len(q), scene.num_pairs, 6))
+  ft = np.zeros(6)
+  for i, qi in enumerate(q):
+    d.qpos[:] = m.qpos0
+    d.qpos[scene.qpos_adr] = qi
+    mujoco.mj_kinematics(m, d)
+    for p, (a, b) in enumerate(scene.pairs):
+      out[i, p] = mujoco.mj_geomDistance(m, d, a, b, distmax, ft)
+      pts[i, p] = ft
+  return out, pts
+
+
+@pytest.fixture(scope="module")
+def scenes():
+  return {name: load_bundled_scene(name) for name in BUNDLED_SCENES}
+
+
+@pytest.fixture(scope="module")
+def other_arm():
+  return Scene.from_mjcf(OTHER_ARM)
+
+
+@pytest.fixture(scope="module")
+def dist_fns(scenes, other_arm):
+  fns = dict(scenes)
+  fns["other"] = other_arm
+  return {k: (s, jax.jit(jax.vmap(s.pair_distance_values))) for k, s in fns.items()}
+
+
+# ------------------------------------------------------------------- loading
+def test_bundled_scenes_load_with_limits(scenes):
+  for name, s in scenes.items():
+    assert s.n == 6, name
+    assert s.joint_names[0] == "j1_azimuth"
+    lim = s.limits
+    np.testing.assert_allclose(lim.v_max, [1.5, 1.5, 1.5, 2, 2, 2])
+    np.testing.assert_allclose(lim.a_max, [1, 1, 1, 2, 2, 2])
+    np.testing.assert_allclose(lim.envelope, 0.1)
+    np.testing.assert_allclose(lim.q_min, s.mj_model.jnt_range[:, 0])
+    assert s.clearance == pytest.approx(0.1)
+  # the robot is defined once (arm6.xml) and included
+  assert scenes["cutterhead"].mj_model.nbody > scenes["empty"].mj_model.nbody
+  ch = scenes["cutterhead"]
+  names = {ch.pair_names(p)[1] for p in range(ch.num_pairs)}
+  assert {"wheel", "cutter_1", "holder_1", "spoke_up", "beam_diag", "side_wall",
+          "floor", "pedestal"} <= names
+
+
+def test_pairs_follow_mujoco_collision_rules():
+  """The robot-environment pairs equal the candidate pairs of MuJoCo's rules."""
+  xml = """
+  <mujoco>
+    <worldbody>
+      <geom name="g_floor" type="plane" size="0 0 1"/>
+      <geom name="g_nomatch" type="sphere" size="0.1" pos="2 0 0" contype="4" conaffinity="4"/>
+      <geom name="g_visual" type="box" size="0.1 0.1 0.1" pos="0 2 0" contype="0" conaffinity="0"/>
+      <geom name="g_onlyaff" type="box" size="0.1 0.1 0.1" pos="0 -2 0" contype="0" conaffinity="1"/>
+      <body name="fixed" pos="1 1 1">
+        <geom name="g_fixed" type="capsule" size="0.1 0.2"/>
+      </body>
+      <body name="excluded_env" pos="-1 1 1">
+        <geom name="g_excl" type="sphere" size="0.1"/>
+      </body>
+      <body name="link1" pos="0 0 0.5">
+        <joint name="a" axis="0 0 1"/>
+        <geom name="r1" type="capsule" size="0.05" fromto="0 0 0 0.5 0 0"/>
+        <geom name="r1_visual" type="sphere" size="0.05" contype="0" conaffinity="0"/>
+        <body name="welded_to_link1" pos="0.5 0 0">
+          <geom name="r_weld" type="sphere" size="0.06"/>
+        </body>
+        <body name="link2" pos="0.5 0 0">
+          <joint name="b" axis="0 1 0"/>
+          <geom name="r2" type="capsule" size="0.04" fromto="0 0 0 0.4 0 0"/>
+        </body>
+      </body>
+    </worldbody>
+    <contact>
+      <exclude body1="excluded_env" body2="link2"/>
+      <pair geom1="r1_visual" geom2="g_visual"/>
+    </contact>
+  </mujoco>"""
+  scene = Scene.from_mjcf(xml)
+  m = scene.mj_model
+  got = {scene.pair_names(p) for p in range(scene.num_pairs)}
+  # reference: MuJoCo's own enumeration of candidate pairs (mjx geom_pairs,
+  # the rules of mj_collision without the bounding-volume broadphase)
+  from mujoco.mjx._src.collision_driver import geom_pairs
+  robot = {"link1", "welded_to_link1", "link2"}
+  ref = set()
+  for g1, g2, _ in geom_pairs(m):
+    b1 = m.body(m.geom_bodyid[g1]).name
+    b2 = m.body(m.geom_bodyid[g2]).name
+    if (b1 in robot) != (b2 in robot):
+      if b2 in robot:
+        g1, g2 = g2, g1
+      ref.add((m.geom(g1).name, m.geom(g2).name))
+  assert got == ref
+  # and spelled out: visual/unmatched/excluded skipped, explicit pair kept
+  assert ("r1_visual", "g_visual") in got
+  assert not any(b == "g_nomatch" for _, b in got)
+  assert ("r2", "g_excl") not in got and ("r1", "g_excl") in got
+  assert ("r_weld", "g_fixed") in got and ("r_weld", "g_onlyaff") in got
+  assert not any(a == "r1_visual" and b != "g_visual" for a, b in got)
+  # robot bodies: the subtree of the robot joints, including the welded child
+  assert set(scene.body_names()) == robot
+
+
+def test_joint_subset_and_bad_joints():
+  path = os.path.join(os.path.dirname(__file__), "..", "models", "scene_cutterhead.xml")
+  s3 = Scene.from_mjcf(path, joints=["j2_shoulder", "j3_elbow", "j5_pitch"])
+  assert s3.joint_names == ("j2_shoulder", "j3_elbow", "j5_pitch")
+  np.testing.assert_allclose(s3.limits.v_max, [1.5, 1.5, 2.0])  # picked from the 6 values
+  assert "link1" not in s3.body_names()  # turret now belongs to the environment
+  with pytest.raises(ValueError, match="'nope'"):
+    Scene.from_mjcf(path, joints=["nope"])
+  with pytest.raises(ValueError, match="does not exist"):
+    Scene.from_mjcf("/no/such/file.xml")
+
+
+def test_unsupported_geom_raises_naming_it():
+  xml = """
+  <mujoco>
+    <asset><mesh name="tet" vertex="0 0 0 1 0 0 0 1 0 0 0 1"/></asset>
+    <worldbody>
+      <geom name="rock" type="mesh" mesh="tet" pos="1 0 0"/>
+      <body name="l1"><joint name="a" axis="0 0 1"/>
+        <geom name="arm" type="capsule" size="0.05" fromto="0 0 0 0.5 0 0"/></body>
+    </worldbody>
+  </mujoco>"""
+  with pytest.raises(ValueError, match="rock"):
+    Scene.from_mjcf(xml)
+
+
+def test_missing_limits_raise_on_access(other_arm):
+  with pytest.raises(ValueError, match="jaxsafe/v_max"):
+    other_arm.limits
+
+
+# --------------------------------------------------------------- kinematics
+@pytest.mark.parametrize("which", ["cutterhead", "other"])
+def test_kinematics_match_mujoco_and_mjx(which, scenes, other_arm):
+  scene = other_arm if which == "other" else scenes[which]
+  m = scene.mj_model
+  d = mujoco.MjData(m)
+  fk = jax.jit(scene.robot_kinematics)
+  mjx_fk = jax.jit(lambda q: (lambda dd: (dd.geom_xpos, dd.geom_xmat))(scene.kinematics(q)))
+  for q in _random_q(scene, 5, RNG_SEED):
+    d.qpos[scene.qpos_adr] = q
+    mujoco.mj_kinematics(m, d)
+    gpos, gmat, anchor, axis = fk(jnp.asarray(q))
+    g = scene.robot_geoms
+    np.testing.assert_allclose(gpos, d.geom_xpos[g], atol=1e-12)
+    np.testing.assert_allclose(gmat, d.geom_xmat[g].reshape(-1, 3, 3), atol=1e-12)
+    np.testing.assert_allclose(anchor, d.xanchor[scene.joint_ids], atol=1e-12)
+    np.testing.assert_allclose(axis, d.xaxis[scene.joint_ids], atol=1e-12)
+    xpos, xmat = mjx_fk(jnp.asarray(q))
+    np.testing.assert_allclose(xpos[g], d.geom_xpos[g], atol=1e-9)
+
+
+def test_motion_bound_is_an_upper_bound(other_arm, scenes):
+  """Displacement of points of every robot geom <= sum_j L[g, j] |dq_j| (straight line)."""
+  rng = np.random.default_rng(RNG_SEED)
+  for scene in (other_arm, scenes["cutterhead"]):
+    m = scene.mj_model
+    d = mujoco.MjData(m)
+    L = scene.motion_bound
+    # points: geom centre plus points on its bounding sphere
+    dirs = rng.normal(size=(40, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    for _ in range(30):
+      qa, qb = _random_q(scene, 2, rng.integers(1 << 30))
+      pts = []
+      for q in (qa, qb):
+        d.qpos[scene.qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        g = scene.robot_geoms
+        local = dirs[None] * m.geom_rbound[g][:, None, None]
+        pts.append(d.geom_xpos[g][:, None] + np.einsum("gij,gkj->gki",
+                                                       d.geom_xmat[g].reshape(-1, 3, 3), local))
+      moved = np.linalg.norm(pts[1] - pts[0], axis=-1).max(axis=1)
+      bound = L @ np.abs(qb - qa)
+      assert np.all(moved <= bound + 1e-12), (moved, bound)
+
+
+# ---------------------------------------------------------------- distances
+def _grazing_configs(scene, geom_kind, count=1, seed=7, target=2e-3):
+  """Configurations where a robot capsule grazes (distance ~ ``target``) an
+  environment box edge ("box_edge") or cylinder side ("cyl_side"), found with
+  MuJoCo C only: random search then bisection along one joint."""
+  m = scene.mj_model
+  d = mujoco.MjData(m)
+  ft = np.zeros(6)
+  want = mujoco.mjtGeom.mjGEOM_BOX if geom_kind == "box_edge" else mujoco.mjtGeom.mjGEOM_CYLINDER
+  cand = [p for p, (a, b) in enumerate(scene.pairs)
+          if m.geom_type[b] == want and m.geom_type[a] == mujoco.mjtGeom.mjGEOM_CAPSULE
+          and m.geom(b).name != "pedestal"]
+
+  def dist(q, p):
+    d.qpos[scene.qpos_adr] = q
+    mujoco.mj_kinematics(m, d)
+    a, b = scene.pairs[p]
+    dd = mujoco.mj_geomDistance(m, d, a, b, 10.0, ft)
+    return dd, ft[3:].copy(), b
+
+  def feature_ok(point, b):
+    local = d.geom_xmat[b].reshape(3, 3).T @ (point - d.geom_xpos[b])
+    size = m.geom_size[b]
+    if geom_kind == "box_edge":
+      return np.sum(np.abs(np.abs(local) - size) < 1e-6) >= 2
+    radial = np.hypot(local[0], local[1])
+    return abs(radial - size[0]) < 1e-6 and abs(local[2]) < size[1] - 1e-3
+
+  rng = np.random.default_rng(seed)
+  found = []
+  for q in _random_q(scene, 1500, seed):
+    for p in cand:
+      dd, pb, b = dist(q, p)
+      if 0.0 < dd < 0.15 and feature_ok(pb, b):
+        # bisect along joint j toward contact
+        for j in rng.permutation(scene.n):
+          step = np.zeros(scene.n)
+          step[j] = 0.3
+          for sgn in (1, -1):
+            q_far = q + sgn * step
+            if dist(q_far, p)[0] < 0:
+              lo, hi = q.copy(), q_far
+              for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if dist(mid, p)[0] > target:
+                  lo = mid
+                else:
+                  hi = mid
+              dd2, pb2, b2 = dist(lo, p)
+              if 0 < dd2 < 2 * target and feature_ok(pb2, b2):
+                found.append((lo, p))
+              break
+          if len(found) and found[-1][1] == p:
+            break
+      if len(found) >= count:
+        return found
+  return found
+
+
+@pytest.mark.parametrize("dtype,tol", [(jnp.float64, 1e-6), (jnp.float32, 1e-4)])
+def test_distances_match_mj_geomDistance(dtype, tol, dist_fns):
+  for name, (scene, fn) in dist_fns.items():
+    q = _random_q(scene, 6, RNG_SEED)
+    ref, _ = _mj_distances(scene, q)
+    got = np.asarray(fn(jnp.asarray(q, dtype)))
+    err = np.abs(got - ref)
+    worst = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() <= tol, (name, scene.pair_names(worst[1]), err.max())
+    if dtype == jnp.float32:  # conservative: never larger than the exact distance
+      assert np.all(got <= ref + 1e-6), name
+
+
+@pytest.fixture(scope="module")
+def grazing(scenes):
+  s = scenes["cutterhead"]
+  return {k: _grazing_configs(s, k) for k in ("box_edge", "cyl_side")}
+
+
+@pytest.mark.parametrize("kind", ["box_edge", "cyl_side"])
+def test_grazing_box_edge_and_cylinder_side(kind, grazing, dist_fns):
+  scene, fn = dist_fns["cutterhead"]
+  cases = grazing[kind]
+  assert cases, f"no grazing configuration found for {kind}"
+  q = np.stack([c[0] for c in cases])
+  ref, _ = _mj_distances(scene, q)
+  for dtype, tol in ((jnp.float64, 1e-6), (jnp.float32, 1e-4)):
+    got = np.asarray(fn(jnp.asarray(q, dtype)))
+    for i, (_, p) in enumerate(cases):
+      assert 0 < ref[i, p] < 5e-3
+      assert abs(got[i, p] - ref[i, p]) <= tol, (kind, scene.pair_names(p), got[i, p], ref[i, p])
+
+
+@pytest.mark.parametrize("which", ["plane", "other"])
+def test_distance_gradients_match_fd_and_obstacle_rows(which, scenes, other_arm):
+  scene = other_arm if which == "other" else scenes[which]
+  rows_fn = jax.jit(scene.obstacle_rows)
+  dist_fn = jax.jit(scene.distances)
+  jac_fn = jax.jit(jax.jacobian(lambda q: scene.distances(q).body_distance))
+  pair_d = jax.jit(scene.pair_distance_values)
+  checked = 0
+  for q in _random_q(scene, 8, RNG_SEED):
+    q = jnp.asarray(q)
+    res = dist_fn(q)
+    rows, dd = rows_fn(q)
+    np.testing.assert_allclose(dd, res.body_distance)
+    grad = np.asarray(jac_fn(q))  # (nbody, n)
+    # J_AB = -d distance / dq (the environment is static)
+    ok = np.asarray(res.body_distance) > 1e-3
+    np.testing.assert_allclose(rows[ok], -grad[ok], atol=1e-9)
+    # central finite differences of the closest pair's distance (pair fixed)
+    eps = 1e-6
+    for b in np.flatnonzero(ok):
+      p = int(res.body_pair[b])
+      for j in range(scene.n):
+        e = np.zeros(scene.n)
+        e[j] = eps
+        fd = (pair_d(q + e)[p] - pair_d(q - e)[p]) / (2 * eps)
+        assert abs(fd + rows[b, j]) < 1e-5, (scene.pair_names(p), j, fd, rows[b, j])
+        checked += 1
+  assert checked > 20
+
+
+def test_screened_distances_are_lower_bounds(dist_fns):
+  """Cylinder pairs bounded by boxes: d <= exact everywhere, == where exact."""
+  scene, fn = dist_fns["cutterhead"]
+  q = _random_q(scene, 6, RNG_SEED + 1)
+  exact = np.asarray(fn(jnp.asarray(q)))
+  scr = jax.jit(jax.vmap(lambda x: scene.screened_distance_values(x, 2)))
+  d, is_exact = (np.asarray(a) for a in scr(jnp.asarray(q)))
+  assert np.all(d <= exact + 1e-12)
+  np.testing.assert_allclose(d[is_exact], exact[is_exact], atol=1e-12)
+  assert (~is_exact).any()
+
+
+def test_clearance_values_match_exact_distances(dist_fns):
+  """The ASB hot path: geom_clearance for every pair, no screening needed here.
+
+  Equal to the exact distances where separated; where a pair penetrates,
+  negative and never below the exact (deeper) value.
+  """
+  scene, fn = dist_fns["cutterhead"]
+  q = _random_q(scene, 6, RNG_SEED + 1)
+  exact = np.asarray(fn(jnp.asarray(q)))
+  clr = jax.jit(jax.vmap(lambda x: scene.clearance_values(x, 2)))
+  d, evaluated = (np.asarray(a) for a in clr(jnp.asarray(q)))
+  assert evaluated.all()  # capsule-cylinder pairs are no longer screened
+  sep = exact > 0
+  np.testing.assert_allclose(d[sep], exact[sep], atol=1e-9)
+  assert np.all(d[sep] <= exact[sep] + 1e-12)
+  assert np.all(d[~sep] < 0) and np.all(d[~sep] >= exact[~sep] - 1e-9)
