@@ -53,6 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsafe import deceleration
+from jaxsafe.constraints import rounding_margin
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
 
@@ -200,12 +201,25 @@ def _evaluate(scene: Scene, q, c_eff, exact_per_group) -> _Eval:
   return _Eval(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact), unsure)
 
 
+def _checked_position_limits(limits: JointLimits):
+  """Controller position limits nudged inward by a rounding bound.
+
+  The stop position is a sum of float terms; in float32 it can land an ulp
+  inside a limit it truly crosses. The margin (a few ulps of the position
+  range, ~1e-6 rad in float32, ~1e-15 in float64) keeps verdicts conservative.
+  """
+  lo, hi = limits.controller_position_limits()
+  margin = rounding_margin(limits.dtype, limits.q_min, limits.q_max,
+                           limits.q_max - limits.q_min)
+  return lo + margin, hi - margin
+
+
 def _initial_checks(scene, limits, q, qdot, dt, alpha, clearance):
   """Reason code for the start state alone (before any distance)."""
   finite = (jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qdot)) & jnp.isfinite(dt)
             & (dt > 0) & jnp.isfinite(alpha) & (alpha > 0) & (alpha <= 1)
             & jnp.isfinite(clearance))
-  lo, hi = limits.controller_position_limits()
+  lo, hi = _checked_position_limits(limits)
   pos_bad = jnp.any((q < lo) | (q > hi))
   vel_bad = jnp.any((qdot < limits.v_min) | (qdot > limits.v_max))
   reason = jnp.where(~finite, Reason.NON_FINITE_INPUT,
@@ -249,7 +263,7 @@ def _prepare(scene, limits, q, qdot, dt, alpha, clearance, tolerance) -> _Contex
   alpha_s = jnp.where(ok0, alpha, 1.0)
   steps = deceleration.stop_steps(limits, qdot_s, dt_s, alpha_s)
   k_end = jnp.max(steps).astype(dtype)
-  lo, hi = limits.controller_position_limits()
+  lo, hi = _checked_position_limits(limits)
   jl_bad, jl_step, jl_joint = _joint_limit_violation(limits, q_s, qdot_s, dt_s, alpha_s,
                                                      k_end, lo, hi)
   jl_step = jl_step.astype(dtype)

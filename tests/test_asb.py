@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsafe import asb
+from jaxsafe import asb, deceleration
 from jaxsafe.asb import Reason
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene, load_bundled_scene
@@ -328,3 +328,19 @@ def test_penetration_upper_bound_is_never_certified_safe(cutterhead):
     assert not bool(r.safe[0]), (clearance, asb.describe(scene, r, 0))
     if clearance == 0.0:
       assert int(r.reason[0]) == Reason.INITIAL_COLLISION
+
+
+def test_float32_joint_limit_verdict_is_conservative_at_the_limit(sweep_cases):
+  """Stops ending within a few ulps of q_max: float32 never calls one safe that
+  float64 (on the same float32 inputs) finds past the limit."""
+  scene, cert, _ = sweep_cases["clear"]
+  q_max, v0, dt = 0.3, 1.0, DT
+  lim32 = JointLimits.create(q_min=[-3.0], q_max=[q_max], v_max=[2.0], a_max=[1.0],
+                             names=["swing"], dtype=jnp.float32)
+  stop = float(deceleration.discrete_stop_distance(jnp.float64(v0), 1.0, dt))
+  q_starts = np.float32(q_max - stop) + np.arange(-40, 41, dtype=np.float32) * np.float32(2e-8)
+  r = _run(cert, lim32, q_starts[:, None], np.full((q_starts.size, 1), v0, np.float32), dt)
+  end64 = q_starts.astype(np.float64) + stop
+  past = end64 > q_max
+  assert past.any() and (~past).any()
+  assert not np.any(np.asarray(r.safe) & past)
