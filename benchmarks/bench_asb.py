@@ -131,6 +131,9 @@ def main(argv=None):
   p.add_argument("--decel-scale", type=float, default=1.0,
                  help="multiply the model's accelerations (shorter stops)")
   p.add_argument("--budget", type=int, default=48)
+  p.add_argument("--slots", type=int, nargs="*", default=[0],
+                 help="candidates evaluated at once; 0 = jaxsafe.asb.default_slots "
+                      "(several values: one run per value)")
   p.add_argument("--exact-per-group", type=int, default=2)
   p.add_argument("--repeats", type=int, default=3)
   p.add_argument("--speed-fraction", type=float, default=1.0,
@@ -174,9 +177,11 @@ def main(argv=None):
       device=str(jax.devices()[0]), platform=platform.platform(),
       cpu_count=os.cpu_count(), jax=jax.__version__, results=[])
 
-  check = asb.make_asb_checker(scene, budget=args.budget,
-                               exact_per_group=args.exact_per_group)
-  for B in tqdm(args.batches, desc="jaxsafe batches"):
+  runs = [(B, s) for B in args.batches for s in args.slots]
+  for B, slots in tqdm(runs, desc="jaxsafe batches"):
+    slots = asb.default_slots(B) if slots <= 0 else min(slots, B)
+    check = asb.make_asb_checker(scene, budget=args.budget, slots=slots,
+                                 exact_per_group=args.exact_per_group)
     q, qdot = asb.random_candidates(scene, limits, B, args.seed, args.speed_fraction)
     qj, vj = jnp.asarray(q, dtype), jnp.asarray(qdot, dtype)
     t0 = time.perf_counter()
@@ -187,7 +192,7 @@ def main(argv=None):
     summ = asb.summarize(res)
     ev = int(np.asarray(res.evaluations).sum())
     report["results"].append(dict(
-        batch=B, compile_s=compile_s, run_s=run_s, times=times,
+        batch=B, slots=slots, compile_s=compile_s, run_s=run_s, times=times,
         candidates_per_s=B / run_s, distance_evaluations_per_s=ev / run_s,
         pair_distances_per_s=ev * scene.num_pairs / run_s,
         evaluations_mean=summ["evaluations_mean"], evaluations_max=summ["evaluations_max"],

@@ -52,7 +52,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsafe import deceleration
+from jaxsafe import deceleration, lanes
 from jaxsafe.constraints import rounding_margin
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
@@ -71,7 +71,7 @@ __all__ = [
     "run_asb_check_cli",
     "add_asb_arguments",
     "random_candidates",
-    "default_stages",
+    "default_slots",
 ]
 
 
@@ -314,7 +314,7 @@ def asb_check_one(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   """
   ctx = _prepare(scene, limits, q, qdot, dt, alpha, clearance, tolerance)
   if mode == "certified":
-    cert = _Certifier(scene, limits, advance, exact_per_group)
+    cert = _Certifier(scene, limits, advance, exact_per_group, budget=budget)
     st = cert.init(ctx)
     st = jax.lax.while_loop(lambda s: (s["status"] < 0) & (s["evals"] < budget),
                             lambda s: cert.step(ctx, s), st)
@@ -332,13 +332,14 @@ class _Certifier:
   """Conservative advancement with two-endpoint certification (module docstring).
 
   ``init`` / ``step`` / ``outcome`` act on ONE candidate; the batched driver
-  vmaps them and compacts the still-running candidates between stages.
+  vmaps them over the slots of :func:`jaxsafe.lanes.compacted_while`.
   """
 
   def __init__(self, scene: Scene, limits: JointLimits, advance: float,
                exact_per_group: int = 2, min_substep: float = 2.0**-12,
-               bisection_steps: int = 24):
+               bisection_steps: int = 24, budget: int = 48):
     self.scene = scene
+    self.budget = budget
     self.exact_per_group = exact_per_group
     self.limits = limits
     self.advance = advance
@@ -382,8 +383,9 @@ class _Certifier:
                 pmin=jnp.int32(-1), vtime=jnp.asarray(jnp.inf, dtype), vpair=jnp.int32(-1))
 
   def step(self, ctx, c):
-    """One distance evaluation at ``tau1``; a no-op for a candidate that is done."""
-    running0 = c["status"] < 0
+    """One distance evaluation at ``tau1``; a no-op for a candidate that is
+    decided or has used its budget."""
+    running0 = (c["status"] < 0) & (c["evals"] < self.budget)
     first = ~c["started"]
     tau0, tau1 = c["tau0"], c["tau1"]
     q1 = self.q_at(ctx, tau1)
@@ -425,47 +427,34 @@ class _Certifier:
             c["evals"])
 
 
-def _certified_batched(scene, limits, ctx, stages, advance, exact_per_group):
-  """Runs the certifier on a batch in stages, compacting running candidates.
+def _certified_batched(scene, limits, ctx, slots, budget, advance, exact_per_group):
+  """Runs the certifier on a batch, candidates compacted into ``slots`` slots.
 
-  ``stages`` is a static tuple of (capacity, iterations): stage s runs at most
-  ``iterations`` evaluations on at most ``capacity`` still-running candidates
-  (the first ones in batch order); candidates left running -- not admitted to
-  a stage or out of iterations -- end UNDECIDED.
+  Each candidate gets up to ``budget`` evaluations, whatever the rest of the
+  batch does; one still running after them ends UNDECIDED. Candidates that
+  finish leave their slot to a waiting one (:func:`jaxsafe.lanes.compacted_while`),
+  so the work follows the evaluations the candidates need, not the batch size
+  times the slowest candidate.
   """
-  cert = _Certifier(scene, limits, advance, exact_per_group)
-  st = jax.vmap(cert.init)(ctx)
-  B = ctx.q.shape[0]
-  step = jax.vmap(cert.step)
-
-  def run(ctx_s, st_s, iters):
-    def cond(c):
-      return (c[1] < iters) & jnp.any(c[0]["status"] < 0)
-    def body(c):
-      return step(ctx_s, c[0]), c[1] + 1
-    return jax.lax.while_loop(cond, body, (st_s, jnp.int32(0)))[0]
-
-  for cap, iters in stages:
-    cap = int(min(cap, B))
-    if cap <= 0 or iters <= 0:
-      continue
-    if cap >= B:
-      st = run(ctx, st, iters)
-      continue
-    running = st["status"] < 0
-    idx = jnp.argsort(~running, stable=True)[:cap]       # running candidates first
-    take = lambda x: x[idx]
-    sub = run(jax.tree_util.tree_map(take, ctx), jax.tree_util.tree_map(take, st), iters)
-    st = jax.tree_util.tree_map(lambda full, part: full.at[idx].set(part), st, sub)
+  cert = _Certifier(scene, limits, advance, exact_per_group, budget=budget)
+  done = lambda c: (c["status"] >= 0) | (c["evals"] >= budget)
+  st = lanes.compacted_while(cert.step, done, cert.init, ctx, slots=slots)
   return jax.vmap(cert.outcome)(ctx, st)
 
 
-def default_stages(batch: int, budget: int = 48):
-  """Default work plan of :func:`asb_check`: every candidate gets 8
-  evaluations; then the still-running ones, up to max(B/4, 64), get the rest
-  of ``budget``."""
-  b1 = min(8, budget)
-  return ((batch, b1), (max(batch // 4, 64), budget - b1))
+def default_slots(batch: int, backend: str | None = None) -> int:
+  """Default number of candidates :func:`asb_check` evaluates at once.
+
+  Most stops are certified in a few evaluations, a few need tens; slots
+  freed by the quick ones are refilled with waiting candidates. On CPU 512
+  slots were fastest (cutter-head scene, B = 10^4, 2 cores: 128..10^4
+  tried); a GPU needs many lanes in flight, so it gets a quarter of the batch
+  (at least 16384).
+  """
+  backend = jax.default_backend() if backend is None else backend
+  if backend == "cpu":
+    return int(min(batch, 512))
+  return int(min(batch, max(16384, batch // 4)))
 
 
 def _sampled(scene, limits, ctx: _Context, num_steps, exact_per_group=2):
@@ -507,7 +496,8 @@ def _sampled(scene, limits, ctx: _Context, num_steps, exact_per_group=2):
 def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
               clearance=None, *, mode: str = "certified", budget: int = 48,
               num_steps: int | None = None, advance: float = 1.0,
-              tolerance=None, stages=None, exact_per_group: int = 2) -> AsbResult:
+              tolerance=None, slots: int | None = None,
+              exact_per_group: int = 2) -> AsbResult:
   """Batched ASB check: is the maximum-deceleration stop of each candidate safe?
 
   Args:
@@ -522,11 +512,11 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
       Default ``scene.clearance``.
     mode: ``"certified"`` (continuous time, Definition 2) or ``"sampled"``
       (control samples only).
-    budget: certified mode: maximum distance evaluations per candidate (static).
-    stages: certified mode: static ((capacity, iterations), ...) work plan
-      (default :func:`default_stages`): after each stage only the still-running
-      candidates (up to the next capacity, in batch order) continue. A
-      candidate that is not admitted, or runs out, is UNDECIDED (not safe).
+    budget: certified mode: maximum distance evaluations per candidate
+      (static); a candidate not decided within it is UNDECIDED (not safe).
+    slots: certified mode: candidates evaluated at once (static; default
+      :func:`default_slots`). Only the speed depends on it: every candidate
+      gets its ``budget`` whatever the rest of the batch needs.
     num_steps: sampled mode: number of samples after the start (static);
       default :func:`stop_horizon_steps` (needs concrete limits).
     advance: certified mode: fraction (0, 2) of the distance slack used per
@@ -566,9 +556,9 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   ctx = vm(functools.partial(_prepare, scene, limits, tolerance=tolerance))(
       q, qdot, dt, alpha, clearance)
   if mode == "certified":
-    if stages is None:
-      stages = default_stages(np.shape(q)[0], budget)
-    col = _certified_batched(scene, limits, ctx, stages, advance, exact_per_group)
+    if slots is None:
+      slots = default_slots(np.shape(q)[0])
+    col = _certified_batched(scene, limits, ctx, slots, budget, advance, exact_per_group)
   else:
     col = jax.vmap(functools.partial(_sampled, scene, limits, num_steps=num_steps,
                                      exact_per_group=exact_per_group))(ctx)
@@ -589,7 +579,8 @@ def mixable_asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha,
 
 def make_asb_checker(scene: Scene, *, mode: str = "certified", budget: int = 48,
                      num_steps: int | None = None, advance: float = 1.0,
-                     tolerance=None, stages=None, exact_per_group: int = 2):
+                     tolerance=None, slots: int | None = None,
+                     exact_per_group: int = 2):
   """A jitted ``check(limits, q, qdot, dt, alpha, clearance) -> AsbResult``.
 
   ``limits``, ``dt``, ``alpha`` and ``clearance`` are traced (no recompilation
@@ -603,7 +594,7 @@ def make_asb_checker(scene: Scene, *, mode: str = "certified", budget: int = 48,
   def check(limits, q, qdot, dt, alpha=1.0, clearance=scene.clearance):
     return asb_check(scene, limits, q, qdot, dt, alpha, clearance, mode=mode,
                      budget=budget, num_steps=num_steps, advance=advance,
-                     tolerance=tolerance, stages=stages,
+                     tolerance=tolerance, slots=slots,
                      exact_per_group=exact_per_group)
   return check
 

@@ -344,3 +344,23 @@ def test_float32_joint_limit_verdict_is_conservative_at_the_limit(sweep_cases):
   past = end64 > q_max
   assert past.any() and (~past).any()
   assert not np.any(np.asarray(r.safe) & past)
+
+
+def test_verdict_does_not_depend_on_the_batch(cutterhead):
+  """Each candidate gets its whole budget whatever the batch holds: the
+  compacted batch (few slots, many refills) equals a lockstep vmap of the
+  one-candidate check, field by field."""
+  scene, lim = cutterhead
+  dt = 0.01
+  q, qdot = asb.random_candidates(scene, lim, 48, seed=11, speed_fraction=1.0)
+  q, qdot = jnp.asarray(q), jnp.asarray(qdot)
+  few_slots = asb.make_asb_checker(scene, budget=32, slots=5)(lim, q, qdot, dt)
+  one = jax.jit(jax.vmap(lambda a, b: asb.asb_check_one(scene, lim, a, b, dt, budget=32)))
+  alone = one(q, qdot)
+  assert len(set(np.asarray(alone.reason).tolist())) >= 3     # a mix of outcomes
+  assert np.asarray(alone.evaluations).max() > 2 * np.median(np.asarray(alone.evaluations))
+  for field in ("safe", "reason", "evaluations", "violation_pair"):
+    np.testing.assert_array_equal(np.asarray(getattr(few_slots, field)),
+                                  np.asarray(getattr(alone, field)), err_msg=field)
+  np.testing.assert_allclose(np.asarray(few_slots.min_distance),
+                             np.asarray(alone.min_distance), rtol=0, atol=1e-9)

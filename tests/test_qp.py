@@ -115,6 +115,23 @@ def test_matches_quadprog_float64(problem_sets, float64_results):
   assert total >= 10_000
 
 
+def test_schedules_agree(problem_sets, float64_results):
+  """The compacted batch schedule (CPU default for batches >= 256, the one
+  the quadprog comparison above ran) and the lockstep one take the same
+  iterations: same working sets, iterations and statuses, x equal to rounding."""
+  assert jax.default_backend() != "cpu" or len(problem_sets[0]["q"]) >= 256
+  lockstep = jax.jit(jax.vmap(lambda *a: _solve_qp(*a, schedule="lockstep")))
+  for pb, sol in list(zip(problem_sets, float64_results))[::4]:
+    args = [jnp.asarray(pb[k], jnp.float64) for k in ("P", "q", "lb", "ub", "G", "h")]
+    lock = lockstep(*args)
+    for field in ("status", "active_bounds", "active_rows", "iterations"):
+      np.testing.assert_array_equal(np.asarray(getattr(lock, field)),
+                                    np.asarray(getattr(sol, field)), err_msg=field)
+    np.testing.assert_allclose(np.asarray(lock.x), np.asarray(sol.x), rtol=0, atol=1e-12)
+  with pytest.raises(ValueError, match="schedule must be one of"):
+    _solve_qp(jnp.eye(2), jnp.zeros(2), schedule="fast")
+
+
 def test_active_set_reported(problem_sets, float64_results):
   for pb, sol in zip(problem_sets, float64_results):
     at = np.asarray(sol.active_bounds)

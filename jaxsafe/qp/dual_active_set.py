@@ -25,16 +25,26 @@ data-dependent shapes; it runs until all lanes of a batch are done or
 ``max_iter`` steps. Rounding in ``H`` can only mislead the choice of working
 set: the caller recomputes the minimizer on the final set exactly and checks
 the KKT conditions, so an error shows as a status, never as a wrong answer.
+
+Batches. Under ``jax.vmap`` the loop would run every lane until the slowest
+is done (typically 2-3 x the mean number of changes). On CPU the batched
+rule compacts lanes instead (:func:`jaxsafe.lanes.compacted_while`): the same
+iterations, lane by lane, at a cost set by their total. See
+:func:`batch_schedule`.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
-__all__ = ["ActiveSetResult", "dual_active_set"]
+from jaxsafe import lanes
+
+__all__ = ["ActiveSetResult", "dual_active_set", "batch_schedule"]
 
 
 class ActiveSetResult(NamedTuple):
@@ -48,6 +58,18 @@ class ActiveSetResult(NamedTuple):
   iterations: jax.Array  # int32: working-set changes
 
 
+class _Problem(NamedTuple):
+  """Data of one problem, as the iterations read it."""
+
+  W: jax.Array           # (p, p) C P^{-1} C^T
+  v0: jax.Array          # (p,) C x0
+  lo: jax.Array          # (p,)
+  up: jax.Array          # (p,)
+  row_norm: jax.Array    # (p,)
+  equality: jax.Array    # (p,) bool
+  threshold: jax.Array   # (p,) violation counted as satisfied
+
+
 class _State(NamedTuple):
   u: jax.Array           # (p,) signed multipliers, 0 off the working set
   H: jax.Array           # (p, p) inverse of W_AA, zero off A
@@ -58,10 +80,135 @@ class _State(NamedTuple):
   done: jax.Array        # bool
   infeasible: jax.Array  # bool
   it: jax.Array          # int32
+  v: jax.Array           # (p,) C x of the current iterate, v0 - W u
+
+
+_SCHEDULES = ("auto", "lockstep", "compact")
+_SLOTS = 512
+
+
+def batch_schedule(schedule: str, batch: int) -> str:
+  """How a batch of ``batch`` problems runs: ``"lockstep"`` or ``"compact"``.
+
+  ``"auto"`` compacts on CPU, where a step's cost grows with the lanes it
+  touches, for batches of at least 256; on GPU, where a step over a few
+  thousand lanes costs about the same as over a few hundred, lockstep.
+  """
+  if schedule not in _SCHEDULES:
+    raise ValueError(f"schedule must be one of {_SCHEDULES}, got {schedule!r}")
+  if schedule == "auto":
+    return "compact" if jax.default_backend() == "cpu" and batch >= 256 else "lockstep"
+  return schedule
+
+
+def _make_problem(W, v0, lo, up, row_norm, equality, tol) -> _Problem:
+  bound_mag = jnp.where(jnp.isfinite(up), jnp.abs(up),
+                        jnp.where(jnp.isfinite(lo), jnp.abs(lo), 0))
+  return _Problem(W, v0, lo, up, row_norm, equality, tol * (row_norm + bound_mag))
+
+
+def _violation(prob: _Problem, v, active):
+  """Scaled violation of each row not in the working set (<= 0: satisfied)."""
+  over = v - prob.up
+  under = prob.lo - v
+  return jnp.where(active, -jnp.inf,
+                   (jnp.maximum(over, under) - prob.threshold) / prob.row_norm), over, under
+
+
+def _initial_state(prob: _Problem) -> _State:
+  p = prob.W.shape[-1]
+  dtype = prob.W.dtype
+  # The unconstrained minimizer may already be feasible: done before any step.
+  feasible = jnp.max(_violation(prob, prob.v0, jnp.zeros(p, bool))[0]) <= 0
+  return _State(
+      u=jnp.zeros(p, dtype), H=jnp.zeros((p, p), dtype), active=jnp.zeros(p, bool),
+      side=jnp.ones(p, dtype), j=jnp.asarray(-1, jnp.int32), sj=jnp.asarray(1, dtype),
+      done=feasible, infeasible=jnp.asarray(False),
+      it=jnp.asarray(0, jnp.int32), v=prob.v0)
+
+
+def _step(prob: _Problem, s: _State, num_vars: int, max_iter: int) -> _State:
+  """One working-set change (or the verdict converged / infeasible).
+
+  A lane that is done or has made ``max_iter`` changes is left unchanged.
+  """
+  W, v0, lo, up, row_norm, equality, threshold = prob
+  p = W.shape[-1]
+  dtype = W.dtype
+  dep_tol = 10 * p * jnp.finfo(dtype).eps
+  idx = jnp.arange(p)
+  cand, over, under = _violation(prob, s.v, s.active)
+  pick = jnp.argmax(cand).astype(jnp.int32)
+  need = s.j < 0
+  running = ~s.done & (s.it < max_iter)
+  converged_now = running & need & (cand[pick] <= 0)
+  j = jnp.where(need, pick, s.j)
+  e = idx == j
+  sj = jnp.where(need, jnp.where(over[pick] > under[pick], 1, -1).astype(dtype), s.sj)
+
+  # Direction: raise u_j by sj while the working set stays satisfied.
+  wj = W[:, j]
+  r = s.H @ wj                                   # zero off A
+  w_jj = wj[j]
+  schur = w_jj - wj @ r
+  du = jnp.where(e, sj, -sj * r)
+  viol_j = jnp.where(sj > 0, over[j], under[j])
+  # Dependent on the working set: the Schur complement vanishes (relative
+  # to the terms it is computed from), or n rows are already held (p rows
+  # in n unknowns: n held ones span everything).
+  n_held = jnp.sum(s.active.astype(jnp.int32))
+  dependent = ((schur <= dep_tol * (w_jj + jnp.sum(jnp.abs(wj * r))))
+               | (n_held >= num_vars))
+  t_full = jnp.where(dependent, jnp.inf,
+                     jnp.maximum(viol_j, 0) / jnp.where(dependent, 1, schur))
+  shrink = s.active & ~equality & (s.side * du < 0)
+  ratio = jnp.where(shrink, jnp.maximum(s.side * s.u, 0) / jnp.where(shrink, -s.side * du, 1),
+                    jnp.inf)
+  drop = jnp.argmin(ratio)
+  t_part = ratio[drop]
+  infeasible_now = running & ~converged_now & (t_full == jnp.inf) & (t_part == jnp.inf)
+  partial = t_part < t_full
+  t = jnp.where(infeasible_now, 0, jnp.minimum(t_full, t_part))
+  step = running & ~converged_now & ~infeasible_now
+
+  d = idx == drop
+  u = s.u + t * du
+  u = jnp.where(partial & d, 0, u)
+  # H update, one rank-one term: bordering when j joins (g = r - e_j,
+  # coefficient 1/schur), Schur downdate when row `drop` leaves
+  # (g = H[:, drop], coefficient -1/H[drop, drop]).
+  hd = s.H[:, drop]
+  g = jnp.where(partial, hd, jnp.where(e, -1, r))
+  pivot = jnp.where(partial, -hd[drop], schur)
+  coef = jnp.where(step & (pivot != 0), 1 / jnp.where(pivot != 0, pivot, 1), 0)
+  H = s.H + coef * jnp.outer(g, g)
+  out = step & partial & d
+  H = jnp.where(out[:, None] | out[None, :], 0, H)
+  active = jnp.where(partial, s.active & ~d, s.active | e)
+  side = jnp.where(~partial & e, sj, s.side)
+  j_next = jnp.where(partial, j, -1).astype(jnp.int32)
+
+  # Constraint values at the new iterate, recomputed from the multipliers
+  # (no drift). After a full step, no violated row left means converged:
+  # decided here rather than by one more step.
+  v_new = v0 - W @ u
+  converged_after = ~partial & (jnp.max(_violation(prob, v_new, active)[0]) <= 0)
+
+  keep = lambda new, old: jnp.where(step, new, old)
+  return _State(
+      u=keep(u, s.u), H=H, active=keep(active, s.active),
+      side=keep(side, s.side), j=keep(j_next, s.j), sj=keep(sj, s.sj),
+      done=s.done | converged_now | infeasible_now | (step & converged_after),
+      infeasible=s.infeasible | infeasible_now,
+      it=s.it + step.astype(jnp.int32), v=keep(v_new, s.v))
+
+
+def _result(s: _State) -> ActiveSetResult:
+  return ActiveSetResult(s.u, s.H, s.active, s.side, s.infeasible, s.it)
 
 
 def dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter: int,
-                    num_vars: int):
+                    num_vars: int, schedule: str = "auto"):
   """Runs the dual active-set iterations on one problem.
 
   Args:
@@ -73,86 +220,37 @@ def dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter: int,
     tol: scaled violation under which a row counts as satisfied.
     max_iter: static, most working-set changes.
     num_vars: static, n; at most n rows can be held (independent).
+    schedule: static, how a ``jax.vmap`` of this function runs its lanes
+      (:func:`batch_schedule`); results are the same either way.
 
   Returns:
-    ActiveSetResult.
+    ActiveSetResult. A lane that spends its last change is judged by the
+    caller's KKT check.
   """
-  p = W.shape[-1]
-  dtype = W.dtype
-  eps = jnp.finfo(dtype).eps
-  dep_tol = 10 * p * eps
-  bound_mag = jnp.where(jnp.isfinite(up), jnp.abs(up),
-                        jnp.where(jnp.isfinite(lo), jnp.abs(lo), 0))
-  threshold = tol * (row_norm + bound_mag)
-  idx = jnp.arange(p)
+  step = functools.partial(_step, num_vars=num_vars, max_iter=max_iter)
+  done = lambda s: s.done | (s.it >= max_iter)
 
-  def body(s: _State) -> _State:
-    v = v0 - W @ s.u
-    over = v - up
-    under = lo - v
-    cand = jnp.where(s.active, -jnp.inf, (jnp.maximum(over, under) - threshold) / row_norm)
-    pick = jnp.argmax(cand).astype(jnp.int32)
-    need = s.j < 0
-    converged_now = need & (cand[pick] <= 0)
-    j = jnp.where(need, pick, s.j)
-    e = idx == j
-    sj = jnp.where(need, jnp.where(over[pick] > under[pick], 1, -1).astype(dtype), s.sj)
+  @jax.custom_batching.custom_vmap
+  def run(prob):
+    def body(s):
+      return step(prob, s)
+    final = jax.lax.while_loop(lambda s: ~s.done & (s.it < max_iter), body,
+                               _initial_state(prob))
+    return _result(final)
 
-    # Direction: raise u_j by sj while the working set stays satisfied.
-    wj = W[:, j]
-    r = s.H @ wj                                   # zero off A
-    w_jj = wj[j]
-    schur = w_jj - wj @ r
-    du = jnp.where(e, sj, -sj * r)
-    viol_j = jnp.where(sj > 0, over[j], under[j])
-    # Dependent on the working set: the Schur complement vanishes (relative
-    # to the terms it is computed from), or n rows are already held (p rows
-    # in n unknowns: n held ones span everything).
-    n_held = jnp.sum(s.active.astype(jnp.int32))
-    dependent = ((schur <= dep_tol * (w_jj + jnp.sum(jnp.abs(wj * r))))
-                 | (n_held >= num_vars))
-    t_full = jnp.where(dependent, jnp.inf,
-                       jnp.maximum(viol_j, 0) / jnp.where(dependent, 1, schur))
-    shrink = s.active & ~equality & (s.side * du < 0)
-    ratio = jnp.where(shrink, jnp.maximum(s.side * s.u, 0) / jnp.where(shrink, -s.side * du, 1),
-                      jnp.inf)
-    drop = jnp.argmin(ratio)
-    t_part = ratio[drop]
-    infeasible_now = ~converged_now & (t_full == jnp.inf) & (t_part == jnp.inf)
-    partial = t_part < t_full
-    t = jnp.where(infeasible_now, 0, jnp.minimum(t_full, t_part))
-    step = ~s.done & ~converged_now & ~infeasible_now
+  @run.def_vmap
+  def _run_batched(axis_size, in_batched, prob):
+    (batched,) = in_batched
+    prob = jax.tree_util.tree_map(
+        lambda a, b: a if b else jnp.broadcast_to(a, (axis_size,) + a.shape), prob, batched)
+    how = batch_schedule(schedule, axis_size)
+    if how == "compact":
+      # Slots and refill share: the fastest of 256..1024 slots and 1/8..1/2
+      # refill measured for p = 7, batch 4096, on 2 CPU cores.
+      states = lanes.compacted_while(step, done, _initial_state, prob, slots=_SLOTS)
+    else:
+      states = lanes.lockstep_while(step, done, _initial_state, prob)
+    res = _result(states)
+    return res, jax.tree_util.tree_map(lambda _: True, res)
 
-    d = idx == drop
-    u = s.u + t * du
-    u = jnp.where(partial & d, 0, u)
-    # H update, one rank-one term: bordering when j joins (g = r - e_j,
-    # coefficient 1/schur), Schur downdate when row `drop` leaves
-    # (g = H[:, drop], coefficient -1/H[drop, drop]).
-    hd = s.H[:, drop]
-    g = jnp.where(partial, hd, jnp.where(e, -1, r))
-    pivot = jnp.where(partial, -hd[drop], schur)
-    coef = jnp.where(step & (pivot != 0), 1 / jnp.where(pivot != 0, pivot, 1), 0)
-    H = s.H + coef * jnp.outer(g, g)
-    out = step & partial & d
-    H = jnp.where(out[:, None] | out[None, :], 0, H)
-    active = jnp.where(partial, s.active & ~d, s.active | e)
-    side = jnp.where(~partial & e, sj, s.side)
-    j_next = jnp.where(partial, j, -1).astype(jnp.int32)
-
-    keep = lambda new, old: jnp.where(step, new, old)
-    return _State(
-        u=keep(u, s.u), H=H, active=keep(active, s.active),
-        side=keep(side, s.side), j=keep(j_next, s.j), sj=keep(sj, s.sj),
-        done=s.done | converged_now | infeasible_now,
-        infeasible=s.infeasible | (~s.done & infeasible_now),
-        it=s.it + step.astype(jnp.int32))
-
-  init = _State(
-      u=jnp.zeros(p, dtype), H=jnp.zeros((p, p), dtype), active=jnp.zeros(p, bool),
-      side=jnp.ones(p, dtype), j=jnp.asarray(-1, jnp.int32), sj=jnp.asarray(1, dtype),
-      done=jnp.asarray(False), infeasible=jnp.asarray(False),
-      it=jnp.asarray(0, jnp.int32))
-  # A lane that spends its last change is judged by the caller's KKT check.
-  final = jax.lax.while_loop(lambda s: ~s.done & (s.it < max_iter), body, init)
-  return ActiveSetResult(final.u, final.H, final.active, final.side, final.infeasible, final.it)
+  return run(_make_problem(W, v0, lo, up, row_norm, equality, tol))

@@ -55,7 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsafe.qp import kkt, linalg
-from jaxsafe.qp.dual_active_set import dual_active_set
+from jaxsafe.qp.dual_active_set import batch_schedule, dual_active_set
 from jaxsafe.qp.status import QPSolution, QPStatus, status_message
 
 __all__ = ["solve_qp", "solve_least_squares", "default_tolerances"]
@@ -93,7 +93,7 @@ def _check_shapes(P, q, lb, ub, G, h):
 
 
 def _forward(P, q, lb, ub, G, h, options):
-  max_iter, tol, kkt_tol = options
+  max_iter, tol, kkt_tol, schedule = options
   n = P.shape[0]
   m = G.shape[0]
   dtype = P.dtype
@@ -113,14 +113,15 @@ def _forward(P, q, lb, ub, G, h, options):
             jnp.where(flag, -1, lb), jnp.where(flag, 1, ub),
             jnp.where(flag, 0, G), jnp.where(flag, 1, h))
 
-  P, q, lb, ub, G, h = sanitize(bad, P, q, lb, ub, G, h)
-
-  # (2) Positive definiteness of P, decided by the pivots of its inverse.
+  # (2) Positive definiteness of P, decided by the pivots of its inverse
+  # (non-finite P fails it too: NaN pivots compare false). Lanes that fail
+  # either test run on a harmless dummy problem.
   diag_max = jnp.max(jnp.abs(jnp.diagonal(P)))
   Pinv, pd = linalg.spd_inverse(P, 100 * n * eps * diag_max)
   pd = pd & (diag_max > 0)
-  P, q, lb, ub, G, h = sanitize(~pd, P, q, lb, ub, G, h)
-  Pinv = jnp.where(pd, Pinv, jnp.eye(n, dtype=dtype))
+  dummy = bad | ~pd
+  P, q, lb, ub, G, h = sanitize(dummy, P, q, lb, ub, G, h)
+  Pinv = jnp.where(dummy, jnp.eye(n, dtype=dtype), Pinv)
 
   # (3) Working set by dual active-set iterations, in constraint space.
   x0 = -Pinv @ q
@@ -135,7 +136,7 @@ def _forward(P, q, lb, ub, G, h, options):
   g_norm = jnp.sqrt(jnp.sum(G * G, axis=1))
   row_norm = jnp.concatenate([jnp.ones((n,), dtype), jnp.where(g_norm > 0, g_norm, 1)])
   equality = jnp.concatenate([lb == ub, jnp.zeros((m,), bool)])
-  ws = dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter, n)
+  ws = dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter, n, schedule)
 
   # (4) Minimizer on the working set, x = x0 - P^{-1} C^T u, recomputed from
   # the multipliers (no accumulated drift); held bounds are set exactly.
@@ -243,7 +244,7 @@ def _raise_on_failure(status):
 
 def solve_qp(P, q, lb=None, ub=None, G=None, h=None, *, max_iter: int | None = None,
              tol: float | None = None, kkt_tol: float | None = None,
-             throw: bool = False) -> QPSolution:
+             throw: bool = False, schedule: str = "auto") -> QPSolution:
   """Solves one box- and row-constrained convex QP exactly.
 
   ``min 1/2 x^T P x + q^T x  s.t.  lb <= x <= ub,  G x <= h``.
@@ -262,6 +263,11 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, *, max_iter: int | None = N
     tol: scaled violation treated as satisfied in the iterations.
     kkt_tol: largest scaled KKT residual accepted as SOLVED.
       Defaults from :func:`default_tolerances`.
+    schedule: how a ``jax.vmap`` of this function runs the iterations of its
+      lanes: ``"lockstep"`` (every lane until the slowest is done),
+      ``"compact"`` (finished lanes leave, waiting ones take their place;
+      :mod:`jaxsafe.lanes`) or ``"auto"`` (compact on CPU for batches of 256
+      or more, lockstep on GPU). Only the speed differs.
     throw: if True, a status other than SOLVED raises ``ValueError`` (under
       ``jit`` too, through a host callback; the error names the first failed
       batch element). With the default ``False``, check ``status``.
@@ -291,7 +297,9 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, *, max_iter: int | None = N
   _check_shapes(P, q, lb, ub, G, h)
   d_tol, d_kkt = default_tolerances(dtype)
   options = (int(default_max_iter(n, G.shape[0]) if max_iter is None else max_iter),
-             float(d_tol if tol is None else tol), float(d_kkt if kkt_tol is None else kkt_tol))
+             float(d_tol if tol is None else tol), float(d_kkt if kkt_tol is None else kkt_tol),
+             schedule)
+  batch_schedule(schedule, 1)  # validates the name before tracing further
   sol = _solve(P, q, lb, ub, G, h, options)
   if throw:
     jax.debug.callback(_raise_on_failure, sol.status)

@@ -1,0 +1,115 @@
+"""Lane compaction: batched loops whose examples need different step counts.
+
+A ``jax.vmap`` of a ``while_loop`` runs every lane until the slowest one is
+done: a batch whose typical example needs 4 steps and whose worst needs 12
+pays 12 steps for every lane. :func:`compacted_while` keeps a fixed number of
+*slots* busy instead: lanes step in the slots; when enough of them are done,
+their final states are written out and waiting lanes take their slots. The
+work then follows the total number of steps the lanes need, not the batch
+size times the slowest lane. Shapes stay static, so it jits; the loop body is
+still written for one example and vmapped over the slots, here, in one place.
+
+Worth it where a step's cost grows with the lanes it runs on (CPU; GPU
+batches far beyond what fills the device). Where a step over the whole batch
+costs about as much as over a few hundred lanes, the plain lockstep loop
+(:func:`lockstep_while`) is as fast.
+
+Contract for both: ``step(operand, state)`` leaves a state with
+``done(state)`` unchanged, and every lane is done after finitely many steps
+(count the steps in the state and include the budget in ``done``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["compacted_while", "lockstep_while"]
+
+
+def lockstep_while(step: Callable, done: Callable, init: Callable, operands: Any):
+  """``vmap`` of a while loop: every lane steps until all are done.
+
+  Args:
+    step: ``(operand, state) -> state`` for ONE lane.
+    done: ``state -> bool`` for one lane.
+    init: ``operand -> state`` for one lane.
+    operands: pytree of arrays with a leading batch axis.
+
+  Returns:
+    Final states, with a leading batch axis.
+  """
+  def one(op):
+    return jax.lax.while_loop(lambda s: ~done(s), lambda s: step(op, s), init(op))
+
+  return jax.vmap(one)(operands)
+
+
+def compacted_while(step: Callable, done: Callable, init: Callable, operands: Any,
+                    slots: int, refill_fraction: float = 0.25):
+  """Like :func:`lockstep_while`, with lanes compacted into ``slots`` slots.
+
+  Lanes enter the slots in batch order. The slots step together until at
+  least ``refill_fraction`` of their lanes are done; those lanes' states are
+  written out and their slots refilled with waiting lanes. Each
+  lane takes exactly the steps it would take alone, so the results equal
+  :func:`lockstep_while` lane by lane (up to rounding differences between
+  compiled programs).
+
+  Args:
+    step, done, init, operands: as for :func:`lockstep_while`.
+    slots: static number of lanes stepped at once (clipped to the batch).
+    refill_fraction: static share of idle slots that triggers a refill.
+
+  Returns:
+    Final states, with a leading batch axis.
+  """
+  num_lanes = jax.tree_util.tree_leaves(operands)[0].shape[0]
+  slots = max(1, min(int(slots), num_lanes))
+  refill_at = max(1, int(refill_fraction * slots))
+  vstep, vdone, vinit = jax.vmap(step), jax.vmap(done), jax.vmap(init)
+
+  def gather(ids):
+    return jax.tree_util.tree_map(lambda a: a[jnp.minimum(ids, num_lanes - 1)], operands)
+
+  def select(mask, new, old):
+    return jax.tree_util.tree_map(
+        lambda a, b: jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - 1)), a, b), new, old)
+
+  ids0 = jnp.arange(slots, dtype=jnp.int32)
+  ops0 = gather(ids0)
+  state0 = vinit(ops0)
+  out0 = jax.tree_util.tree_map(
+      lambda a: jnp.zeros((num_lanes,) + a.shape[1:], a.dtype), state0)
+  # (next lane to load, lane id per slot, operands per slot, states, slot
+  # holds a lane, output states)
+  carry0 = (jnp.asarray(slots, jnp.int32), ids0, ops0, state0, ids0 < num_lanes, out0)
+
+  def round_(c):
+    ptr, ids, ops, state, live, out = c
+
+    # Step until refill_at of the lanes in the slots are done (all of them
+    # once fewer remain).
+    wanted = jnp.minimum(refill_at, jnp.sum(live.astype(jnp.int32)))
+
+    def stepping(st):
+      return jnp.sum((live & vdone(st)).astype(jnp.int32)) < wanted
+
+    state = jax.lax.while_loop(stepping, lambda st: vstep(ops, st), state)
+    finished = live & vdone(state)
+    target = jnp.where(finished, ids, num_lanes)    # out of range: dropped
+    out = jax.tree_util.tree_map(lambda o, s: o.at[target].set(s, mode="drop"), out, state)
+    free = ~live | finished
+    new_ids = jnp.where(free, ptr + jnp.cumsum(free.astype(jnp.int32)) - 1, ids)
+    new_ids = new_ids.astype(jnp.int32)
+    ptr = (ptr + jnp.sum(free.astype(jnp.int32))).astype(jnp.int32)
+    new_ops = gather(new_ids)
+    ops = select(free, new_ops, ops)
+    state = select(free, vinit(new_ops), state)
+    live = jnp.where(free, new_ids < num_lanes, live)
+    return ptr, new_ids, ops, state, live, out
+
+  final = jax.lax.while_loop(lambda c: jnp.any(c[4]), round_, carry0)
+  return final[5]

@@ -1,0 +1,79 @@
+"""Tests of jaxsafe.lanes against a plain Python loop (the reference)."""
+
+import numpy as np
+import pytest
+import jax
+import jax.numpy as jnp
+
+from jaxsafe import lanes
+
+
+def collatz_init(x):
+  return dict(v=x, steps=jnp.asarray(0, jnp.int32), trace=jnp.asarray(0, jnp.int32))
+
+
+def collatz_step(x, s):
+  """One Collatz step; leaves a lane at 1 unchanged (the lanes contract)."""
+  at_one = s["v"] == 1
+  v = jnp.where(s["v"] % 2 == 0, s["v"] // 2, 3 * s["v"] + 1)
+  return dict(v=jnp.where(at_one, s["v"], v),
+              steps=s["steps"] + (~at_one).astype(jnp.int32),
+              # depends on the operand and the order of the steps
+              trace=jnp.where(at_one, s["trace"], (s["trace"] * 31 + v + x) % 100003))
+
+
+def collatz_done(s):
+  return s["v"] == 1
+
+
+def python_reference(xs):
+  out = []
+  for x in xs:
+    v, steps, trace = int(x), 0, 0
+    while v != 1:
+      v = v // 2 if v % 2 == 0 else 3 * v + 1
+      steps += 1
+      trace = (trace * 31 + v + int(x)) % 100003
+    out.append((steps, trace))
+  return np.array(out)
+
+
+@pytest.mark.parametrize("count,slots,refill", [
+    (97, 8, 0.25),    # batch not a multiple of the slots
+    (64, 64, 0.25),   # one slot per lane
+    (50, 200, 0.5),   # more slots than lanes (clipped)
+    (40, 1, 0.25),    # one lane at a time
+    (120, 16, 1.0),   # refill only when all slots are done
+])
+def test_compacted_matches_python_loop(count, slots, refill):
+  rng = np.random.default_rng(count)
+  xs = jnp.asarray(rng.integers(1, 5000, count), jnp.int32)
+  ref = python_reference(np.asarray(xs))
+  run = jax.jit(lambda x: lanes.compacted_while(collatz_step, collatz_done, collatz_init, x,
+                                                slots=slots, refill_fraction=refill))
+  got = run(xs)
+  np.testing.assert_array_equal(np.asarray(got["steps"]), ref[:, 0])
+  np.testing.assert_array_equal(np.asarray(got["trace"]), ref[:, 1])
+  assert np.all(np.asarray(got["v"]) == 1)
+  lock = jax.jit(lambda x: lanes.lockstep_while(collatz_step, collatz_done, collatz_init, x))(xs)
+  for k in ("v", "steps", "trace"):
+    np.testing.assert_array_equal(np.asarray(lock[k]), np.asarray(got[k]))
+
+
+def test_lanes_done_at_start_and_pytree_operands():
+  # x == 1 is done before any step; operands may be a pytree
+  xs = jnp.asarray([1, 1, 7, 1, 27, 1, 1, 1], jnp.int32)
+  ops = dict(x=xs, w=jnp.arange(8.0))
+  init = lambda o: collatz_init(o["x"])
+  step = lambda o, s: collatz_step(o["x"], s)
+  got = lanes.compacted_while(step, collatz_done, init, ops, slots=3)
+  np.testing.assert_array_equal(np.asarray(got["steps"]), python_reference(np.asarray(xs))[:, 0])
+
+
+def test_compacted_under_outer_vmap():
+  xs = jnp.asarray(np.random.default_rng(3).integers(1, 3000, (3, 20)), jnp.int32)
+  run = jax.vmap(lambda x: lanes.compacted_while(collatz_step, collatz_done, collatz_init, x,
+                                                 slots=4))
+  got = jax.jit(run)(xs)
+  for row, g in zip(np.asarray(xs), np.asarray(got["steps"])):
+    np.testing.assert_array_equal(g, python_reference(row)[:, 0])
