@@ -428,18 +428,38 @@ class _Certifier:
 
 
 def _certified_batched(scene, limits, ctx, slots, budget, advance, exact_per_group):
-  """Runs the certifier on a batch, candidates compacted into ``slots`` slots.
+  """Runs the certifier on a batch, candidates compacted into slots.
 
   Each candidate gets up to ``budget`` evaluations, whatever the rest of the
   batch does; one still running after them ends UNDECIDED. Candidates that
   finish leave their slot to a waiting one (:func:`jaxsafe.lanes.compacted_while`),
   so the work follows the evaluations the candidates need, not the batch size
-  times the slowest candidate.
+  times the slowest candidate. Two phases: every candidate gets up to
+  ``_FIRST_PHASE_EVALUATIONS`` in ``slots`` slots; the few still running
+  continue in ``slots // 8`` slots, so that a long tail of hard candidates
+  does not keep all slots stepping.
   """
   cert = _Certifier(scene, limits, advance, exact_per_group, budget=budget)
   done = lambda c: (c["status"] >= 0) | (c["evals"] >= budget)
-  st = lanes.compacted_while(cert.step, done, cert.init, ctx, slots=slots)
+  first = min(budget, _FIRST_PHASE_EVALUATIONS)
+  st = lanes.compacted_while(cert.step, lambda c: done(c) | (c["evals"] >= first),
+                             cert.init, ctx, slots=slots)
+  if first < budget:
+    running = ~jax.vmap(done)(st)
+    order = jnp.argsort(~running, stable=True)          # running candidates first
+    take = lambda tree: jax.tree_util.tree_map(lambda a: a[order], tree)
+    tail = lanes.compacted_while(
+        lambda op, c: cert.step(op[0], c), done, lambda op: op[1], (take(ctx), take(st)),
+        slots=max(slots // 8, 32), num_active=jnp.sum(running.astype(jnp.int32)))
+    mask = running[order]
+    st = jax.tree_util.tree_map(
+        lambda full, part: full.at[order].set(
+            jnp.where(mask.reshape(mask.shape + (1,) * (part.ndim - 1)), part, full[order])),
+        st, tail)
   return jax.vmap(cert.outcome)(ctx, st)
+
+
+_FIRST_PHASE_EVALUATIONS = 16
 
 
 def default_slots(batch: int, backend: str | None = None) -> int:
@@ -448,12 +468,12 @@ def default_slots(batch: int, backend: str | None = None) -> int:
   Most stops are certified in a few evaluations, a few need tens; slots
   freed by the quick ones are refilled with waiting candidates. On CPU 512
   slots were fastest (cutter-head scene, B = 10^4, 2 cores: 128..10^4
-  tried); a GPU needs many lanes in flight, so it gets a quarter of the batch
-  (at least 16384).
+  tried), and an eighth of smaller batches; a GPU needs many lanes in
+  flight, so it gets a quarter of the batch (at least 16384).
   """
   backend = jax.default_backend() if backend is None else backend
   if backend == "cpu":
-    return int(min(batch, 512))
+    return int(min(batch, max(128, min(512, batch // 8))))
   return int(min(batch, max(16384, batch // 4)))
 
 

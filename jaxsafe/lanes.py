@@ -48,7 +48,7 @@ def lockstep_while(step: Callable, done: Callable, init: Callable, operands: Any
 
 
 def compacted_while(step: Callable, done: Callable, init: Callable, operands: Any,
-                    slots: int, refill_fraction: float = 0.25):
+                    slots: int, refill_fraction: float = 0.25, num_active=None):
   """Like :func:`lockstep_while`, with lanes compacted into ``slots`` slots.
 
   Lanes enter the slots in batch order. The slots step together until at
@@ -62,12 +62,17 @@ def compacted_while(step: Callable, done: Callable, init: Callable, operands: An
     step, done, init, operands: as for :func:`lockstep_while`.
     slots: static number of lanes stepped at once (clipped to the batch).
     refill_fraction: static share of idle slots that triggers a refill.
+    num_active: optional traced count: only lanes ``0 .. num_active - 1`` run
+      (sort the lanes that need work first); the others are never loaded and
+      come back as zeros.
 
   Returns:
     Final states, with a leading batch axis.
   """
   num_lanes = jax.tree_util.tree_leaves(operands)[0].shape[0]
   slots = max(1, min(int(slots), num_lanes))
+  active = (jnp.asarray(num_lanes, jnp.int32) if num_active is None
+            else jnp.minimum(jnp.asarray(num_active, jnp.int32), num_lanes))
   refill_at = max(1, int(refill_fraction * slots))
   vstep, vdone, vinit = jax.vmap(step), jax.vmap(done), jax.vmap(init)
 
@@ -85,7 +90,7 @@ def compacted_while(step: Callable, done: Callable, init: Callable, operands: An
       lambda a: jnp.zeros((num_lanes,) + a.shape[1:], a.dtype), state0)
   # (next lane to load, lane id per slot, operands per slot, states, slot
   # holds a lane, output states)
-  carry0 = (jnp.asarray(slots, jnp.int32), ids0, ops0, state0, ids0 < num_lanes, out0)
+  carry0 = (jnp.asarray(slots, jnp.int32), ids0, ops0, state0, ids0 < active, out0)
 
   def round_(c):
     ptr, ids, ops, state, live, out = c
@@ -108,7 +113,7 @@ def compacted_while(step: Callable, done: Callable, init: Callable, operands: An
     new_ops = gather(new_ids)
     ops = select(free, new_ops, ops)
     state = select(free, vinit(new_ops), state)
-    live = jnp.where(free, new_ids < num_lanes, live)
+    live = jnp.where(free, new_ids < active, live)
     return ptr, new_ids, ops, state, live, out
 
   final = jax.lax.while_loop(lambda c: jnp.any(c[4]), round_, carry0)

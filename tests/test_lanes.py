@@ -77,3 +77,12 @@ def test_compacted_under_outer_vmap():
   got = jax.jit(run)(xs)
   for row, g in zip(np.asarray(xs), np.asarray(got["steps"])):
     np.testing.assert_array_equal(g, python_reference(row)[:, 0])
+
+
+def test_num_active_runs_only_the_first_lanes():
+  xs = jnp.asarray([27, 7, 97, 5, 3, 9], jnp.int32)
+  got = jax.jit(lambda x, k: lanes.compacted_while(collatz_step, collatz_done, collatz_init, x,
+                                                   slots=2, num_active=k))(xs, 4)
+  ref = python_reference(np.asarray(xs))[:, 0]
+  np.testing.assert_array_equal(np.asarray(got["steps"])[:4], ref[:4])
+  np.testing.assert_array_equal(np.asarray(got["steps"])[4:], 0)   # never loaded

@@ -56,6 +56,7 @@ class ActiveSetResult(NamedTuple):
   side: jax.Array        # (p,) +1 upper side (C_k x = up_k), -1 lower side
   infeasible: jax.Array  # bool: a violated row depends on the working set
   iterations: jax.Array  # int32: working-set changes
+  values: jax.Array      # (p,) C x at the final iterate, v0 - W u
 
 
 class _Problem(NamedTuple):
@@ -84,7 +85,7 @@ class _State(NamedTuple):
 
 
 _SCHEDULES = ("auto", "lockstep", "compact")
-_SLOTS = 512
+_SLOTS = 256
 
 
 def batch_schedule(schedule: str, batch: int) -> str:
@@ -204,7 +205,7 @@ def _step(prob: _Problem, s: _State, num_vars: int, max_iter: int) -> _State:
 
 
 def _result(s: _State) -> ActiveSetResult:
-  return ActiveSetResult(s.u, s.H, s.active, s.side, s.infeasible, s.it)
+  return ActiveSetResult(s.u, s.H, s.active, s.side, s.infeasible, s.it, s.v)
 
 
 def dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter: int,

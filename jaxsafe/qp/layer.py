@@ -162,7 +162,9 @@ def _forward(P, q, lb, ub, G, h, options):
     z = jnp.where(at_bound == 0, 0, -(P @ x + q + G.T @ mu))
     u = jnp.concatenate([z, mu])
   else:
-    x = jnp.where(at_bound != 0, x_b, x0 - M @ u)
+    # Box only: C = I, so the iterations' last values v0 - W u (computed from
+    # the multipliers, no drift) are x.
+    x = jnp.where(at_bound != 0, x_b, ws.values[:n])
     z = u[:n]
     mu = u[n:]
     solve_ok = jnp.asarray(True)
