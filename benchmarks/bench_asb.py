@@ -116,6 +116,34 @@ def mjx_baseline(scene, limits, q, qdot, dt, clearance, num_steps, repeats):
               candidates_per_s=len(q) / run_s, safe_fraction=float(np.mean(safe)))
 
 
+def flops_per_evaluation(scene, limits, dt, alpha, clearance, exact_per_group, batch=256):
+  """XLA's flop count of ONE certifier step (a distance evaluation plus the
+  next-interval search), per candidate: from the compiled step over a batch."""
+  import jax
+  import jax.numpy as jnp
+  from jaxsafe import asb
+  q, qdot = asb.random_candidates(scene, limits, batch, 0)
+  ctx = jax.vmap(lambda a, b: asb._prepare(scene, limits, a, b, dt, alpha, clearance, None))(
+      jnp.asarray(q, limits.dtype), jnp.asarray(qdot, limits.dtype))
+  cert = asb._Certifier(scene, limits, 1.0, exact_per_group)
+  st = jax.vmap(cert.init)(ctx)
+  try:
+    cost = jax.jit(jax.vmap(cert.step)).lower(ctx, st).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    return float(cost["flops"]) / batch
+  except Exception:  # cost analysis is not offered by every backend
+    return None
+
+
+def _known_peak_tflops(device):
+  kind = getattr(device, "device_kind", "")
+  # dense fp32 (non-tensor-core) peaks of the SXM parts
+  for name, tflops in (("H100", 66.9), ("H200", 66.9), ("A100", 19.5)):
+    if name in kind:
+      return tflops
+  return None
+
+
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--scene", default="cutterhead")
@@ -144,6 +172,9 @@ def main(argv=None):
   p.add_argument("--validate", type=int, default=0,
                  help="compare N candidates with the C reference loop")
   p.add_argument("--seed", type=int, default=0)
+  p.add_argument("--peak-tflops", type=float, default=0.0,
+                 help="device's fp32 peak for the fraction-of-peak column "
+                      "(default: known value for H100 / H200, else none)")
   p.add_argument("--out", default=None, help="JSON output path")
   args = p.parse_args(argv)
   if args.full:
@@ -177,6 +208,10 @@ def main(argv=None):
       device=str(jax.devices()[0]), platform=platform.platform(),
       cpu_count=os.cpu_count(), jax=jax.__version__, results=[])
 
+  report["flops_per_evaluation"] = flops_per_evaluation(scene, limits, args.dt, args.alpha,
+                                                        clearance, args.exact_per_group)
+  peak = args.peak_tflops if args.peak_tflops else _known_peak_tflops(jax.devices()[0])
+  report["peak_tflops_fp32"] = peak
   runs = [(B, s) for B in args.batches for s in args.slots]
   for B, slots in tqdm(runs, desc="jaxsafe batches"):
     slots = asb.default_slots(B) if slots <= 0 else min(slots, B)
@@ -198,6 +233,9 @@ def main(argv=None):
         evaluations_mean=summ["evaluations_mean"], evaluations_max=summ["evaluations_max"],
         reasons=summ["reasons"], safe_fraction=summ["safe"] / B,
         undecided_fraction=summ["reasons"].get("undecided", 0) / B))
+    if report["flops_per_evaluation"] and peak:
+      achieved = ev * report["flops_per_evaluation"] / run_s / 1e12
+      report["results"][-1].update(achieved_tflops=achieved, fraction_of_peak=achieved / peak)
     print(json.dumps(report["results"][-1]), flush=True)
 
   if not args.skip_baselines:

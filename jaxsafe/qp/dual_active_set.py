@@ -142,18 +142,20 @@ def _step(prob: _Problem, s: _State, num_vars: int, max_iter: int) -> _State:
   pick = jnp.argmax(cand).astype(jnp.int32)
   need = s.j < 0
   running = ~s.done & (s.it < max_iter)
-  converged_now = running & need & (cand[pick] <= 0)
+  converged_now = running & need & (jnp.max(cand) <= 0)
   j = jnp.where(need, pick, s.j)
   e = idx == j
-  sj = jnp.where(need, jnp.where(over[pick] > under[pick], 1, -1).astype(dtype), s.sj)
+  # one-hot sums instead of gathers: they fuse with their producers
+  ep = idx == pick
+  sj = jnp.where(need, jnp.where(jnp.sum(jnp.where(ep, over - under, 0)) > 0, 1, -1).astype(dtype), s.sj)
 
   # Direction: raise u_j by sj while the working set stays satisfied.
   wj = W[:, j]
   r = s.H @ wj                                   # zero off A
-  w_jj = wj[j]
+  w_jj = jnp.sum(jnp.where(e, wj, 0))
   schur = w_jj - wj @ r
   du = jnp.where(e, sj, -sj * r)
-  viol_j = jnp.where(sj > 0, over[j], under[j])
+  viol_j = jnp.sum(jnp.where(e, jnp.where(sj > 0, over, under), 0))
   # Dependent on the working set: the Schur complement vanishes (relative
   # to the terms it is computed from), or n rows are already held (p rows
   # in n unknowns: n held ones span everything).
@@ -166,7 +168,7 @@ def _step(prob: _Problem, s: _State, num_vars: int, max_iter: int) -> _State:
   ratio = jnp.where(shrink, jnp.maximum(s.side * s.u, 0) / jnp.where(shrink, -s.side * du, 1),
                     jnp.inf)
   drop = jnp.argmin(ratio)
-  t_part = ratio[drop]
+  t_part = jnp.min(ratio)
   infeasible_now = running & ~converged_now & (t_full == jnp.inf) & (t_part == jnp.inf)
   partial = t_part < t_full
   t = jnp.where(infeasible_now, 0, jnp.minimum(t_full, t_part))
@@ -180,7 +182,7 @@ def _step(prob: _Problem, s: _State, num_vars: int, max_iter: int) -> _State:
   # (g = H[:, drop], coefficient -1/H[drop, drop]).
   hd = s.H[:, drop]
   g = jnp.where(partial, hd, jnp.where(e, -1, r))
-  pivot = jnp.where(partial, -hd[drop], schur)
+  pivot = jnp.where(partial, -jnp.sum(jnp.where(d, hd, 0)), schur)
   coef = jnp.where(step & (pivot != 0), 1 / jnp.where(pivot != 0, pivot, 1), 0)
   H = s.H + coef * jnp.outer(g, g)
   out = step & partial & d

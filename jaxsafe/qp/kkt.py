@@ -75,7 +75,7 @@ def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound):
   construction (multipliers live on the working set, held as equalities).
 
   Args:
-    P, q, lb, ub, G, h: the problem.
+    P, q, lb, ub, G, h: the problem (P symmetric positive semidefinite).
     x: (n,) candidate; z: (n,) bound multipliers; mu: (m,) row multipliers.
     at_bound: (n,) int, -1 / +1 held at lb / ub, 0 free.
 
@@ -86,7 +86,9 @@ def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound):
   """
   Gmu = G.T @ mu
   g = P @ x + q + Gmu + z
-  dual_scale = (1 + jnp.max(jnp.abs(q)) + jnp.max(jnp.abs(P)) * jnp.max(jnp.abs(x))
+  # P is positive (semi)definite here, so max_ij |P_ij| = max_i P_ii
+  # (|P_ij| <= sqrt(P_ii P_jj)): the diagonal gives it without a full pass.
+  dual_scale = (1 + jnp.max(jnp.abs(q)) + jnp.max(jnp.diagonal(P)) * jnp.max(jnp.abs(x))
                 + jnp.max(jnp.abs(Gmu), initial=0))
   wrong_sign = jnp.where(lb == ub, 0, jnp.maximum(-at_bound * z, 0))
   dual = jnp.maximum(jnp.max(jnp.abs(g)), jnp.max(wrong_sign))

@@ -108,9 +108,8 @@ def _forward(P, q, lb, ub, G, h, options):
   impossible_row = jnp.any(h == -jnp.inf)
   bad = nonfinite | empty_box | impossible_row
 
-  def sanitize(flag, P, q, lb, ub, G, h):
-    return (jnp.where(flag, jnp.eye(n, dtype=dtype), P), jnp.where(flag, 0, q),
-            jnp.where(flag, -1, lb), jnp.where(flag, 1, ub),
+  def sanitize(flag, q, lb, ub, G, h):
+    return (jnp.where(flag, 0, q), jnp.where(flag, -1, lb), jnp.where(flag, 1, ub),
             jnp.where(flag, 0, G), jnp.where(flag, 1, h))
 
   # (2) Positive definiteness of P, decided by the pivots of its inverse
@@ -120,7 +119,10 @@ def _forward(P, q, lb, ub, G, h, options):
   Pinv, pd = linalg.spd_inverse(P, 100 * n * eps * diag_max)
   pd = pd & (diag_max > 0)
   dummy = bad | ~pd
-  P, q, lb, ub, G, h = sanitize(dummy, P, q, lb, ub, G, h)
+  q, lb, ub, G, h = sanitize(dummy, q, lb, ub, G, h)
+  # The iterations and the gradients read P^{-1} only. P itself is left as
+  # given: the KKT check and the rows' recompute read it, and a dummy lane's
+  # status is already decided by the flags (its x is NaN either way).
   Pinv = jnp.where(dummy, jnp.eye(n, dtype=dtype), Pinv)
 
   # (3) Working set by dual active-set iterations, in constraint space.
