@@ -436,7 +436,7 @@ def _certified_batched(scene, limits, ctx, slots, budget, advance, exact_per_gro
   so the work follows the evaluations the candidates need, not the batch size
   times the slowest candidate. Two phases: every candidate gets up to
   ``_FIRST_PHASE_EVALUATIONS`` in ``slots`` slots; the few still running
-  continue in ``slots // 8`` slots, so that a long tail of hard candidates
+  continue in ``slots // 8`` slots (at least 32, at most ``slots``), so that a long tail of hard candidates
   does not keep all slots stepping.
   """
   cert = _Certifier(scene, limits, advance, exact_per_group, budget=budget)
@@ -448,14 +448,16 @@ def _certified_batched(scene, limits, ctx, slots, budget, advance, exact_per_gro
     running = ~jax.vmap(done)(st)
     order = jnp.argsort(~running, stable=True)          # running candidates first
     take = lambda tree: jax.tree_util.tree_map(lambda a: a[order], tree)
+    st_sorted = take(st)
     tail = lanes.compacted_while(
-        lambda op, c: cert.step(op[0], c), done, lambda op: op[1], (take(ctx), take(st)),
-        slots=max(slots // 8, 32), num_active=jnp.sum(running.astype(jnp.int32)))
-    mask = running[order]
-    st = jax.tree_util.tree_map(
-        lambda full, part: full.at[order].set(
-            jnp.where(mask.reshape(mask.shape + (1,) * (part.ndim - 1)), part, full[order])),
-        st, tail)
+        lambda op, c: cert.step(op[0], c), done, lambda op: op[1], (take(ctx), st_sorted),
+        slots=min(slots, max(slots // 8, 32)), num_active=jnp.sum(running.astype(jnp.int32)))
+    # lanes past num_active come back as zeros: keep their phase-1 state
+    keep = running[order]
+    merged = jax.tree_util.tree_map(
+        lambda part, old: jnp.where(keep.reshape(keep.shape + (1,) * (part.ndim - 1)), part, old),
+        tail, st_sorted)
+    st = jax.tree_util.tree_map(lambda full, m: full.at[order].set(m), st, merged)
   return jax.vmap(cert.outcome)(ctx, st)
 
 

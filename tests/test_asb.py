@@ -359,8 +359,20 @@ def test_verdict_does_not_depend_on_the_batch(cutterhead):
   alone = one(q, qdot)
   assert len(set(np.asarray(alone.reason).tolist())) >= 3     # a mix of outcomes
   assert np.asarray(alone.evaluations).max() > 2 * np.median(np.asarray(alone.evaluations))
+  # some candidates need the second phase of the compacted driver
+  assert np.sum(np.asarray(alone.evaluations) > asb._FIRST_PHASE_EVALUATIONS) >= 2
   for field in ("safe", "reason", "evaluations", "violation_pair"):
     np.testing.assert_array_equal(np.asarray(getattr(few_slots, field)),
                                   np.asarray(getattr(alone, field)), err_msg=field)
   np.testing.assert_allclose(np.asarray(few_slots.min_distance),
                              np.asarray(alone.min_distance), rtol=0, atol=1e-9)
+  # A budget that many candidates exhaust at different times: with 8 slots a
+  # refill waits for 2 finished lanes, so a lane out of budget sits in its
+  # slot while the others step, and must not be stepped again.
+  tight = asb.make_asb_checker(scene, budget=4, slots=8)(lim, q, qdot, dt)
+  tight_alone = jax.jit(jax.vmap(
+      lambda a, b: asb.asb_check_one(scene, lim, a, b, dt, budget=4)))(q, qdot)
+  assert np.sum(np.asarray(tight_alone.reason) == Reason.UNDECIDED) >= 3
+  for field in ("safe", "reason", "evaluations"):
+    np.testing.assert_array_equal(np.asarray(getattr(tight, field)),
+                                  np.asarray(getattr(tight_alone, field)), err_msg=field)

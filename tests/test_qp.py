@@ -119,7 +119,9 @@ def test_schedules_agree(problem_sets, float64_results):
   """The compacted batch schedule (CPU default for batches >= 256, the one
   the quadprog comparison above ran) and the lockstep one take the same
   iterations: same working sets, iterations and statuses, x equal to rounding."""
-  assert jax.default_backend() != "cpu" or len(problem_sets[0]["q"]) >= 256
+  from jaxsafe.qp.dual_active_set import batch_schedule
+  if jax.default_backend() == "cpu":  # else the comparison would be lockstep vs lockstep
+    assert all(batch_schedule("auto", len(pb["q"])) == "compact" for pb in problem_sets)
   lockstep = jax.jit(jax.vmap(lambda *a: _solve_qp(*a, schedule="lockstep")))
   for pb, sol in list(zip(problem_sets, float64_results))[::4]:
     args = [jnp.asarray(pb[k], jnp.float64) for k in ("P", "q", "lb", "ub", "G", "h")]
