@@ -5,7 +5,9 @@ lambda I``, ``q = -A^T b``, A a random 6 x n task Jacobian), box
 ``lb <= x <= ub`` around 0 and optionally ``k`` random rows ``G x <= h``
 (``h > 0``, so 0 is feasible). For each size, batch and method: compile time
 (``lower().compile()``), forward and forward+backward run time (median of
-repeats, ``block_until_ready``), accuracy of x against quadprog (Goldfarb-
+repeats, ``block_until_ready``; the methods' runs are interleaved round by
+round and the speed-ups are medians of per-round ratios, with their range),
+accuracy of x against quadprog (Goldfarb-
 Idnani, ~1e-14) and of ``d(w.x)/dq`` against central differences of
 quadprog. Baselines run in the same process on the same problems.
 
@@ -104,25 +106,18 @@ METHODS = {"jaxsafe": ours, "qpax": qpax_method, "jaxopt.BoxCDQP": boxcdqp_metho
            "jaxopt.BoxOSQP": boxosqp_method}
 
 
-def timed(fn, args, repeats):
+def compiled(fn, args):
+  """(compiled fn, compile seconds, first output, seconds of the first run)."""
   t0 = time.perf_counter()
-  compiled = jax.jit(fn).lower(*args).compile()
+  c = jax.jit(fn).lower(*args).compile()
   compile_s = time.perf_counter() - t0
   t0 = time.perf_counter()
-  out = jax.block_until_ready(compiled(*args))      # warm-up
-  if time.perf_counter() - t0 > 2.0:                # slow baseline: fewer repeats
-    repeats = 1
-  times = []
-  for _ in range(repeats):
-    t0 = time.perf_counter()
-    jax.block_until_ready(compiled(*args))
-    times.append(time.perf_counter() - t0)
-  times = np.array(times) * 1e3
-  return out, dict(compile_s=compile_s, run_ms=float(np.median(times)),
-                   run_ms_min=float(times.min()), run_ms_p90=float(np.percentile(times, 90)))
+  out = jax.block_until_ready(c(*args))      # warm-up
+  return c, compile_s, out, time.perf_counter() - t0
 
 
-def bench_one(method, solve, pb, dtype, repeats, x_ref, g_ref):
+def prepare(method, solve, pb, dtype, x_ref, g_ref):
+  """Compiles forward and forward+backward of one method; accuracy from the warm-up."""
   keys = ("P", "q", "lb", "ub", "G", "h")
   args = tuple(jnp.asarray(pb[k], dtype) for k in keys)
   w = jnp.asarray(pb["w"], dtype)
@@ -134,14 +129,14 @@ def bench_one(method, solve, pb, dtype, repeats, x_ref, g_ref):
   # Gradient with respect to every input the method accepts.
   vg = jax.value_and_grad(loss, argnums=(0, 1, 2, 3) if method == "jaxopt.BoxCDQP"
                           else (0, 1, 2, 3, 4, 5))
-  x, t_fwd = timed(fwd, args, repeats)
-  (_, grads), t_vg = timed(vg, args, repeats)
+  c_fwd, compile_fwd, x, first_fwd = compiled(fwd, args)
+  c_vg, compile_vg, (_, grads), first_vg = compiled(vg, args)
   x = np.asarray(x, np.float64)
   k = len(x_ref)
   err = np.abs(x[:k] - x_ref)
   gq = np.asarray(grads[1], np.float64)[: len(g_ref)]
   gerr = np.abs(gq - g_ref).max(axis=1) / (1 + np.abs(g_ref).max(axis=1))
-  rec = dict(forward=t_fwd, forward_backward=t_vg,
+  rec = dict(forward=dict(compile_s=compile_fwd), forward_backward=dict(compile_s=compile_vg),
              x_err_max=float(np.nanmax(err)) if np.isfinite(err).any() else None,
              x_err_median=float(np.nanmedian(err.max(axis=1))),
              x_nan=int(np.isnan(x).any(axis=1).sum()),
@@ -152,7 +147,33 @@ def bench_one(method, solve, pb, dtype, repeats, x_ref, g_ref):
                         else jax.jit(jax.vmap(lambda *a: solve_qp(*a[:4])))(*args).status)
     rec["status_counts"] = {QPStatus(s).name: int(c) for s, c in
                             zip(*np.unique(status, return_counts=True))}
-  return rec
+  # A baseline slower than 2 s per call is timed once.
+  slow = max(first_fwd, first_vg) > 2.0
+  return dict(rec=rec, args=args, forward=c_fwd, forward_backward=c_vg, slow=slow)
+
+
+def time_interleaved(prepared, repeats):
+  """Times every method's forward and forward+backward in turn, ``repeats`` rounds.
+
+  Interleaving puts each round's runs of all methods within a few hundred
+  milliseconds of one another, so load on a shared machine affects them
+  alike; the ratios are then taken round by round.
+  """
+  times = {(m, kind): [] for m in prepared for kind in ("forward", "forward_backward")}
+  for r in range(repeats):
+    for m, prep in prepared.items():
+      if prep["slow"] and r > 0:
+        continue
+      for kind in ("forward", "forward_backward"):
+        t0 = time.perf_counter()
+        jax.block_until_ready(prep[kind](*prep["args"]))
+        times[(m, kind)].append((time.perf_counter() - t0) * 1e3)
+  return {key: np.array(v) for key, v in times.items()}
+
+
+def summary(ms):
+  return dict(run_ms=float(np.median(ms)), run_ms_min=float(ms.min()),
+              run_ms_p90=float(np.percentile(ms, 90)), runs=len(ms))
 
 
 def main():
@@ -189,33 +210,42 @@ def main():
   results = []
   rng = np.random.default_rng(args.seed)
   bar = tqdm(total=len(configs) * len(methods), desc="bench_qp")
+  ratios = []
   for n, rows, batch in configs:
     pb = make_problems(rng, n, rows, batch)
     x_ref, g_ref = reference(pb, min(batch, args.ref_count), min(batch, args.fd_count))
+    prepared = {}
     for method in methods:
       bar.set_postfix(n=n, rows=rows, batch=batch, method=method)
+      bar.update()
       if method == "jaxopt.BoxCDQP" and rows:
-        bar.update()
         continue          # box constraints only
-      rec = bench_one(method, METHODS[method], pb, dtype, args.repeats, x_ref, g_ref)
+      prepared[method] = prepare(method, METHODS[method], pb, dtype, x_ref, g_ref)
+    times = time_interleaved(prepared, args.repeats)
+    for method, prep in prepared.items():
+      rec = prep["rec"]
+      for kind in ("forward", "forward_backward"):
+        rec[kind].update(summary(times[(method, kind)]))
       rec.update(method=method, n=n, rows=rows, batch=batch)
       results.append(rec)
       tqdm.write(f"n={n} rows={rows} batch={batch:6d} {method:15s} "
                  f"fwd {rec['forward']['run_ms']:9.3f} ms  fwd+bwd {rec['forward_backward']['run_ms']:9.3f} ms  "
                  f"|x-x*| {rec['x_err_max'] if rec['x_err_max'] is not None else float('nan'):.1e}  grad err {rec['grad_q_rel_err_max']:.1e}")
-      bar.update()
-  bar.close()
-  # Side-by-side ratios against jaxsafe.
-  ratios = []
-  for r in results:
-    if r["method"] == "jaxsafe":
-      continue
-    mine = next(o for o in results if o["method"] == "jaxsafe" and
-                (o["n"], o["rows"], o["batch"]) == (r["n"], r["rows"], r["batch"]))
-    ratios.append(dict(method=r["method"], n=r["n"], rows=r["rows"], batch=r["batch"],
-                       forward_speedup=r["forward"]["run_ms"] / mine["forward"]["run_ms"],
-                       forward_backward_speedup=(r["forward_backward"]["run_ms"]
-                                                 / mine["forward_backward"]["run_ms"])))
+    # Side-by-side ratios against jaxsafe, round by round (same rounds).
+    if "jaxsafe" in prepared:
+      for method in prepared:
+        if method == "jaxsafe":
+          continue
+        entry = dict(method=method, n=n, rows=rows, batch=batch)
+        for kind in ("forward", "forward_backward"):
+          theirs, mine = times[(method, kind)], times[("jaxsafe", kind)]
+          per_round = theirs / mine[: len(theirs)]
+          entry[f"{kind}_speedup"] = float(np.median(per_round))
+          entry[f"{kind}_speedup_min"] = float(per_round.min())
+          entry[f"{kind}_speedup_max"] = float(per_round.max())
+          entry[f"{kind}_speedup_rounds_at_least_10x"] = int(np.sum(per_round >= 10))
+          entry[f"{kind}_rounds"] = int(len(per_round))
+        ratios.append(entry)
   out = dict(device=str(jax.devices()[0]), backend=jax.default_backend(),
              jax_version=jax.__version__, cpu=platform.processor() or platform.machine(),
              dtype=args.dtype, repeats=args.repeats, results=results,
@@ -224,7 +254,9 @@ def main():
     json.dump(out, f, indent=1)
   for r in ratios:
     print(f"jaxsafe vs {r['method']:15s} n={r['n']} rows={r['rows']} batch={r['batch']:6d}: "
-          f"fwd x{r['forward_speedup']:.1f}  fwd+bwd x{r['forward_backward_speedup']:.1f}")
+          f"fwd x{r['forward_speedup']:.1f}  fwd+bwd x{r['forward_backward_speedup']:.1f} "
+          f"(rounds: {r['forward_backward_speedup_min']:.1f}-{r['forward_backward_speedup_max']:.1f}, "
+          f"{r['forward_backward_speedup_rounds_at_least_10x']}/{r['forward_backward_rounds']} at >= 10 x)")
   print(f"wrote {args.out}")
 
 

@@ -231,7 +231,42 @@ def test_least_squares_gradients():
                                atol=2e-7, rtol=1e-6)
 
 
-def test_forward_mode_not_needed_but_vmap_of_grad_works():
+@pytest.mark.parametrize("n,m,seed", [(5, 0, 11), (6, 4, 12)])
+def test_forward_mode_matches_reverse_mode_and_finite_differences(n, m, seed):
+  # jvp and jacfwd come from the same custom_jvp rule whose transpose gives
+  # grad: both must agree with each other and with central differences.
+  rng = np.random.default_rng(seed)
+  pb = random_problems(rng, n, m, 3)
+  names = ("P", "q", "lb", "ub", "G", "h")
+  x_of = jax.jit(lambda *a: _solve_qp(*a).x)
+  jacfwd = jax.jit(jax.jacfwd(x_of, argnums=tuple(range(6))))
+  jacrev = jax.jit(jax.jacrev(x_of, argnums=tuple(range(6))))
+  jvp = jax.jit(lambda a, t: jax.jvp(x_of, a, t)[1])
+  for b in range(3):
+    args = [jnp.asarray(pb[k][b]) for k in names]
+    sol = _solve_qp(*args)
+    assert sol.status == QPStatus.SOLVED
+    assert np.any(np.asarray(sol.active_bounds) != 0)
+    jf, jr = jacfwd(*args), jacrev(*args)
+    tangents = [jnp.asarray(rng.standard_normal(a.shape)) for a in args]
+    dx = jvp(args, tangents)
+    eps = 1e-6
+    plus = x_of(*[a + eps * t for a, t in zip(args, tangents)])
+    minus = x_of(*[a - eps * t for a, t in zip(args, tangents)])
+    np.testing.assert_allclose(np.asarray(dx), np.asarray(plus - minus) / (2 * eps),
+                               atol=1e-6, rtol=1e-5, err_msg=f"jvp, problem {b}")
+    for i, name in enumerate(names):
+      np.testing.assert_allclose(np.asarray(jf[i]), np.asarray(jr[i]), atol=1e-12, rtol=1e-10,
+                                 err_msg=f"jacfwd vs jacrev, d x / d {name}, problem {b}")
+
+
+def test_forward_mode_zero_for_unsolved_lanes():
+  P, q, lb, ub = jnp.eye(2), jnp.ones(2), jnp.ones(2), -jnp.ones(2)   # empty box
+  _, dx = jax.jvp(lambda q: _solve_qp(P, q, lb, ub).x, (q,), (jnp.ones(2),))
+  assert np.all(np.asarray(dx) == 0)
+
+
+def test_vmap_of_grad_works():
   rng = np.random.default_rng(8)
   pb = random_problems(rng, 4, 2, 16)
   args = [jnp.asarray(pb[k]) for k in ("P", "q", "lb", "ub", "G", "h")]

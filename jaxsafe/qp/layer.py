@@ -1,4 +1,4 @@
-"""The QP layer: exact, batched (vmap), differentiable (implicit, custom_vjp).
+"""The QP layer: exact, batched (vmap), differentiable (implicit, custom_jvp).
 
 ::
 
@@ -30,20 +30,23 @@ random problems end NOT_CONVERGED (the working set found in float32 fails the
 KKT check) rather than SOLVED with a larger error.
 
 Derivatives. ``x`` is differentiated by the implicit function theorem on the
-final working set A: bounds and rows in it are held as equalities; the
-reduced KKT system is symmetric, so its adjoint is ``k = H M^T xbar``,
-``a = P^{-1} xbar - M k`` with ``M = P^{-1} C^T`` and ``H = (C_A P^{-1}
-C_A^T)^{-1}`` kept by the iterations: the backward pass is a few
-matrix-vector products, no new factorization. Exact where the working set is locally stable (strict
+final working set A: bounds and rows in it are held as equalities. The
+tangent map is ``dx = P^{-1} r - M H (M^T r - dd_A + dC_A x)`` with
+``r = -dq - dP x - dC^T u``, ``M = P^{-1} C^T`` and ``H = (C_A P^{-1}
+C_A^T)^{-1}`` kept by the iterations: a few matrix-vector products, no new
+factorization. It is a ``custom_jvp``, so forward mode (``jax.jvp``,
+``jax.jacfwd``) and reverse mode (``jax.grad``, ``jax.vjp``, by JAX's
+transposition of the same linear map) both work, and agree. Exact where the working set is locally stable (strict
 complementarity). Convention at degenerate points (a weakly active constraint,
 i.e. active with zero multiplier): the constraint is treated as held if and
 only if it is in the solver's final working set, so the result is the
 derivative of the problem with that constraint as an equality; this is one
 element of the Clarke generalized Jacobian and equals the one-sided
 derivative for perturbations that keep the constraint active. Where
-``lb_i == ub_i`` the derivative with respect to the common value is split in
-halves between ``lb_i`` and ``ub_i``. Lanes whose status is not ``SOLVED``
-get zero gradients. Multipliers and residuals are not differentiated.
+``lb_i == ub_i`` the solution moves with the mean of the two, so the
+derivative with respect to the common value is split in halves between
+``lb_i`` and ``ub_i``. Lanes whose status is not ``SOLVED`` get zero
+derivatives. Multipliers and residuals are not differentiated.
 """
 
 from __future__ import annotations
@@ -199,41 +202,41 @@ def _forward(P, q, lb, ub, G, h, options):
   return sol, saved
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(6,))
+@functools.partial(jax.custom_jvp, nondiff_argnums=(6,))
 def _solve(P, q, lb, ub, G, h, options):
   return _forward(P, q, lb, ub, G, h, options)[0]
 
 
-def _solve_fwd(P, q, lb, ub, G, h, options):
-  return _forward(P, q, lb, ub, G, h, options)
+def _zero_tangent(value):
+  if jnp.issubdtype(value.dtype, jnp.inexact):
+    return jnp.zeros_like(value)
+  return np.zeros(value.shape, jax.dtypes.float0)
 
 
-def _solve_bwd(options, saved, cotangent):
-  """Implicit differentiation on the working set A (rows C_A x = d_A held).
+@_solve.defjvp
+def _solve_jvp(options, primals, tangents):
+  """Implicit differentiation on the working set A (rows ``C_A x = d_A`` held).
 
-  ``x = P^{-1}(-q - C_A^T u)`` with ``u = H (C_A x0 - d_A)``, ``H = (W_AA)^{-1}``,
-  so for a cotangent ``xbar``: ``k = H M^T xbar`` and
-  ``a = P^{-1} xbar - M k`` (the reduced-KKT adjoint), and
-  ``xbar . dx = a . (-dq - dP x - dC^T u) + k . (dd - dC x)``.
+  On A, ``P x + q + C_A^T u_A = 0`` and ``C_A x = d_A``. Differentiating:
+  ``dx = P^{-1} r - M du`` with ``r = -dq - dP x - dC^T u``, ``M = P^{-1} C^T``
+  and ``du = H (M^T r - (dd - dC x))``, ``H = (W_AA)^{-1}`` kept by the
+  iterations (zero off A). Linear in the tangents and built from matrix-vector
+  products, so JAX transposes it for reverse mode (``grad``, ``vjp``) and
+  uses it as is for forward mode (``jvp``, ``jacfwd``).
   """
-  del options
-  Pinv, M, H, x, u, at_bound, solved, equality = saved
+  sol, (Pinv, M, H, x, u, at_bound, solved, equality) = _forward(*primals, options)
+  dP, dq, dlb, dub, dG, dh = tangents
   n = Pinv.shape[0]
-  xbar = jnp.where(solved, jnp.nan_to_num(cotangent.x), 0)
-  k = H @ (M.T @ xbar)
-  a = Pinv @ xbar - M @ k
-  P_bar = -0.5 * (jnp.outer(a, x) + jnp.outer(x, a))
-  q_bar = -a
-  mu, k_rows = u[n:], k[n:]
-  G_bar = -(jnp.outer(mu, a) + jnp.outer(k_rows, x))
-  h_bar = k_rows
-  held = k[:n]
-  lb_bar = jnp.where(equality, 0.5 * held, jnp.where(at_bound < 0, held, 0))
-  ub_bar = jnp.where(equality, 0.5 * held, jnp.where(at_bound > 0, held, 0))
-  return P_bar, q_bar, lb_bar, ub_bar, G_bar, h_bar
-
-
-_solve.defvjp(_solve_fwd, _solve_bwd)
+  r = -dq - (0.5 * (dP + dP.T)) @ x - dG.T @ u[n:]
+  # Held bound values: a fixed variable (lb == ub) moves with the mean of
+  # the two, so its derivative splits in halves between lb and ub.
+  d_bound = jnp.where(equality, 0.5 * (dlb + dub),
+                      jnp.where(at_bound > 0, dub, jnp.where(at_bound < 0, dlb, 0)))
+  d_rhs = jnp.concatenate([d_bound, dh - dG @ x])
+  du = H @ (M.T @ r - d_rhs)
+  dx = jnp.where(solved, Pinv @ r - M @ du, 0)
+  tangent = jax.tree_util.tree_map(_zero_tangent, sol)._replace(x=dx)
+  return sol, tangent
 
 
 def _raise_on_failure(status):
