@@ -110,7 +110,7 @@ def compacted_while(step: Callable, done: Callable, init: Callable, operands: An
     new_ids = jnp.where(free, ptr + jnp.cumsum(free.astype(jnp.int32)) - 1, ids)
     new_ids = new_ids.astype(jnp.int32)
     ptr = (ptr + jnp.sum(free.astype(jnp.int32))).astype(jnp.int32)
-    # Slots that keep their lane gather it again: cheaper than a select.
+    # Slots that keep their lane gather it again (one gather, no select).
     ops = gather(new_ids)
     state = select(free, vinit(ops), state)
     live = jnp.where(free, new_ids < active, live)
