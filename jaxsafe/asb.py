@@ -471,14 +471,17 @@ def default_slots(batch: int, backend: str | None = None) -> int:
   freed by the quick ones are refilled with waiting candidates. On CPU 512
   slots were fastest (cutter-head scene, B = 10^4, 2 cores: 128..10^4
   tried), and an eighth of smaller batches. A GPU needs many lanes in
-  flight: an eighth of the batch, at least 32768 (on an H200, B = 10^6:
-  32768 / 65536 / 131072 / 250000 / 10^6 slots gave 1.14 / 1.19 / 1.31 /
-  1.00 / 0.55 M candidates/s; B = 10^5: 32768 slots 0.68 M/s, 25000 0.59).
+  flight: an eighth of the batch rounded up to a power of two, at least
+  32768. Measured at B = 10^6: on an H200 32768 / 65536 / 131072 / 250000 /
+  10^6 slots gave 1.14 / 1.19 / 1.31 / 1.00 / 0.55 M candidates/s; on an
+  H100 131072 slots gave 1.09 M/s and 125000 (B / 8) 0.97 M/s. B = 10^5:
+  32768 slots 0.68 M/s (H200) and 0.62 M/s (H100), 25000 0.59 M/s (H200).
   """
   backend = jax.default_backend() if backend is None else backend
   if backend == "cpu":
     return int(min(batch, max(128, min(512, batch // 8))))
-  return int(min(batch, max(32768, batch // 8)))
+  eighth = max(1, -(-batch // 8))
+  return int(min(batch, max(32768, 1 << (eighth - 1).bit_length())))
 
 
 def _sampled(scene, limits, ctx: _Context, num_steps, exact_per_group=2):

@@ -376,3 +376,19 @@ def test_verdict_does_not_depend_on_the_batch(cutterhead):
   for field in ("safe", "reason", "evaluations"):
     np.testing.assert_array_equal(np.asarray(getattr(tight, field)),
                                   np.asarray(getattr(tight_alone, field)), err_msg=field)
+
+
+def test_default_slots():
+  # GPU: an eighth of the batch rounded up to a power of two, at least 32768,
+  # never more than the batch (the measured optimum at B = 10^6 is 131072).
+  assert asb.default_slots(10**6, "gpu") == 131072
+  assert asb.default_slots(10**5, "gpu") == 32768
+  assert asb.default_slots(2 * 10**6, "gpu") == 262144
+  assert asb.default_slots(1000, "gpu") == 1000
+  assert asb.default_slots(1, "gpu") == 1
+  assert asb.default_slots(10**4, "cpu") == 512
+  assert asb.default_slots(1000, "cpu") == 128
+  assert asb.default_slots(50, "cpu") == 50
+  for b in (1, 7, 1000, 32769, 10**5, 123457, 10**6, 3 * 10**6):
+    s = asb.default_slots(b, "gpu")
+    assert 1 <= s <= b and (s == b or s & (s - 1) == 0)
