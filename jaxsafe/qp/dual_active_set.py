@@ -110,17 +110,15 @@ def _make_problem(W, v0, lo, up, row_norm, equality, tol) -> _Problem:
 
 def _violation(prob: _Problem, v, active):
   """Scaled violation of each row not in the working set (<= 0: satisfied)."""
-  over = v - prob.up
-  under = prob.lo - v
   return jnp.where(active, -jnp.inf,
-                   (jnp.maximum(over, under) - prob.threshold) / prob.row_norm), over, under
+                   (jnp.maximum(v - prob.up, prob.lo - v) - prob.threshold) / prob.row_norm)
 
 
 def _initial_state(prob: _Problem) -> _State:
   p = prob.W.shape[-1]
   dtype = prob.W.dtype
   # The unconstrained minimizer may already be feasible: done before any step.
-  feasible = jnp.max(_violation(prob, prob.v0, jnp.zeros(p, bool))[0]) <= 0
+  feasible = jnp.max(_violation(prob, prob.v0, jnp.zeros(p, bool))) <= 0
   return _State(
       u=jnp.zeros(p, dtype), H=jnp.zeros((p, p), dtype), active=jnp.zeros(p, bool),
       side=jnp.ones(p, dtype), j=jnp.asarray(-1, jnp.int32), sj=jnp.asarray(1, dtype),
@@ -138,7 +136,7 @@ def _step(prob: _Problem, s: _State, num_vars: int, max_iter: int) -> _State:
   dtype = W.dtype
   dep_tol = 10 * p * jnp.finfo(dtype).eps
   idx = jnp.arange(p)
-  cand, over, under = _violation(prob, s.v, s.active)
+  cand = _violation(prob, s.v, s.active)
   pick = jnp.argmax(cand).astype(jnp.int32)
   need = s.j < 0
   running = ~s.done & (s.it < max_iter)
@@ -147,7 +145,9 @@ def _step(prob: _Problem, s: _State, num_vars: int, max_iter: int) -> _State:
   e = idx == j
   # one-hot sums instead of gathers: they fuse with their producers
   ep = idx == pick
-  sj = jnp.where(need, jnp.where(jnp.sum(jnp.where(ep, over - under, 0)) > 0, 1, -1).astype(dtype), s.sj)
+  # over - under = 2 v - up - lo, and the violation of row j below, are
+  # computed from v directly: reusing over / under costs two extra kernels.
+  sj = jnp.where(need, jnp.where(jnp.sum(jnp.where(ep, 2 * s.v - up - lo, 0)) > 0, 1, -1).astype(dtype), s.sj)
 
   # Direction: raise u_j by sj while the working set stays satisfied.
   wj = W[:, j]
@@ -155,7 +155,7 @@ def _step(prob: _Problem, s: _State, num_vars: int, max_iter: int) -> _State:
   w_jj = jnp.sum(jnp.where(e, wj, 0))
   schur = w_jj - wj @ r
   du = jnp.where(e, sj, -sj * r)
-  viol_j = jnp.sum(jnp.where(e, jnp.where(sj > 0, over, under), 0))
+  viol_j = jnp.sum(jnp.where(e, sj * s.v - jnp.where(sj > 0, up, -lo), 0))
   # Dependent on the working set: the Schur complement vanishes (relative
   # to the terms it is computed from), or n rows are already held (p rows
   # in n unknowns: n held ones span everything).
@@ -195,7 +195,7 @@ def _step(prob: _Problem, s: _State, num_vars: int, max_iter: int) -> _State:
   # (no drift). After a full step, no violated row left means converged:
   # decided here rather than by one more step.
   v_new = v0 - W @ u
-  converged_after = ~partial & (jnp.max(_violation(prob, v_new, active)[0]) <= 0)
+  converged_after = ~partial & (jnp.max(_violation(prob, v_new, active)) <= 0)
 
   keep = lambda new, old: jnp.where(step, new, old)
   return _State(
