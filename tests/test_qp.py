@@ -260,10 +260,16 @@ def test_forward_mode_matches_reverse_mode_and_finite_differences(n, m, seed):
                                  err_msg=f"jacfwd vs jacrev, d x / d {name}, problem {b}")
 
 
-def test_forward_mode_zero_for_unsolved_lanes():
+def test_derivatives_zero_for_unsolved_lanes():
   P, q, lb, ub = jnp.eye(2), jnp.ones(2), jnp.ones(2), -jnp.ones(2)   # empty box
   _, dx = jax.jvp(lambda q: _solve_qp(P, q, lb, ub).x, (q,), (jnp.ones(2),))
   assert np.all(np.asarray(dx) == 0)
+  # x is NaN here, so the cotangent of sum(x^2) is NaN too: the gradient
+  # must still be exactly zero, not NaN.
+  grads = jax.grad(lambda P, q, lb, ub: jnp.sum(_solve_qp(P, q, lb, ub).x ** 2),
+                   argnums=(0, 1, 2, 3))(P, q, lb, ub)
+  for g in grads:
+    assert np.all(np.asarray(g) == 0)
 
 
 def test_vmap_of_grad_works():
