@@ -56,9 +56,19 @@ BUNDLED_SCENES = ("cutterhead", "plane", "empty")
 
 
 def models_dir() -> str:
-  """Directory of the bundled MJCF models (``models/`` next to the package)."""
+  """Directory of the bundled MJCF models.
+
+  ``jaxsafe/models`` in an installed wheel (``pyproject.toml`` maps the
+  repository's ``models/`` there), else ``models/`` next to the package (a
+  source checkout or an editable install).
+  """
   here = os.path.dirname(os.path.abspath(__file__))
-  return os.path.join(os.path.dirname(here), "models")
+  for candidate in (os.path.join(here, "models"), os.path.join(os.path.dirname(here), "models")):
+    if os.path.isfile(os.path.join(candidate, "arm6.xml")):
+      return candidate
+  raise FileNotFoundError(
+      f"jaxsafe: the bundled MJCF models (arm6.xml, scene_*.xml) are neither in "
+      f"{os.path.join(here, 'models')} nor in {os.path.join(os.path.dirname(here), 'models')}")
 
 
 def load_bundled_scene(name: str = "cutterhead", **kwargs) -> "Scene":

@@ -400,3 +400,26 @@ def test_clearance_values_match_exact_distances(dist_fns):
   np.testing.assert_allclose(d[sep], exact[sep], atol=1e-9)
   assert np.all(d[sep] <= exact[sep] + 1e-12)
   assert np.all(d[~sep] < 0) and np.all(d[~sep] >= exact[~sep] - 1e-9)
+
+
+def test_bundled_models_are_found_and_packaged():
+  import fnmatch
+  import tomllib
+  from jaxsafe.scene import BUNDLED_SCENES, models_dir
+  d = models_dir()
+  for name in ("arm6.xml",) + tuple(f"scene_{s}.xml" for s in BUNDLED_SCENES):
+    assert os.path.isfile(os.path.join(d, name)), name
+  # Wheels carry models/ as jaxsafe/models: every file there must match the
+  # package-data globs, or a non-editable install would lack it.
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  with open(os.path.join(root, "pyproject.toml"), "rb") as f:
+    tool = tomllib.load(f)["tool"]["setuptools"]
+  assert tool["package-dir"]["jaxsafe.models"] == "models"
+  assert "jaxsafe.models" in tool["packages"]
+  for dirpath, _, files in os.walk(os.path.join(root, "jaxsafe")):
+    if "__init__.py" in files:
+      package = os.path.relpath(dirpath, root).replace(os.sep, ".")
+      assert package in tool["packages"], f"{package} is missing from pyproject's packages"
+  globs = tool["package-data"]["jaxsafe.models"]
+  for name in os.listdir(os.path.join(root, "models")):
+    assert any(fnmatch.fnmatch(name, g) for g in globs), f"models/{name} is not in package-data"
