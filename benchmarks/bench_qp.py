@@ -14,6 +14,10 @@ quadprog. Baselines run in the same process on the same problems.
   python benchmarks/bench_qp.py --out qp_cpu.json           # CPU defaults (a few minutes)
   python benchmarks/bench_qp.py --full --out qp_full.json   # adds batch 65536
   python benchmarks/bench_qp.py --quick --out qp_gpu.json   # one GPU run within ~3 min
+
+``jaxsafe`` is the layer with its default schedule (on CPU, batches of 128 or
+more run the compiled per-lane kernel, jaxsafe.qp.native); ``jaxsafe.xla``
+the same layer with its iterations in XLA (compacted lanes).
 """
 
 from __future__ import annotations
@@ -74,10 +78,16 @@ def reference(pb, count, fd_count, eps=1e-6):
 # ------------------------------------------------------------------ methods
 # Each method: solve(P, q, lb, ub, G, h) -> x for ONE problem (vmapped below).
 
-def ours(P, q, lb, ub, G, h):
+def ours(P, q, lb, ub, G, h, schedule="auto"):
   if G.shape[0] == 0:
-    return solve_qp(P, q, lb, ub).x
-  return solve_qp(P, q, lb, ub, G, h).x
+    return solve_qp(P, q, lb, ub, schedule=schedule).x
+  return solve_qp(P, q, lb, ub, G, h, schedule=schedule).x
+
+
+def ours_xla(P, q, lb, ub, G, h):
+  """The same layer with its iterations in XLA (compacted lanes): the
+  program jaxsafe runs where the compiled CPU kernel is not used."""
+  return ours(P, q, lb, ub, G, h, schedule="compact")
 
 
 def qpax_method(P, q, lb, ub, G, h):
@@ -102,7 +112,7 @@ def boxosqp_method(P, q, lb, ub, G, h):
   return BoxOSQP().run(params_obj=(P, q), params_eq=A, params_ineq=(lo, up)).params.primal[0]
 
 
-METHODS = {"jaxsafe": ours, "qpax": qpax_method, "jaxopt.BoxCDQP": boxcdqp_method,
+METHODS = {"jaxsafe": ours, "jaxsafe.xla": ours_xla, "qpax": qpax_method, "jaxopt.BoxCDQP": boxcdqp_method,
            "jaxopt.BoxOSQP": boxosqp_method}
 
 
@@ -143,6 +153,8 @@ def prepare(method, solve, pb, dtype, x_ref, g_ref):
              grad_q_rel_err_max=float(np.nanmax(gerr)),
              grad_q_rel_err_median=float(np.nanmedian(gerr)))
   if method == "jaxsafe":
+    from jaxsafe.qp.working_set import batch_schedule
+    rec["schedule"] = batch_schedule("auto", args[0].shape[0])
     status = np.asarray(jax.jit(jax.vmap(solve_qp))(*args).status if args[4].shape[1]
                         else jax.jit(jax.vmap(lambda *a: solve_qp(*a[:4])))(*args).status)
     rec["status_counts"] = {QPStatus(s).name: int(c) for s, c in

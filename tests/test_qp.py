@@ -116,20 +116,34 @@ def test_matches_quadprog_float64(problem_sets, float64_results):
 
 
 def test_schedules_agree(problem_sets, float64_results):
-  """The compacted batch schedule (CPU default for batches >= 256, the one
-  the quadprog comparison above ran) and the lockstep one take the same
-  iterations: same working sets, iterations and statuses, x equal to rounding."""
-  from jaxsafe.qp.dual_active_set import batch_schedule
+  """The three batch schedules take the same iterations: the compiled kernel
+  (CPU default, the one the quadprog comparison above ran), compacted lanes
+  and lockstep give the same working sets, iterations and statuses, and x,
+  multipliers and gradients equal to rounding."""
+  from jaxsafe.qp.working_set import batch_schedule
   if jax.default_backend() == "cpu":  # else the comparison would be lockstep vs lockstep
-    assert all(batch_schedule("auto", len(pb["q"])) == "compact" for pb in problem_sets)
-  lockstep = jax.jit(jax.vmap(lambda *a: _solve_qp(*a, schedule="lockstep")))
+    assert all(batch_schedule("auto", len(pb["q"])) == "native" for pb in problem_sets)
+  others = {s: jax.jit(jax.vmap(lambda *a, s=s: _solve_qp(*a, schedule=s)))
+            for s in ("lockstep", "compact")}
+  grads = {s: jax.jit(jax.grad(lambda *a, s=s: jnp.sum(jnp.sin(jax.vmap(
+      lambda *b: _solve_qp(*b, schedule=s))(*a).x)), argnums=(0, 1, 2, 3, 4, 5)))
+           for s in ("native", "lockstep")}
   for pb, sol in list(zip(problem_sets, float64_results))[::4]:
     args = [jnp.asarray(pb[k], jnp.float64) for k in ("P", "q", "lb", "ub", "G", "h")]
-    lock = lockstep(*args)
-    for field in ("status", "active_bounds", "active_rows", "iterations"):
-      np.testing.assert_array_equal(np.asarray(getattr(lock, field)),
-                                    np.asarray(getattr(sol, field)), err_msg=field)
-    np.testing.assert_allclose(np.asarray(lock.x), np.asarray(sol.x), rtol=0, atol=1e-12)
+    for name, run in others.items():
+      other = run(*args)
+      for field in ("status", "active_bounds", "active_rows", "iterations"):
+        np.testing.assert_array_equal(np.asarray(getattr(other, field)),
+                                      np.asarray(getattr(sol, field)), err_msg=f"{name}: {field}")
+      for field in ("x", "bound_multipliers", "row_multipliers"):
+        np.testing.assert_allclose(np.asarray(getattr(other, field)), np.asarray(getattr(sol, field)),
+                                   rtol=0, atol=1e-10, err_msg=f"{name}: {field}")
+    # Gradients agree to rounding amplified by the conditioning of the
+    # working set (the two XLA schedules differ as much on the row sets).
+    for g_native, g_lock in zip(grads["native"](*args), grads["lockstep"](*args)):
+      g_native, g_lock = np.asarray(g_native), np.asarray(g_lock)
+      scale = 1 + np.abs(g_lock).max(initial=0)
+      np.testing.assert_allclose(g_native, g_lock, rtol=0, atol=1e-5 * scale)
   with pytest.raises(ValueError, match="schedule must be one of"):
     _solve_qp(jnp.eye(2), jnp.zeros(2), schedule="fast")
 

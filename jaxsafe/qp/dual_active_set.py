@@ -28,9 +28,10 @@ the KKT conditions, so an error shows as a status, never as a wrong answer.
 
 Batches. Under ``jax.vmap`` the loop would run every lane until the slowest
 is done (typically 2-3 x the mean number of changes). On CPU the batched
-rule compacts lanes instead (:func:`jaxsafe.lanes.compacted_while`): the same
-iterations, lane by lane, at a cost set by their total. See
-:func:`batch_schedule`.
+rule can compact lanes instead (:func:`jaxsafe.lanes.compacted_while`): the
+same iterations, lane by lane, at a cost set by their total. The layer's
+default on CPU runs these iterations in a compiled kernel instead
+(:mod:`jaxsafe.qp.native`); see :func:`jaxsafe.qp.working_set.batch_schedule`.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ import jax.numpy as jnp
 
 from jaxsafe import lanes
 
-__all__ = ["ActiveSetResult", "dual_active_set", "batch_schedule"]
+__all__ = ["ActiveSetResult", "dual_active_set"]
 
 
 class ActiveSetResult(NamedTuple):
@@ -84,19 +85,18 @@ class _State(NamedTuple):
   v: jax.Array           # (p,) C x of the current iterate, v0 - W u
 
 
-_SCHEDULES = ("auto", "lockstep", "compact")
 _SLOTS = 256
 
 
-def batch_schedule(schedule: str, batch: int) -> str:
-  """How a batch of ``batch`` problems runs: ``"lockstep"`` or ``"compact"``.
+def _xla_schedule(schedule: str, batch: int) -> str:
+  """``"lockstep"`` or ``"compact"`` for ``schedule`` in auto / lockstep / compact.
 
   ``"auto"`` compacts on CPU, where a step's cost grows with the lanes it
   touches, for batches of at least 256; on GPU, where a step over a few
   thousand lanes costs about the same as over a few hundred, lockstep.
   """
-  if schedule not in _SCHEDULES:
-    raise ValueError(f"schedule must be one of {_SCHEDULES}, got {schedule!r}")
+  if schedule not in ("auto", "lockstep", "compact"):
+    raise ValueError(f"dual_active_set: schedule must be auto, lockstep or compact, got {schedule!r}")
   if schedule == "auto":
     return "compact" if jax.default_backend() == "cpu" and batch >= 256 else "lockstep"
   return schedule
@@ -223,8 +223,9 @@ def dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter: int,
     tol: scaled violation under which a row counts as satisfied.
     max_iter: static, most working-set changes.
     num_vars: static, n; at most n rows can be held (independent).
-    schedule: static, how a ``jax.vmap`` of this function runs its lanes
-      (:func:`batch_schedule`); results are the same either way.
+    schedule: static, how a ``jax.vmap`` of this function runs its lanes:
+      ``"lockstep"``, ``"compact"`` or ``"auto"`` (:func:`_xla_schedule`);
+      results are the same either way.
 
   Returns:
     ActiveSetResult. A lane that spends its last change is judged by the
@@ -246,7 +247,7 @@ def dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter: int,
     (batched,) = in_batched
     prob = jax.tree_util.tree_map(
         lambda a, b: a if b else jnp.broadcast_to(a, (axis_size,) + a.shape), prob, batched)
-    how = batch_schedule(schedule, axis_size)
+    how = _xla_schedule(schedule, axis_size)
     if how == "compact":
       # Slots and refill share: the fastest of 256..1024 slots and 1/8..1/2
       # refill measured for p = 7, batch 4096, on 2 CPU cores.

@@ -15,7 +15,11 @@ harmless dummy problem). (2) ``P^{-1}`` by Gauss-Jordan, whose pivots (the
 Cholesky pivots) decide positive definiteness.
 (3) Goldfarb-Idnani dual active-set iterations
 (:mod:`jaxsafe.qp.dual_active_set`) find the working set, or prove
-infeasibility, in at most ``max_iter`` changes. (4) The minimizer on that
+infeasibility, in at most ``max_iter`` changes. Steps (2)-(3) of a batch run
+in XLA or, on CPU by default, in one compiled kernel
+(:mod:`jaxsafe.qp.working_set`, :mod:`jaxsafe.qp.native`); the rest is XLA
+on the original data either way, so the KKT check (5) is independent of the
+kernel. (4) The minimizer on that
 working set: variables held at a bound are set to it exactly, so
 ``lb <= x <= ub`` holds to the last bit where a bound is active; free
 variables are ``x0 - P^{-1} C^T u`` (box only) or, with rows, the solution of
@@ -57,8 +61,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsafe.qp import kkt, linalg
-from jaxsafe.qp.dual_active_set import batch_schedule, dual_active_set
+from jaxsafe.qp import kkt, working_set
 from jaxsafe.qp.status import QPSolution, QPStatus, status_message
 
 __all__ = ["solve_qp", "solve_least_squares", "default_tolerances"]
@@ -99,8 +102,6 @@ def _forward(P, q, lb, ub, G, h, options):
   max_iter, tol, kkt_tol, schedule = options
   n = P.shape[0]
   m = G.shape[0]
-  dtype = P.dtype
-  eps = jnp.finfo(dtype).eps
   P = 0.5 * (P + P.T)
 
   # (1) Screening. Bounds and h may be infinite, never NaN.
@@ -111,41 +112,21 @@ def _forward(P, q, lb, ub, G, h, options):
   impossible_row = jnp.any(h == -jnp.inf)
   bad = nonfinite | empty_box | impossible_row
 
-  def sanitize(flag, q, lb, ub, G, h):
-    return (jnp.where(flag, 0, q), jnp.where(flag, -1, lb), jnp.where(flag, 1, ub),
-            jnp.where(flag, 0, G), jnp.where(flag, 1, h))
-
-  # (2) Positive definiteness of P, decided by the pivots of its inverse
-  # (non-finite P fails it too: NaN pivots compare false). Lanes that fail
-  # either test run on a harmless dummy problem.
-  diag_max = jnp.max(jnp.abs(jnp.diagonal(P)))
-  Pinv, pd = linalg.spd_inverse(P, 100 * n * eps * diag_max)
-  pd = pd & (diag_max > 0)
-  dummy = bad | ~pd
-  q, lb, ub, G, h = sanitize(dummy, q, lb, ub, G, h)
-  # The iterations and the gradients read P^{-1} only. P itself is left as
-  # given: the KKT check and the rows' recompute read it, and a dummy lane's
-  # status is already decided by the flags (its x is NaN either way).
-  Pinv = jnp.where(dummy, jnp.eye(n, dtype=dtype), Pinv)
-
-  # (3) Working set by dual active-set iterations, in constraint space.
-  x0 = -Pinv @ q
-  if m:
-    PinvGt = Pinv @ G.T                                 # (n, m)
-    W = jnp.block([[Pinv, PinvGt], [PinvGt.T, G @ PinvGt]])
-  else:
-    W = Pinv
-  v0 = jnp.concatenate([x0, G @ x0])
-  lo = jnp.concatenate([lb, jnp.full((m,), -jnp.inf, dtype)])
-  up = jnp.concatenate([ub, h])
-  g_norm = jnp.sqrt(jnp.sum(G * G, axis=1))
-  row_norm = jnp.concatenate([jnp.ones((n,), dtype), jnp.where(g_norm > 0, g_norm, 1)])
-  equality = jnp.concatenate([lb == ub, jnp.zeros((m,), bool)])
-  ws = dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter, n, schedule)
+  # (2)-(3) P^{-1} by Gauss-Jordan, whose pivots decide positive
+  # definiteness (non-finite P fails it too: NaN pivots compare false), and
+  # the working set by dual active-set iterations in constraint space.
+  # Lanes that fail either test run on a harmless dummy problem; P itself is
+  # left as given: the KKT check and the rows' recompute read it, and a dummy
+  # lane's status is already decided by the flags (its x is NaN either way).
+  ws = working_set.working_set(P, q, lb, ub, G, h, bad, tol=tol, max_iter=max_iter,
+                               schedule=schedule)
+  pd = ws.positive_definite
+  q, lb, ub, G, h = working_set.sanitize(bad | ~pd, q, lb, ub, G, h)
+  Pinv = ws.inverse
 
   # (4) Minimizer on the working set, x = x0 - P^{-1} C^T u, recomputed from
   # the multipliers (no accumulated drift); held bounds are set exactly.
-  M = jnp.concatenate([Pinv, PinvGt], axis=1) if m else Pinv   # (n, p) P^{-1} C^T
+  M = jnp.concatenate([Pinv, Pinv @ G.T], axis=1) if m else Pinv   # (n, p) P^{-1} C^T
   u = jnp.where(ws.active, ws.u, 0)
   at_bound = jnp.where(ws.active[:n], ws.side[:n], 0).astype(jnp.int32)
   rows = ws.active[n:]
@@ -219,10 +200,10 @@ def _solve_jvp(options, primals, tangents):
 
   On A, ``P x + q + C_A^T u_A = 0`` and ``C_A x = d_A``. Differentiating:
   ``dx = P^{-1} r - M du`` with ``r = -dq - dP x - dC^T u``, ``M = P^{-1} C^T``
-  and ``du = H (M^T r - (dd - dC x))``, ``H = (W_AA)^{-1}`` kept by the
-  iterations (zero off A). Linear in the tangents and built from matrix-vector
-  products, so JAX transposes it for reverse mode (``grad``, ``vjp``) and
-  uses it as is for forward mode (``jvp``, ``jacfwd``).
+  and ``du = H (M^T r - d_rhs)``, ``d_rhs = dd - dC x``, ``H = (W_AA)^{-1}``
+  kept by the iterations (zero off A). Linear in the tangents and built from
+  matrix-vector products, so JAX transposes it for reverse mode (``grad``,
+  ``vjp``) and uses it as is for forward mode (``jvp``, ``jacfwd``).
   """
   sol, (Pinv, M, H, x, u, at_bound, solved, equality) = _forward(*primals, options)
   dP, dq, dlb, dub, dG, dh = tangents
@@ -270,11 +251,14 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, *, max_iter: int | None = N
     tol: scaled violation treated as satisfied in the iterations.
     kkt_tol: largest scaled KKT residual accepted as SOLVED.
       Defaults from :func:`default_tolerances`.
-    schedule: how a ``jax.vmap`` of this function runs the iterations of its
+    schedule: how a ``jax.vmap`` of this function runs steps (2)-(3) of its
       lanes: ``"lockstep"`` (every lane until the slowest is done),
       ``"compact"`` (finished lanes leave, waiting ones take their place;
-      :mod:`jaxsafe.lanes`) or ``"auto"`` (compact on CPU for batches of 256
-      or more, lockstep on GPU). Only the speed differs.
+      :mod:`jaxsafe.lanes`), ``"native"`` (each lane's loop to its end in a
+      compiled CPU kernel, :mod:`jaxsafe.qp.native`; a host callback, so the
+      program cannot be exported) or ``"auto"`` (native on CPU for batches of
+      128 or more, lockstep otherwise and on GPU). Only the speed differs
+      (and, in float32, the native kernel's float64 working-set search).
     throw: if True, a status other than SOLVED raises ``ValueError`` (under
       ``jit`` too, through a host callback; the error names the first failed
       batch element). With the default ``False``, check ``status``.
@@ -306,7 +290,7 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, *, max_iter: int | None = N
   options = (int(default_max_iter(n, G.shape[0]) if max_iter is None else max_iter),
              float(d_tol if tol is None else tol), float(d_kkt if kkt_tol is None else kkt_tol),
              schedule)
-  batch_schedule(schedule, 1)  # validates the name before tracing further
+  working_set.batch_schedule(schedule, 1)  # validates the name before tracing further
   sol = _solve(P, q, lb, ub, G, h, options)
   if throw:
     jax.debug.callback(_raise_on_failure, sol.status)
