@@ -125,9 +125,11 @@ def test_schedules_agree(problem_sets, float64_results):
     assert all(batch_schedule("auto", len(pb["q"])) == "native" for pb in problem_sets)
   others = {s: jax.jit(jax.vmap(lambda *a, s=s: _solve_qp(*a, schedule=s)))
             for s in ("lockstep", "compact")}
+  from jaxsafe.qp import native
+  kernel = "native" if native.available() else "compact"
   grads = {s: jax.jit(jax.grad(lambda *a, s=s: jnp.sum(jnp.sin(jax.vmap(
       lambda *b: _solve_qp(*b, schedule=s))(*a).x)), argnums=(0, 1, 2, 3, 4, 5)))
-           for s in ("native", "lockstep")}
+           for s in (kernel, "lockstep")}
   for pb, sol in list(zip(problem_sets, float64_results))[::4]:
     args = [jnp.asarray(pb[k], jnp.float64) for k in ("P", "q", "lb", "ub", "G", "h")]
     for name, run in others.items():
@@ -140,7 +142,7 @@ def test_schedules_agree(problem_sets, float64_results):
                                    rtol=0, atol=1e-10, err_msg=f"{name}: {field}")
     # Gradients agree to rounding amplified by the conditioning of the
     # working set (the two XLA schedules differ as much on the row sets).
-    for g_native, g_lock in zip(grads["native"](*args), grads["lockstep"](*args)):
+    for g_native, g_lock in zip(grads[kernel](*args), grads["lockstep"](*args)):
       g_native, g_lock = np.asarray(g_native), np.asarray(g_lock)
       scale = 1 + np.abs(g_lock).max(initial=0)
       np.testing.assert_allclose(g_native, g_lock, rtol=0, atol=1e-5 * scale)

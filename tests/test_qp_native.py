@@ -16,6 +16,10 @@ from jaxsafe.qp import QPStatus, native, solve_qp
 from jaxsafe.qp import working_set
 from test_qp import random_problems
 
+# numba is a dependency; a machine without it (a GPU box with a minimal
+# install) still runs the rest of the QP tests.
+pytest.importorskip("numba")
+
 FIELDS = ("P", "q", "lb", "ub", "G", "h")
 
 
@@ -178,3 +182,14 @@ def test_fixed_variables_in_a_native_batch():
   for b in np.flatnonzero(status == QPStatus.SOLVED)[:50]:
     ref = quadprog_solve(*(pb[k][b] for k in FIELDS))
     np.testing.assert_allclose(np.asarray(nat.x[b]), ref, atol=1e-8)
+
+
+def test_thread_pool_is_renewed_in_a_forked_child(monkeypatch):
+  """A forked child has the parent's pool object but none of its threads:
+  the kernel must not wait on it (a new pool per process id)."""
+  parent = native._pool()
+  assert native._pool() is parent
+  monkeypatch.setattr(native.os, "getpid", lambda: -1)
+  child = native._pool()
+  assert child is not parent
+  assert child.submit(lambda: 42).result(timeout=10) == 42

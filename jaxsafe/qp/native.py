@@ -329,11 +329,13 @@ def _workers() -> int:
 
 
 def _pool():
+  # One pool per process: a forked child does not inherit the threads.
   global _POOL
   with _POOL_LOCK:
-    if _POOL is None:
-      _POOL = concurrent.futures.ThreadPoolExecutor(_workers(), thread_name_prefix="jaxsafe-qp")
-    return _POOL
+    if _POOL is None or _POOL[0] != os.getpid():
+      _POOL = (os.getpid(),
+               concurrent.futures.ThreadPoolExecutor(_workers(), thread_name_prefix="jaxsafe-qp"))
+    return _POOL[1]
 
 
 def _layout(n: int, m: int):
