@@ -74,11 +74,7 @@ def _kernel(n: int, m: int):
     row = np.empty(n)
     col = np.empty(n)
     qs = np.empty(n)
-    lbs = np.empty(n)
-    ubs = np.empty(n)
     Gs = np.empty((m, n))
-    hs = np.empty(m)
-    x0 = np.empty(n)
     W = np.empty((p, p))
     v0 = np.empty(p)
     lo = np.empty(p)
@@ -119,25 +115,26 @@ def _kernel(n: int, m: int):
             W[a, b] -= ca * row[b]
       pd[k] = ok
       dummy = bad[k] or not ok
-      # A lane with bad data or an indefinite P runs on a harmless problem.
+      # A lane with bad data or an indefinite P runs on a harmless problem
+      # (the values of working_set.sanitize). lo, up: row bounds of [I; G].
       if dummy:
         for a in range(n):
           qs[a] = 0.0
-          lbs[a] = -1.0
-          ubs[a] = 1.0
+          lo[a] = -1.0
+          up[a] = 1.0
           for b in range(n):
             W[a, b] = 1.0 if a == b else 0.0
         for i in range(m):
-          hs[i] = 1.0
+          up[n + i] = 1.0
           for b in range(n):
             Gs[i, b] = 0.0
       else:
         for a in range(n):
           qs[a] = q[k, a]
-          lbs[a] = lb[k, a]
-          ubs[a] = ub[k, a]
+          lo[a] = lb[k, a]
+          up[a] = ub[k, a]
         for i in range(m):
-          hs[i] = h[k, i]
+          up[n + i] = h[k, i]
           for b in range(n):
             Gs[i, b] = G[k, i, b]
       for a in range(n):
@@ -146,7 +143,7 @@ def _kernel(n: int, m: int):
           w_ab = W[a, b]
           Pinv[k, a, b] = w_ab
           acc += w_ab * qs[b]
-        x0[a] = -acc
+        v0[a] = -acc                  # x0 = -P^{-1} q
         for i in range(m):
           acc = 0.0
           for b in range(n):
@@ -160,20 +157,16 @@ def _kernel(n: int, m: int):
             acc += Gs[i, b] * W[b, n + i2]
           W[n + i, n + i2] = acc      # G P^{-1} G^T
       for a in range(n):
-        v0[a] = x0[a]
-        lo[a] = lbs[a]
-        up[a] = ubs[a]
         rn[a] = 1.0
-        eq[a] = lbs[a] == ubs[a]
+        eq[a] = lo[a] == up[a]
       for i in range(m):
         acc = 0.0
         sq = 0.0
         for b in range(n):
-          acc += Gs[i, b] * x0[b]
+          acc += Gs[i, b] * v0[b]
           sq += Gs[i, b] * Gs[i, b]
-        v0[n + i] = acc
+        v0[n + i] = acc               # G x0
         lo[n + i] = -np.inf
-        up[n + i] = hs[i]
         norm = np.sqrt(sq)
         rn[n + i] = norm if norm > 0 else 1.0
         eq[n + i] = False
@@ -255,7 +248,7 @@ def _kernel(n: int, m: int):
         u[k, j] += t * sj
         # H update, one rank-one term (as _step): bordering when j joins
         # (g = r - e_j, coefficient 1 / schur), Schur downdate when row
-        # `drop` leaves (g = H[:, drop], coefficient -1 / H[k, drop, drop]).
+        # `drop` leaves (g = H[:, drop], coefficient -1 / H[drop, drop]).
         if partial:
           u[k, drop] = 0.0
           pivot = -H[k, drop, drop]
