@@ -291,3 +291,49 @@ def _rounding_safe_limits(limits: JointLimits, dt):
 def is_incompatible(lb, ub):
   """(n,) bool: the box is empty (``lb > ub``, e.g. condition (25)) or NaN."""
   return ~(lb <= ub)
+
+
+class ControlConstraints(NamedTuple):
+  """Control constraints on the next command ``x = qdot(k+1)``, (9): a box and rows.
+
+  ``lb <= x <= ub`` and ``G x <= h``, the form the QP (2)-(3) takes. Every
+  control constraint of the paper is one: F_P / F_P', F_V, F_A are boxes,
+  F_O (22) and F_C (36) are rows. ``intersect`` stacks them without glue.
+
+  Attributes:
+    lb: (n,) lower bounds on qdot(k+1) [rad/s] (``-inf``: none).
+    ub: (n,) upper bounds [rad/s] (``+inf``: none).
+    G: (k, n) row Jacobians (k may be 0).
+    h: (k,) row bounds [same units as ``G x``]; ``+inf`` disables a row.
+  """
+
+  lb: jax.Array
+  ub: jax.Array
+  G: jax.Array
+  h: jax.Array
+
+  @classmethod
+  def from_box(cls, lb, ub) -> "ControlConstraints":
+    """A box only (no rows)."""
+    lb, ub = jnp.asarray(lb), jnp.asarray(ub)
+    return cls(lb, ub, jnp.zeros((0, lb.shape[-1]), lb.dtype), jnp.zeros((0,), lb.dtype))
+
+  @classmethod
+  def from_rows(cls, G, h) -> "ControlConstraints":
+    """Rows only (an unbounded box)."""
+    G, h = jnp.asarray(G), jnp.asarray(h)
+    n = G.shape[-1]
+    return cls(jnp.full((n,), -jnp.inf, G.dtype), jnp.full((n,), jnp.inf, G.dtype), G, h)
+
+  @property
+  def num_rows(self) -> int:
+    return self.G.shape[-2]
+
+  def intersect(self, *others: "ControlConstraints") -> "ControlConstraints":
+    """The intersection: the tightest box, all rows stacked in order."""
+    lb, ub, G, h = self
+    for o in others:
+      lb, ub = jnp.maximum(lb, o.lb), jnp.minimum(ub, o.ub)
+      G = jnp.concatenate([G, o.G], axis=-2)
+      h = jnp.concatenate([h, o.h], axis=-1)
+    return ControlConstraints(lb, ub, G, h)
