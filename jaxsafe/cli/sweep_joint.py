@@ -1,26 +1,16 @@
-"""Command line: ``jaxsafe <command> ...``.
-
-Commands:
-  sweep-joint   label a (q, qdot) grid of one joint as VS / IVS / viable and
-                write sweep.npz, sweep.png and summary.json.
-  asb-check     check maximum-deceleration stops (ASB, Sect. 4.5) of a batch of
-                robot e-states in an MJCF scene; write asb.npz, asb.png and
-                summary.json.
-"""
+"""``jaxsafe sweep-joint``: label a (q, qdot) grid of one joint; sweep.npz, sweep.png, summary.json."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
-import sys
 import time
 
-__all__ = ["main"]
+__all__ = ["add_parser"]
 
 
-def _sweep_joint_parser(sub):
+def add_parser(sub):
   p = sub.add_parser(
       "sweep-joint",
       help="map the IVS region of one joint over a (q, qdot) grid",
@@ -39,10 +29,10 @@ def _sweep_joint_parser(sub):
   p.add_argument("--float32", action="store_true", help="compute in float32 (default float64)")
   p.add_argument("--out", required=True, help="output directory")
   p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-  p.set_defaults(func=_run_sweep_joint)
+  p.set_defaults(func=run)
 
 
-def _run_sweep_joint(args) -> int:
+def run(args) -> int:
   import jax
   if not args.float32:
     jax.config.update("jax_enable_x64", True)
@@ -107,78 +97,3 @@ def _run_sweep_joint(args) -> int:
     json.dump(summary, f, indent=2)
   print(json.dumps({"out": args.out, **summary["counts"], **summary["timing"]}))
   return 0
-
-
-def _asb_check_parser(sub):
-  from jaxsafe import asb
-  p = sub.add_parser(
-      "asb-check",
-      help="check maximum-deceleration stops of robot states in a scene",
-      description="For each candidate e-state (q, qdot) of the robot, decide whether its "
-      "maximum-deceleration stop (ASB1; ASB2 with --alpha < 1) stays inside the joint "
-      "limits and clear of the environment until rest. Random candidates unless --states.")
-  asb.add_asb_arguments(p)
-  for action in p._actions:
-    if "--out" in action.option_strings:
-      action.help = "output directory: asb.npz (per candidate), asb.png, summary.json"
-  p.add_argument("--float32", action="store_true", help="compute in float32 (default float64)")
-  p.set_defaults(func=_run_asb_check, out=None)
-
-
-def _run_asb_check(args) -> int:
-  import jax
-  if not args.float32:
-    jax.config.update("jax_enable_x64", True)
-  import matplotlib
-  matplotlib.use("Agg")
-  import matplotlib.pyplot as plt
-  import numpy as np
-
-  from jaxsafe import asb
-  from jaxsafe.plotting import plot_asb_summary
-
-  if args.out is None:
-    raise ValueError("--out DIR is required")
-  if not (args.dt > 0 and np.isfinite(args.dt)):
-    raise ValueError(f"--dt must be a finite number > 0, got {args.dt}")
-  if args.batch < 1:
-    raise ValueError(f"--batch must be >= 1, got {args.batch}")
-  out_dir = args.out
-  os.makedirs(out_dir, exist_ok=True)
-  args.out = os.path.join(out_dir, "asb.npz")
-  summary = asb.run_asb_check_cli(args)
-  data = np.load(args.out)
-  clearance = summary["clearance"]
-  fig = plot_asb_summary(data["min_distance"], data["reason"], asb.REASON_NAMES, clearance,
-                         stop_time=data["stop_time"],
-                         title=f"scene {args.scene}: {summary['safe']} of {summary['candidates']} "
-                         f"stops safe, dt = {args.dt * 1e3:g} ms, alpha = {args.alpha:g}")
-  fig.savefig(os.path.join(out_dir, "asb.png"), dpi=130)
-  plt.close(fig)
-  summary["machine"] = {"platform": platform.platform(), "jax_backend": jax.default_backend()}
-  with open(os.path.join(out_dir, "summary.json"), "w") as f:
-    json.dump(summary, f, indent=2, default=float)
-  return 0
-
-
-def build_parser() -> argparse.ArgumentParser:
-  parser = argparse.ArgumentParser(
-      prog="jaxsafe", description="Motion safety for multibody robots (Rubrecht et al. 2012).")
-  sub = parser.add_subparsers(dest="command", required=True)
-  _sweep_joint_parser(sub)
-  _asb_check_parser(sub)
-  return parser
-
-
-def main(argv=None) -> int:
-  parser = build_parser()
-  args = parser.parse_args(argv)
-  try:
-    return args.func(args)
-  except ValueError as e:
-    print(f"jaxsafe {args.command}: error: {e}", file=sys.stderr)
-    return 2
-
-
-if __name__ == "__main__":
-  sys.exit(main())
