@@ -44,11 +44,11 @@ Pairs and methods (all exact up to rounding unless noted):
   segment enters the solid, where it is a negative upper bound.
 
 Rounding (float32 conservativeness): the returned distance is the computed one
-minus ``rounding_margin`` = ``64 * eps(dtype) * scale`` where ``scale`` is the
-sum of the position norms and size norms of the two geoms (plane sizes
-excluded) plus 1 m; this bounds the floating-point error of the closed-form
-kernels, so a float32 distance is never larger than the exact one (tested
-against float64). In float64 the margin is ~1e-13 m.
+minus ``jaxsafe.rounding.distance_rounding_bound`` = ``64 * eps(dtype) * scale``
+where ``scale`` is the sum of the position norms and size norms of the two geoms
+(plane sizes excluded) plus 1 m; this bounds the floating-point error of the
+closed-form kernels, so a float32 distance is never larger than the exact one
+(tested against float64). In float64 the margin is ~1e-13 m.
 """
 
 from __future__ import annotations
@@ -64,6 +64,7 @@ from jaxsafe.distance import convex, polytope
 from jaxsafe.distance import segment_cylinder as segcyl
 from jaxsafe.distance._types import GeomDistance
 from jaxsafe.distance.support import support
+from jaxsafe.rounding import distance_rounding_bound
 
 __all__ = [
     "SUPPORTED_GEOM_TYPES",
@@ -72,7 +73,6 @@ __all__ = [
     "geom_clearance",
     "is_fast_clearance_pair",
     "check_supported",
-    "rounding_margin",
     "is_supported_pair",
 ]
 
@@ -260,25 +260,6 @@ def _pair_kernel(type_a: int, type_b: int):
       f"no distance kernel for the geom pair {_type_name(ta)} - {_type_name(tb)}")
 
 
-def rounding_margin(size_a: Array, pos_a: Array, size_b: Array, pos_b: Array,
-                    type_a: int = -1, type_b: int = -1) -> Array:
-  """Upper bound on the floating-point error of a kernel's distance [m].
-
-  ``64 * eps(dtype) * (1 + |pos_a| + |pos_b| + |size_a| + |size_b|)`` (plane
-  sizes excluded). Subtracted from every returned distance so that a float32
-  result never exceeds the exact distance.
-  """
-  dt = pos_a.dtype
-  def nrm(x):
-    return jnp.sqrt(jnp.sum(x * x))
-  scale = 1.0 + nrm(pos_a) + nrm(pos_b)
-  if type_a != _PLANE:
-    scale = scale + nrm(size_a)
-  if type_b != _PLANE:
-    scale = scale + nrm(size_b)
-  return 64.0 * jnp.finfo(dt).eps * jax.lax.stop_gradient(scale)
-
-
 def geom_distance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b,
                   mat_b, *, data_a=None, data_b=None) -> GeomDistance:
   """Exact signed distance between two geoms (one pair; vmap for batches).
@@ -363,7 +344,8 @@ def _evaluate(kernel, swap, type_a, size_a, pos_a, mat_a, type_b, size_b, pos_b,
     res = kernel(sb, pb, mb, sa, pa, ma, data_b, data_a).swapped()
   else:
     res = kernel(sa, pa, ma, sb, pb, mb, data_a, data_b)
-  margin = rounding_margin(sa, pa, sb, pb, int(type_a), int(type_b))
+  margin = distance_rounding_bound(sa, pa, sb, pb, int(type_a) == _PLANE,
+                                   int(type_b) == _PLANE)
   # non-finite inputs must never produce a finite (possibly "safe") distance
   finite = (jnp.all(jnp.isfinite(sa)) & jnp.all(jnp.isfinite(pa))
             & jnp.all(jnp.isfinite(ma)) & jnp.all(jnp.isfinite(sb))

@@ -804,8 +804,30 @@ def test_clearance_capsule_box_vs_exact():
       assert np.max(np.abs(gap[sep])) < (1e-9 if dtype == jnp.float64 else 1e-4)
 
 
+def np_point_cylinder_subgradient(p):
+  """A subgradient of :func:`np_point_cylinder` at local points (k, 3) (numpy).
+
+  The gradient outside; inside and on the surface the normal of the nearer
+  face (radial part 0 on the axis).
+  """
+  rho = np.hypot(p[:, 0], p[:, 1])
+  er, ez = rho - CYL_R, np.abs(p[:, 2]) - CYL_H
+  radial = np.zeros_like(p)
+  on_axis = rho == 0
+  radial[:, :2] = p[:, :2] / np.where(on_axis, 1.0, rho)[:, None]
+  axial = np.zeros_like(p)
+  axial[:, 2] = np.where(p[:, 2] >= 0, 1.0, -1.0)
+  cr, cz = np.maximum(er, 0.0), np.maximum(ez, 0.0)
+  d_out = np.hypot(cr, cz)
+  d_safe = np.where(d_out > 0, d_out, 1.0)[:, None]
+  g_out = (cr[:, None] * radial + cz[:, None] * axial) / d_safe
+  g_in = np.where((er >= ez)[:, None], radial, axial)
+  return np.where((d_out > 0)[:, None], g_out, g_in)
+
+
 def test_point_cylinder_sd_and_slope_sign():
-  """Closed-form point-cylinder sd vs numpy; subgradient vs FD; slope sign."""
+  """Closed-form point-cylinder sd vs numpy; slope sign vs a subgradient; convexity."""
+  from jaxsafe.distance import closed_form as cf
   from jaxsafe.distance import segment_cylinder as sc
   rng = np.random.default_rng(81)
   p = rng.normal(size=(400, 3)) * 0.3
@@ -814,8 +836,10 @@ def test_point_cylinder_sd_and_slope_sign():
   a = rng.normal(size=(400, 3))
   a /= np.linalg.norm(a, axis=1, keepdims=True)
   R, H = jnp.float64(CYL_R), jnp.float64(CYL_H)
-  sd, g = jax.jit(jax.vmap(lambda x: sc.point_cylinder_sd(x, R, H)))(jnp.asarray(p))
+  sd = jax.jit(jax.vmap(lambda x: cf.cylinder_point(jnp.zeros(3), jnp.eye(3), R, H, x)[0]))(
+      jnp.asarray(p))
   np.testing.assert_allclose(sd, np_point_cylinder(p), atol=1e-14)
+  g = np_point_cylinder_subgradient(p)
   slope = np.asarray(jax.jit(jax.vmap(lambda x, u: sc._slope(x, u, R, H)))(
       jnp.asarray(p), jnp.asarray(a)))
   ga = np.sum(np.asarray(g) * a, axis=1)

@@ -360,16 +360,23 @@ def test_distance_gradients_match_fd_and_obstacle_rows(which, scenes, other_arm)
     ok = np.asarray(res.body_distance) > 1e-3
     np.testing.assert_allclose(rows[ok], -grad[ok], atol=1e-9)
     # central finite differences of the closest pair's distance (pair fixed)
-    eps = 1e-6
-    for b in np.flatnonzero(ok):
-      p = int(res.body_pair[b])
-      for j in range(scene.n):
-        e = np.zeros(scene.n)
-        e[j] = eps
-        fd = (pair_d(q + e)[p] - pair_d(q - e)[p]) / (2 * eps)
-        assert abs(fd + rows[b, j]) < 1e-5, (scene.pair_names(p), j, fd, rows[b, j])
-        checked += 1
+    checked += _check_rows_by_fd(scene, pair_d, q, rows, res.body_pair, ok)
   assert checked > 20
+
+
+def _check_rows_by_fd(scene, pair_fn, q, rows, body_pair, bodies):
+  """rows[b] == -d pair_fn(q)[pair] / dq by central differences; returns the count."""
+  eps = 1e-6
+  checked = 0
+  for b in np.flatnonzero(bodies):
+    p = int(body_pair[b])
+    for j in range(scene.n):
+      e = np.zeros(scene.n)
+      e[j] = eps
+      fd = (pair_fn(q + e)[p] - pair_fn(q - e)[p]) / (2 * eps)
+      assert abs(fd + rows[b, j]) < 1e-5, (scene.pair_names(p), j, fd, rows[b, j])
+      checked += 1
+  return checked
 
 
 def test_screened_distances_are_lower_bounds(dist_fns):
@@ -423,3 +430,83 @@ def test_bundled_models_are_found_and_packaged():
   globs = tool["package-data"]["jaxsafe.models"]
   for name in os.listdir(os.path.join(root, "models")):
     assert any(fnmatch.fnmatch(name, g) for g in globs), f"models/{name} is not in package-data"
+
+
+# ------------------------------------------------- F_O with the envelope (22)
+DT = 0.002
+
+
+@pytest.mark.parametrize("which", ["plane", "other"])
+def test_obstacle_constraints_rows_envelope_and_fd(which, scenes, other_arm):
+  """Rows = -d(clearance value)/dq of each body's closest pair; h = (d - e_c) / dt."""
+  scene = other_arm if which == "other" else scenes[which]
+  e_c = 0.1
+  bc_fn = jax.jit(scene.body_clearances)
+  cons_fn = jax.jit(lambda q, c: scene.obstacle_constraints(q, DT, c))
+  clr_fn = jax.jit(scene.clearance_values)
+  rows_fn = jax.jit(scene.obstacle_rows)
+  checked = matched = 0
+  for q in _random_q(scene, 8, RNG_SEED + 3):
+    q = jnp.asarray(q)
+    bc = bc_fn(q)
+    cons = cons_fn(q, e_c)
+    d_pairs, evaluated = (np.asarray(a) for a in clr_fn(q))
+    assert evaluated.all()
+    # d: the closest pair of each body by clearance_values
+    for b in range(len(scene.robot_bodies)):
+      mine = np.flatnonzero(scene.pair_body == b)
+      p = mine[np.argmin(d_pairs[mine])]
+      assert int(bc.pair[b]) == p and float(bc.distance[b]) == d_pairs[p]
+    np.testing.assert_array_equal(bc.pair_distance, d_pairs)
+    # h = (d - e_c) / dt; no box
+    np.testing.assert_allclose(cons.h, (np.asarray(bc.distance) - e_c) / DT, rtol=1e-14)
+    np.testing.assert_array_equal(cons.G, bc.jacobian)
+    assert cons.G.shape == (len(scene.robot_bodies), scene.n)
+    assert np.all(np.isneginf(cons.lb)) and np.all(np.isposinf(cons.ub))
+    # central finite differences of the closest pair's clearance value (pair fixed)
+    ok = np.asarray(bc.distance) > 1e-3
+    checked += _check_rows_by_fd(scene, lambda x: clr_fn(x)[0], q, bc.jacobian, bc.pair, ok)
+    # where the clearance path is exact (separated pairs) it is obstacle_rows'
+    J_exact, d_exact = rows_fn(q)
+    for b in np.flatnonzero(ok):
+      np.testing.assert_allclose(bc.distance[b], d_exact[b], atol=1e-9)
+      np.testing.assert_allclose(bc.jacobian[b], J_exact[b], atol=1e-7)
+      matched += 1
+  assert checked > 20 and matched > 10
+
+
+def test_obstacle_constraints_use_the_envelope(scenes):
+  """Default e_c = scene.clearance; a command that only keeps d >= 0 violates the rows."""
+  scene = scenes["plane"]
+  assert scene.clearance == pytest.approx(0.1)
+  q = jnp.asarray(_random_q(scene, 1, RNG_SEED + 4)[0])
+  bc = scene.body_clearances(q)
+  cons = jax.jit(lambda q: scene.obstacle_constraints(q, DT))(q)
+  no_envelope = scene.obstacle_constraints(q, DT, 0.0)
+  np.testing.assert_allclose(no_envelope.h, np.asarray(bc.distance) / DT, rtol=1e-14)
+  np.testing.assert_allclose(no_envelope.h - cons.h, scene.clearance / DT, rtol=1e-9)
+  # the command saturating the envelope-free row of the closest body
+  b = int(np.argmin(bc.distance))
+  J = np.asarray(bc.jacobian[b])
+  x = J * float(no_envelope.h[b]) / (J @ J)
+  assert (np.asarray(no_envelope.G) @ x)[b] <= float(no_envelope.h[b]) * (1 + 1e-12)
+  assert (np.asarray(cons.G) @ x)[b] > float(cons.h[b])
+
+
+def test_obstacle_constraints_run_the_kinematics_once(scenes, monkeypatch):
+  from jaxsafe.scene import kinematics
+  scene = scenes["plane"]
+  calls = []
+  fk = kinematics.robot_kinematics
+  monkeypatch.setattr(kinematics, "robot_kinematics", lambda *a: calls.append(1) or fk(*a))
+  q = jnp.zeros(scene.n)
+  jax.make_jaxpr(lambda q: scene.obstacle_constraints(q, DT))(q)
+  assert len(calls) == 1
+  jax.make_jaxpr(scene.body_clearances)(q)
+  assert len(calls) == 2
+
+
+def test_scene_repr_is_short(scenes):
+  text = repr(scenes["cutterhead"])
+  assert "scene_cutterhead.xml" in text and "j1_azimuth" in text and "pairs=182" in text
+  assert len(text) < 400

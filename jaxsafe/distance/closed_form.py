@@ -44,6 +44,25 @@ def dilate(sd: Array, point_a: Array, point_b_core: Array, normal: Array,
 # ----------------------------------------------------------------------------
 
 
+def interior_segment_params(a: Array, b: Array, c: Array, e: Array, f: Array):
+  """Stationary point (s, t) of the squared distance of two segments, if interior.
+
+  For segments ``p1 + s d1`` and ``p2 + t d2``, from the dot products
+  ``a = d1.d1``, ``b = d1.d2``, ``c = d1.r``, ``e = d2.d2``, ``f = d2.r`` with
+  ``r = p1 - p2`` (elementwise: any batch shape). Returns ``(s, t, ok)``:
+  ``ok`` where the segments are not parallel and the unconstrained minimiser
+  lies in ``[0, 1]^2`` (then it is the closest pair of points); elsewhere
+  ``s, t`` are finite but meaningless. Not ``stop_gradient``-ed.
+  """
+  dt = a.dtype
+  denom = a * e - b * b
+  ok = denom > 1e3 * jnp.finfo(dt).eps * a * e + tiny(dt)
+  s = safe_div(b * f - c * e, denom)
+  t = safe_div(a * f - b * c, denom)
+  ok = ok & (s >= 0) & (s <= 1) & (t >= 0) & (t <= 1)
+  return s, t, ok
+
+
 def closest_segment_params(p1: Array, d1: Array, p2: Array, d2: Array):
   """Parameters (s, t) in [0, 1]^2 of the closest points of two segments.
 
@@ -61,11 +80,7 @@ def closest_segment_params(p1: Array, d1: Array, p2: Array, d2: Array):
   b = d1 @ d2
   c = d1 @ r
   f = d2 @ r
-  denom = a * e - b * b
-  ok_int = denom > 1e3 * jnp.finfo(dt).eps * a * e + tiny(dt)
-  s_int = safe_div(b * f - c * e, denom)
-  t_int = safe_div(a * f - b * c, denom)
-  ok_int = ok_int & (s_int >= 0) & (s_int <= 1) & (t_int >= 0) & (t_int <= 1)
+  s_int, t_int, ok_int = interior_segment_params(a, b, c, e, f)
   s_c = jnp.stack([
       s_int,
       jnp.zeros((), dt),

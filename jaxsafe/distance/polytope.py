@@ -26,10 +26,12 @@ from jax import lax
 
 from jaxsafe.distance import closed_form as cf
 from jaxsafe.distance._types import GeomDistance
-from jaxsafe.distance._util import normalize, safe_norm, tiny
+from jaxsafe.distance._util import normalize, safe_norm
+from jaxsafe.distance.support import support
 
 Array = jax.Array
 _sg = lax.stop_gradient
+_BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
 
 _SIGNS = jnp.array([[sx, sy, sz] for sx in (-1.0, 1.0) for sy in (-1.0, 1.0)
                     for sz in (-1.0, 1.0)])  # (8, 3)
@@ -78,12 +80,8 @@ def _separated(ha, pa, ma, hb, pb, mb) -> GeomDistance:
   b_ = jnp.sum(AD * BD, -1)
   c_ = jnp.sum(AD * r, -1)
   f_ = jnp.sum(BD * r, -1)
-  den = a_ * e_ - b_ * b_
-  ok = den > 1e3 * jnp.finfo(dt).eps * a_ * e_ + tiny(dt)
-  den_s = jnp.where(ok, den, 1.0)
-  s = _sg((b_ * f_ - c_ * e_) / den_s)
-  t = _sg((a_ * f_ - b_ * c_) / den_s)
-  ok = ok & (s >= 0) & (s <= 1) & (t >= 0) & (t <= 1)
+  s, t, ok = cf.interior_segment_params(a_, b_, c_, e_, f_)
+  s, t = _sg(s), _sg(t)
   ea = A0 + s[:, None] * AD
   eb = B0 + t[:, None] * BD
   sq_e = jnp.where(ok, jnp.sum((eb - ea) ** 2, axis=-1), jnp.inf)
@@ -126,17 +124,13 @@ def _sat(ha, pa, ma, hb, pb, mb):
   return sep[k], sgn * axes[k], k
 
 
-def _support_box(h, p, m, d):
-  return p + m @ (jnp.where(m.T @ d >= 0, 1.0, -1.0).astype(d.dtype) * h)
-
-
 def box_box(ha, pa, ma, hb, pb, mb, da=None, db=None) -> GeomDistance:
   """Exact signed distance between boxes a and b (half sizes ha, hb)."""
   dt = pa.dtype
   sep, n, k = _sat(ha, pa, ma, hb, pb, mb)
   # penetration witnesses, by the kind of the deepest axis
-  vb = _support_box(hb, pb, mb, -n)  # deepest point of b
-  va = _support_box(ha, pa, ma, n)  # deepest point of a
+  vb = support(_BOX, hb, pb, mb, -n)  # deepest point of b
+  va = support(_BOX, ha, pa, ma, n)  # deepest point of a
   # edge-edge: closest points of a's supporting edge and b's supporting edge
   i = jnp.clip((k - 6) // 3, 0, 2)
   j = jnp.clip((k - 6) % 3, 0, 2)
@@ -156,5 +150,4 @@ def box_box(ha, pa, ma, hb, pb, mb, da=None, db=None) -> GeomDistance:
   return jax.tree.map(lambda x, y: jnp.where(is_sep, x, y), sepd, pen)
 
 
-_BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
 KERNELS = {(_BOX, _BOX): box_box}

@@ -52,12 +52,11 @@ import jax.numpy as jnp
 from jax import lax
 
 from jaxsafe.distance import closed_form as cf
-from jaxsafe.distance._util import safe_div, safe_norm
 
 Array = jax.Array
 _sg = lax.stop_gradient
 
-__all__ = ["point_cylinder_sd", "segment_cylinder", "segment_box", "bisection_steps"]
+__all__ = ["segment_cylinder", "segment_box", "bisection_steps"]
 
 
 def bisection_steps(dtype) -> int:
@@ -65,38 +64,11 @@ def bisection_steps(dtype) -> int:
   return 48 if jnp.dtype(dtype) == jnp.float64 else 24
 
 
-def point_cylinder_sd(p: Array, radius: Array, half_height: Array):
-  """Signed distance of local point ``p`` to the solid cylinder, and a subgradient.
-
-  Args:
-    p: (3,) point in the cylinder frame (axis z) [m].
-    radius: cylinder radius R [m].
-    half_height: cylinder half height h [m].
-
-  Returns:
-    (sd, grad): sd [m] (negative inside), grad (3,) a subgradient of sd at p
-    (the unit outward normal outside; the normal of the nearest face inside
-    and on the surface; a face normal at the rim and on the axis).
-  """
-  dt = p.dtype
-  rho = safe_norm(p[:2])
-  er = rho - radius
-  ez = jnp.abs(p[2]) - half_height
-  sz = jnp.where(p[2] >= 0, 1.0, -1.0).astype(dt)
-  radial = jnp.concatenate([safe_div(p[:2], rho), jnp.zeros(1, dt)])  # 0 on the axis
-  ez3 = jnp.array([0.0, 0.0, 1.0], dt) * sz
-  cr = jnp.maximum(er, 0.0)
-  cz = jnp.maximum(ez, 0.0)
-  d_out = jnp.sqrt(cr * cr + cz * cz)
-  outside = d_out > 0
-  g_out = safe_div(cr, d_out) * radial + safe_div(cz, d_out) * ez3
-  g_in = jnp.where(er >= ez, radial, ez3)
-  sd = jnp.where(outside, d_out, jnp.maximum(er, ez))
-  return sd, jnp.where(outside, g_out, g_in)
-
-
 def _slope(p: Array, a: Array, radius: Array, half_height: Array) -> Array:
-  """A value with the sign of ``grad sd(p) . a`` (subgradient of :func:`point_cylinder_sd`).
+  """A value with the sign of ``grad sd(p) . a`` for a subgradient of the cylinder's sd.
+
+  ``sd`` is the point-cylinder signed distance of the module docstring (its
+  closed form with witness points: ``closed_form.cylinder_point``).
 
   Division-free form of the directional subgradient (the bisection only needs
   its sign): outside with ``r > R`` the gradient is

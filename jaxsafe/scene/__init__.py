@@ -1,0 +1,16 @@
+"""A robot in a static scene: MJCF loading, kinematics, distances, F_O rows (22).
+
+Modules (one pipeline stage each):
+  model: the frozen :class:`Scene` loaded from MJCF, its limits and clearance.
+  pairs: robot/environment split and MuJoCo's collision-pair rules.
+  kinematics: fast forward kinematics of the robot geoms, point Jacobians,
+    the motion bound of the ASB, the ``mjx.kinematics`` wrapper.
+  clearance: the batched pair loop (exact distances, screened distances,
+    clearance values), the closest pair per body, and the F_O rows.
+"""
+
+from jaxsafe.scene.clearance import BodyClearances, SceneDistances
+from jaxsafe.scene.model import BUNDLED_SCENES, Scene, load_bundled_scene, models_dir
+
+__all__ = ["Scene", "SceneDistances", "BodyClearances", "load_bundled_scene",
+           "BUNDLED_SCENES", "models_dir"]

@@ -1,0 +1,272 @@
+"""Pair distances of a scene, the closest pair per robot body, and the F_O rows (22).
+
+Every query runs the robot forward kinematics once
+(:func:`jaxsafe.scene.kinematics.robot_kinematics`) and then :func:`pair_values`,
+the one batched loop over the pair type groups, with one of two kernels:
+
+* ``geom_distance`` -- the exact signed distance (:func:`distances`,
+  :func:`pair_distance_values`, :func:`obstacle_rows`);
+* ``geom_clearance`` -- the value for safety checks (:func:`clearance_values`
+  for the ASB, :func:`body_clearances` / :func:`obstacle_constraints` for the
+  controller): exact when separated; for capsule-cylinder and capsule-box pairs
+  whose capsule axis enters the other solid, a negative UPPER bound of the
+  signed distance (the true penetration is at least as deep; see
+  ``jaxsafe.geometry.geom_clearance``).
+
+Screening (:func:`is_screened`, the one place of the policy): pairs that would
+need the iterative convex solver may get a box lower bound instead, exact
+values only for the few closest of their type group.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from jaxsafe.constraints import ControlConstraints
+from jaxsafe.geometry import GeomDistance, geom_clearance, geom_distance, is_fast_clearance_pair
+from jaxsafe.scene import kinematics
+
+if TYPE_CHECKING:
+  from jaxsafe.scene.model import Scene
+
+__all__ = ["SceneDistances", "BodyClearances", "is_screened", "pair_values",
+           "closest_pair_per_body", "distances", "pair_distance_values",
+           "screened_distance_values", "clearance_values", "obstacle_rows",
+           "body_clearances", "obstacle_constraints"]
+
+_BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
+_CYLINDER = int(mujoco.mjtGeom.mjGEOM_CYLINDER)
+_SCREEN_ENV = {_CYLINDER, int(mujoco.mjtGeom.mjGEOM_ELLIPSOID)}
+_SCREEN_ROBOT = {int(mujoco.mjtGeom.mjGEOM_CAPSULE), _BOX}
+
+
+class SceneDistances(NamedTuple):
+  """Distances of all pairs at one configuration.
+
+  Attributes:
+    distance: (P,) signed distance of each pair [m] (negative: penetration).
+    point_a: (P, 3) witness point on the robot geom [m].
+    point_b: (P, 3) witness point on the environment geom [m].
+    normal: (P, 3) unit normal from the robot geom to the environment geom.
+    body_distance: (nbody,) smallest pair distance of each robot body [m]
+      (+inf for a body without pairs).
+    body_pair: (nbody,) int32 index into ``scene.pairs`` of that closest pair
+      (-1 for a body without pairs).
+  """
+
+  distance: jax.Array
+  point_a: jax.Array
+  point_b: jax.Array
+  normal: jax.Array
+  body_distance: jax.Array
+  body_pair: jax.Array
+
+
+class BodyClearances(NamedTuple):
+  """Clearance values at one configuration, per robot body, with their F_O rows.
+
+  One forward kinematics and one :func:`pair_values` pass with
+  ``geom_clearance``: everything a controller step needs about obstacles.
+
+  Attributes:
+    distance: (nbody,) value ``d`` of each body's closest pair [m] (+inf
+      without pairs): the ``geom_clearance`` value, or for a pair left
+      unevaluated by screening a box lower bound of its distance.
+    pair: (nbody,) int32 index into ``scene.pairs`` of that pair (-1: none).
+    jacobian: (nbody, n) line Jacobian ``J_AB = normal^T J_A`` of the robot
+      witness point A of that pair along A -> B (``= -d distance / d q``).
+    pair_distance: (P,) the value of every pair [m].
+    pair_evaluated: (P,) bool, False where ``pair_distance`` is a box bound.
+  """
+
+  distance: jax.Array
+  pair: jax.Array
+  jacobian: jax.Array
+  pair_distance: jax.Array
+  pair_evaluated: jax.Array
+
+  def constraints(self, dt, clearance) -> ControlConstraints:
+    """F_O (22) with the envelope e_c: ``J_AB qdot(k+1) <= (d - e_c) / dt``, per body.
+
+    Moving the obstacles' surface out by ``e_c`` (the paper's origin offset,
+    Sect. 6) keeps the step's distance at least ``e_c`` to first order.
+
+    Args:
+      dt: control period [s].
+      clearance: envelope e_c around the environment [m].
+
+    Returns:
+      ``ControlConstraints`` with rows only (nbody, n); a body without pairs
+      has ``h = +inf`` (no constraint).
+    """
+    return ControlConstraints.from_rows(self.jacobian, (self.distance - clearance) / dt)
+
+
+def is_screened(type_a: int, type_b: int, clearance: bool) -> bool:
+  """Whether pairs of these types may be screened by a box lower bound.
+
+  A robot capsule or box with an environment cylinder or ellipsoid, when the
+  kernel of the path (exact: ``geom_distance``; ``clearance``:
+  ``geom_clearance``) is the iterative convex solver.
+  """
+  return (type_a in _SCREEN_ROBOT and type_b in _SCREEN_ENV
+          and not (clearance and is_fast_clearance_pair(type_a, type_b)))
+
+
+def _bounding_boxes(tb, size, mat):
+  """Two boxes containing each cylinder/ellipsoid: (half sizes 1, half sizes 2,
+  world rotation of box 2 = geom frame turned 45 degrees about its z)."""
+  size = np.asarray(size, float)
+  if tb == _CYLINDER:
+    a = b = size[:, 0]
+    c = size[:, 1]
+  else:
+    a, b, c = size[:, 0], size[:, 1], size[:, 2]
+  box1 = np.stack([a, b, c], axis=1)
+  diag = np.sqrt(0.5 * (a**2 + b**2))  # extent of an ellipse along the diagonals
+  box2 = np.stack([diag, diag, c], axis=1)
+  cz, sz = np.cos(np.pi / 4), np.sin(np.pi / 4)
+  rz = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]])
+  rot2 = np.einsum("gij,jk->gik", np.asarray(mat).reshape(-1, 3, 3), rz)
+  return box1, box2, rot2
+
+
+def _vmapped(kernel, ta, tb):
+  return jax.vmap(lambda sa, pa, ma, sb, pb, mb: kernel(ta, sa, pa, ma, tb, sb, pb, mb))
+
+
+def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
+                exact_per_group: int | None = None):
+  """All pairs from the robot geom poses: the one batched loop over type groups.
+
+  Args:
+    scene: the scene (static).
+    gpos, gmat: (G, 3), (G, 3, 3) robot geom poses (:func:`robot_kinematics`).
+    clearance: use ``geom_clearance`` (True) or ``geom_distance`` (static).
+    exact_per_group: None: every pair evaluated. Else, in each type group that
+      :func:`is_screened`, only the ``exact_per_group`` pairs with the smallest
+      box lower bounds are evaluated; the others keep the bound (the larger of
+      the distances to the cylinder's/ellipsoid's bounding box and to the same
+      box turned 45 degrees about its axis) with that box's witnesses (static).
+
+  Returns:
+    (GeomDistance with (P,) / (P, 3) fields, evaluated (P,) bool).
+  """
+  kernel = geom_clearance if clearance else geom_distance
+  dtype = gpos.dtype
+  m = scene.mj_model
+  P = scene.num_pairs
+  out = GeomDistance(jnp.zeros((P,), dtype), jnp.zeros((P, 3), dtype),
+                     jnp.zeros((P, 3), dtype), jnp.zeros((P, 3), dtype))
+  evaluated = jnp.zeros((P,), bool)
+  env_pos, env_mat = scene.kinematics_plan.env_pose
+  for ta, tb, idx in scene.pair_groups:
+    ra = scene.pair_robot_geom[idx]
+    gb = scene.pairs[idx, 1]
+    sa = jnp.asarray(m.geom_size[scene.pairs[idx, 0]], dtype)
+    pa, ma = gpos[ra], gmat[ra]
+    sb = jnp.asarray(m.geom_size[gb], dtype)
+    pb = jnp.asarray(env_pos[gb], dtype)
+    mb = jnp.asarray(env_mat[gb], dtype)
+    fn = _vmapped(kernel, ta, tb)
+    if (exact_per_group is None or not is_screened(ta, tb, clearance)
+        or exact_per_group >= len(idx)):
+      res = fn(sa, pa, ma, sb, pb, mb)
+      sel = idx
+    else:
+      box1, box2, rot2 = _bounding_boxes(tb, m.geom_size[gb], env_mat[gb])
+      box_fn = _vmapped(geom_distance, ta, _BOX)
+      r1 = box_fn(sa, pa, ma, jnp.asarray(box1, dtype), pb, mb)
+      r2 = box_fn(sa, pa, ma, jnp.asarray(box2, dtype), pb, jnp.asarray(rot2, dtype))
+      lb = jnp.maximum(r1.distance, r2.distance)
+      bound = jax.tree.map(
+          lambda x, y: jnp.where((r2.distance > r1.distance).reshape((-1,) + (1,) * (x.ndim - 1)),
+                                 y, x), r1, r2)._replace(distance=lb)
+      out = jax.tree.map(lambda o, v: o.at[idx].set(v), out, bound)
+      _, top = jax.lax.top_k(-lb, exact_per_group)
+      res = fn(sa[top], pa[top], ma[top], sb[top], pb[top], mb[top])
+      sel = jnp.asarray(idx)[top]
+    out = jax.tree.map(lambda o, v: o.at[sel].set(v), out, res)
+    evaluated = evaluated.at[sel].set(True)
+  return out, evaluated
+
+
+def closest_pair_per_body(scene: Scene, distance):
+  """(body_distance (nbody,), body_pair (nbody,) int32) from pair values (P,).
+
+  The paper keeps one F_O row per segment, the shortest distance (22).
+  """
+  mask = jnp.asarray(scene.pair_body[None, :] == np.arange(len(scene.robot_bodies))[:, None])
+  masked = jnp.where(mask, distance[None, :], jnp.inf)
+  body_p = jnp.argmin(masked, axis=1).astype(jnp.int32)
+  body_d = jnp.min(masked, axis=1)
+  has = mask.any(axis=1)
+  return body_d, jnp.where(has, body_p, -1)
+
+
+def _line_jacobians(scene: Scene, res: GeomDistance, body_pair, anchors, axes):
+  """(nbody, n) rows ``normal^T J_A(point_a)`` of each body's pair (22)."""
+  p = jnp.maximum(body_pair, 0)
+  jac = jax.vmap(lambda pt, b: kinematics.point_jacobian(scene, anchors, axes, pt, b))(
+      res.point_a[p], jnp.arange(len(scene.robot_bodies)))
+  return jnp.einsum("bi,bij->bj", res.normal[p], jac)
+
+
+def distances(scene: Scene, q) -> SceneDistances:
+  """Exact signed distances of all pairs at ``q``, and the closest pair per body."""
+  gpos, gmat, _, _ = kinematics.robot_kinematics(scene, q)
+  res, _ = pair_values(scene, gpos, gmat)
+  body_d, body_p = closest_pair_per_body(scene, res.distance)
+  return SceneDistances(res.distance, res.point_a, res.point_b, res.normal, body_d, body_p)
+
+
+def pair_distance_values(scene: Scene, q) -> jax.Array:
+  """(P,) exact signed pair distances [m] at ``q``."""
+  gpos, gmat, _, _ = kinematics.robot_kinematics(scene, q)
+  return pair_values(scene, gpos, gmat)[0].distance
+
+
+def screened_distance_values(scene: Scene, q, exact_per_group: int = 2):
+  """(d (P,), exact (P,) bool): exact distances, box lower bounds where screened."""
+  gpos, gmat, _, _ = kinematics.robot_kinematics(scene, q)
+  res, exact = pair_values(scene, gpos, gmat, False, exact_per_group)
+  return res.distance, exact
+
+
+def clearance_values(scene: Scene, q, exact_per_group: int = 2):
+  """(d (P,), evaluated (P,) bool): ``geom_clearance`` values, box bounds where screened."""
+  gpos, gmat, _, _ = kinematics.robot_kinematics(scene, q)
+  res, evaluated = pair_values(scene, gpos, gmat, True, exact_per_group)
+  return res.distance, evaluated
+
+
+def obstacle_rows(scene: Scene, q):
+  """F_O rows (22) on exact distances, no envelope: ``(J_AB (nbody, n), d (nbody,))``."""
+  gpos, gmat, anchors, axes = kinematics.robot_kinematics(scene, q)
+  res, _ = pair_values(scene, gpos, gmat)
+  body_d, body_p = closest_pair_per_body(scene, res.distance)
+  return _line_jacobians(scene, res, body_p, anchors, axes), body_d
+
+
+def body_clearances(scene: Scene, q, exact_per_group: int = 2) -> BodyClearances:
+  """Clearance values per body and their F_O rows, from one forward kinematics."""
+  gpos, gmat, anchors, axes = kinematics.robot_kinematics(scene, q)
+  res, evaluated = pair_values(scene, gpos, gmat, True, exact_per_group)
+  body_d, body_p = closest_pair_per_body(scene, res.distance)
+  return BodyClearances(body_d, body_p, _line_jacobians(scene, res, body_p, anchors, axes),
+                        res.distance, evaluated)
+
+
+def obstacle_constraints(scene: Scene, q, dt, clearance=None,
+                         exact_per_group: int = 2) -> ControlConstraints:
+  """F_O (22) with the envelope e_c: ``J_AB qdot(k+1) <= (d - e_c) / dt`` per body.
+
+  ``d`` is the ``geom_clearance`` value (see :meth:`jaxsafe.scene.Scene.obstacle_constraints`).
+  """
+  e_c = scene.clearance if clearance is None else clearance
+  return body_clearances(scene, q, exact_per_group).constraints(dt, e_c)

@@ -1,0 +1,295 @@
+"""Forward kinematics of a scene's robot geoms, point Jacobians and the motion bound.
+
+Two forward kinematics paths, tested equal to each other and to MuJoCo C:
+
+* :func:`robot_kinematics` -- the fast one every distance query uses: only the
+  robot bodies that carry pair geoms (and their ancestors) are computed, from a
+  plan (:class:`KinematicsPlan`) built once at load time; the environment is
+  static, its geom poses are taken at ``qpos0``.
+* :func:`mjx_kinematics` -- ``mjx.kinematics`` on the whole model, for callers
+  that want an ``mjx.Data``.
+
+:func:`motion_bound` is static model data for the ASB: how far any point of a
+robot geom can move per unit joint motion.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+from typing import TYPE_CHECKING, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from jaxsafe.scene.pairs import HINGE, SLIDE, object_name
+
+if TYPE_CHECKING:
+  from jaxsafe.scene.model import Scene
+
+__all__ = ["KinematicsPlan", "kinematics_plan", "robot_kinematics", "mjx_kinematics",
+           "put_mjx_model", "point_jacobian", "motion_bound"]
+
+
+class KinematicsPlan(NamedTuple):
+  """Static data of :func:`robot_kinematics` (numpy, from the model at ``qpos0``).
+
+  Attributes:
+    bodies: ``((body, parent, body_pos (3,), body_rot (3, 3), joints), ...)`` in
+      tree order; ``joints`` is ``((k, type, jnt_pos, jnt_axis, qpos0), ...)``
+      for the robot joints of the body (k: index among the robot joints).
+    static_pose: ``{body: (xpos (3,), xmat (3, 3))}`` of the environment bodies
+      that robot bodies hang from.
+    geoms: ``((body, geom_pos (3,), geom_rot (3, 3)), ...)`` per robot geom.
+    env_pose: (geom_xpos (ngeom, 3), geom_xmat (ngeom, 3, 3)) at ``qpos0``
+      (used for the environment geoms).
+  """
+
+  bodies: tuple
+  static_pose: dict
+  geoms: tuple
+  env_pose: tuple
+
+
+def _quat_to_mat(quat):
+  out = np.zeros(9)
+  mujoco.mju_quat2Mat(out, np.asarray(quat, float))
+  return out.reshape(3, 3)
+
+
+def kinematics_plan(m: mujoco.MjModel, joint_ids, is_robot, robot_geoms) -> KinematicsPlan:
+  """Builds the :class:`KinematicsPlan` of the robot geoms ``robot_geoms``.
+
+  Raises:
+    ValueError: a free joint inside the robot's kinematic tree.
+  """
+  d = mujoco.MjData(m)
+  mujoco.mj_kinematics(m, d)
+  J = mujoco.mjtObj.mjOBJ_JOINT
+  sel = {int(j): k for k, j in enumerate(joint_ids)}
+  needed = set()
+  starts = [int(m.geom_bodyid[g]) for g in robot_geoms]
+  starts += [int(m.jnt_bodyid[j]) for j in joint_ids]  # for anchors / axes
+  for b in starts:
+    while is_robot[b]:
+      needed.add(b)
+      b = int(m.body_parentid[b])
+  bodies = []
+  static_pose = {}
+  for b in sorted(needed):
+    parent = int(m.body_parentid[b])
+    if not is_robot[parent]:
+      static_pose[parent] = (d.xpos[parent].copy(), d.xmat[parent].reshape(3, 3).copy())
+    joints = []
+    for jj in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+      t = int(m.jnt_type[jj])
+      if jj in sel:
+        joints.append((sel[jj], t, m.jnt_pos[jj].copy(), m.jnt_axis[jj].copy(),
+                       float(m.qpos0[m.jnt_qposadr[jj]])))
+      elif t == int(mujoco.mjtJoint.mjJNT_FREE):
+        raise ValueError(f"free joint {object_name(m, J, jj)!r} inside the robot's kinematic"
+                         " tree is not supported")
+      # other joints are held at qpos0: identity transform
+    bodies.append((b, parent, m.body_pos[b].copy(), _quat_to_mat(m.body_quat[b]), tuple(joints)))
+  geoms = tuple((int(m.geom_bodyid[g]), m.geom_pos[g].copy(), _quat_to_mat(m.geom_quat[g]))
+                for g in robot_geoms)
+  env_pose = (d.geom_xpos.copy(), d.geom_xmat.reshape(-1, 3, 3).copy())
+  return KinematicsPlan(tuple(bodies), static_pose, geoms, env_pose)
+
+
+def _axis_angle_matrix(axis, angle):
+  """Rotation matrix about a unit ``axis`` by ``angle`` (Rodrigues)."""
+  x, y, z = axis[0], axis[1], axis[2]
+  zero = jnp.zeros_like(angle)
+  K = jnp.stack([jnp.stack([zero, -z + zero, y + zero]),
+                 jnp.stack([z + zero, zero, -x + zero]),
+                 jnp.stack([-y + zero, x + zero, zero])])
+  s, c = jnp.sin(angle), jnp.cos(angle)
+  return jnp.eye(3, dtype=K.dtype) + s * K + (1 - c) * (K @ K)
+
+
+def _as_float(q):
+  q = jnp.asarray(q)
+  if not jnp.issubdtype(q.dtype, jnp.floating):
+    q = q.astype(jnp.result_type(float))
+  return q
+
+
+def robot_kinematics(scene: Scene, q):
+  """Fast forward kinematics of the robot geoms only (same maths as ``mjx.kinematics``).
+
+  Args:
+    scene: the scene (static).
+    q: (n,) robot joint positions [rad or m].
+
+  Returns:
+    (geom_xpos (G, 3), geom_xmat (G, 3, 3), joint_anchor (n, 3), joint_axis (n, 3))
+    for ``scene.robot_geoms`` and the robot joints, in the dtype of ``q``.
+  """
+  q = _as_float(q)
+  dt = q.dtype
+  plan = scene.kinematics_plan
+  pos, rot = {}, {}
+  anchors = [None] * scene.n
+  axes = [None] * scene.n
+  for b, parent, bpos, brot, joints in plan.bodies:
+    if parent in pos:
+      pp, rp = pos[parent], rot[parent]
+    else:
+      pp, rp = (jnp.asarray(x, dt) for x in plan.static_pose[parent])
+    p = pp + rp @ jnp.asarray(bpos, dt)
+    r = rp @ jnp.asarray(brot, dt)
+    for k, jtype, jpos, jaxis, q0 in joints:
+      angle = q[k] - q0
+      jpos = jnp.asarray(jpos, dt)
+      jaxis = jnp.asarray(jaxis, dt)
+      anchor = p + r @ jpos
+      axis_w = r @ jaxis
+      anchors[k], axes[k] = anchor, axis_w
+      if jtype == HINGE:
+        r = r @ _axis_angle_matrix(jaxis, angle)
+        p = anchor - r @ jpos
+      else:
+        p = p + axis_w * angle
+    pos[b], rot[b] = p, r
+  gpos = jnp.stack([pos[b] + rot[b] @ jnp.asarray(gp, dt) for b, gp, _ in plan.geoms])
+  gmat = jnp.stack([rot[b] @ jnp.asarray(gr, dt) for b, _, gr in plan.geoms])
+  zero = jnp.zeros(3, dt)
+  anchors = jnp.stack([a if a is not None else zero for a in anchors])
+  axes = jnp.stack([a if a is not None else zero for a in axes])
+  return gpos, gmat, anchors, axes
+
+
+def put_mjx_model(m: mujoco.MjModel):
+  """mjx.put_model; if MJX's own collision table rejects a geom pair (jaxsafe only
+  needs MJX kinematics), retries on a copy without contact bits."""
+  try:
+    return mjx.put_model(m)
+  except NotImplementedError:
+    m2 = copy.copy(m)
+    m2.geom_contype[:] = 0
+    m2.geom_conaffinity[:] = 0
+    try:
+      return mjx.put_model(m2)
+    except NotImplementedError as e:
+      raise ValueError(f"mujoco.mjx cannot load this model: {e}") from e
+
+
+def _float_leaves(tree, dtype):
+  def cast(x):
+    if isinstance(x, (jax.Array, np.ndarray)) and jnp.issubdtype(x.dtype, jnp.floating):
+      return jnp.asarray(x, dtype)
+    return x
+  return jax.tree_util.tree_map(cast, tree)
+
+
+@functools.lru_cache(maxsize=None)
+def _mjx_model_as(scene: Scene, dtype):
+  return _float_leaves(scene.mjx_model, dtype)
+
+
+@functools.lru_cache(maxsize=None)
+def _base_data(scene: Scene, dtype):
+  return _float_leaves(mjx.make_data(_mjx_model_as(scene, dtype)), dtype)
+
+
+def mjx_kinematics(scene: Scene, q):
+  """MJX forward kinematics (``mjx.kinematics``) at robot joints ``q``.
+
+  Args:
+    scene: the scene (static).
+    q: (n,) robot joint positions [rad or m]; other joints at ``qpos0``.
+
+  Returns:
+    the ``mjx.Data`` with ``xpos``, ``xmat``, ``xanchor``, ``xaxis``,
+    ``geom_xpos``, ``geom_xmat`` filled, in the dtype of ``q``.
+  """
+  q = _as_float(q)
+  qpos = jnp.asarray(scene.mj_model.qpos0, q.dtype).at[scene.qpos_adr].set(q)
+  d = _base_data(scene, q.dtype).replace(qpos=qpos)
+  return mjx.kinematics(_mjx_model_as(scene, q.dtype), d)
+
+
+def point_jacobian(scene: Scene, anchors, axes, point, body_index):
+  """(3, n) Jacobian of a world point rigidly attached to robot body ``body_index``.
+
+  ``J[:, j] = axis_j x (point - anchor_j)`` for hinges, ``axis_j`` for
+  slides, 0 for joints that do not move the body (world anchors and axes
+  from :func:`robot_kinematics`).
+  """
+  types = scene.mj_model.jnt_type[scene.joint_ids]
+  hinge = jnp.cross(axes, point[None, :] - anchors)
+  cols = jnp.where(jnp.asarray(types == HINGE)[:, None], hinge, axes)
+  moves = jnp.asarray(scene.joint_ancestor)[body_index]  # (n,)
+  return jnp.where(moves[:, None], cols, 0.0).T
+
+
+def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndarray:
+  """(G, n) bound L[g, j] on the speed of any point of geom g per unit |qdot_j|.
+
+  For a hinge j, a point P of geom g moves at ``|axis_j x (P - anchor_j)| <=
+  |P - anchor_j|`` per rad. ``|P - anchor_j|`` is bounded over all
+  configurations by the triangle inequality along the kinematic chain from the
+  body of joint j to the body of g: the anchor's offset in its body, then for
+  each body on the way its offset from its parent (``body_pos``) plus, for
+  each of its hinge joints, twice the anchor offset ``|jnt_pos|`` (a rotation
+  about an off-origin anchor moves the body origin by at most that much) and,
+  for each slide joint, its largest displacement from ``qpos0``; finally
+  ``|geom_pos| + geom_rbound``. For a slide joint j the bound is 1.
+  Joints not in the robot are held at qpos0 but treated the same way.
+
+  Args:
+    m: the model; joint_ids: (n,) robot joints; robot_geoms: (G,) geom ids;
+    ancestor: (nbody, n) bool, joint k moves body b.
+
+  Raises:
+    ValueError: a joint without finite range between a robot joint and a geom.
+  """
+  n = len(joint_ids)
+  L = np.zeros((len(robot_geoms), n))
+  parent = m.body_parentid
+
+  def joint_extent(jj):
+    if m.jnt_type[jj] == HINGE:
+      return 2.0 * np.linalg.norm(m.jnt_pos[jj])
+    if m.jnt_type[jj] == SLIDE:
+      adr = m.jnt_qposadr[jj]
+      lo, hi = (m.jnt_range[jj] if m.jnt_limited[jj] else (-np.inf, np.inf))
+      return max(abs(lo - m.qpos0[adr]), abs(hi - m.qpos0[adr]))
+    # ball/free joints (held fixed at qpos0 for the robot, but be safe)
+    return 2.0 * np.linalg.norm(m.jnt_pos[jj]) if m.jnt_type[jj] == int(mujoco.mjtJoint.mjJNT_BALL) else np.inf
+
+  def body_hop(b):
+    """Bound on |origin(b) - origin(parent(b))| over configurations."""
+    hop = np.linalg.norm(m.body_pos[b])
+    for jj in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+      hop += joint_extent(jj)
+    return hop
+
+  for gi, g in enumerate(robot_geoms):
+    b = m.geom_bodyid[g]
+    tail = np.linalg.norm(m.geom_pos[g]) + m.geom_rbound[g]
+    for k, jj in enumerate(joint_ids):
+      if not ancestor[b, k]:
+        continue
+      if m.jnt_type[jj] == SLIDE:
+        L[gi, k] = 1.0
+        continue
+      jb = m.jnt_bodyid[jj]
+      # anchor of jj to the origin of its body: its own offset plus the later
+      # joints of the same body
+      dist = np.linalg.norm(m.jnt_pos[jj])
+      for kk in range(jj + 1, m.body_jntadr[jb] + m.body_jntnum[jb]):
+        dist += joint_extent(kk)
+      c = b
+      while c != jb:
+        dist += body_hop(c)
+        c = parent[c]
+      L[gi, k] = dist + tail
+  if not np.all(np.isfinite(L)):
+    raise ValueError("a joint without finite range lies between a robot joint and a robot geom:"
+                     " the motion bound is infinite")
+  return L

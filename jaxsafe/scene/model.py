@@ -1,0 +1,401 @@
+"""A robot arm in a static scene, loaded from MJCF: the frozen :class:`Scene`.
+
+A :class:`Scene` is built once from an MJCF model (``Scene.from_mjcf``). It
+decides which bodies are the robot and finds the (robot geom, environment geom)
+pairs MuJoCo itself would collide (rules: ``jaxsafe.scene.pairs``); joint
+limits and the clearance e_c come from the MJCF's
+``<custom><numeric name="jaxsafe/...">``. For one joint configuration ``q``
+(vmap for batches) its methods evaluate:
+
+* :meth:`Scene.distances` -- exact signed distance, witness points and normal
+  of every pair, and the closest pair of every robot body;
+* :meth:`Scene.clearance_values` -- the pair values the ASB checks;
+* :meth:`Scene.obstacle_constraints` -- the collision-avoidance control
+  constraint F_O (22) of Rubrecht et al. (2012) with the envelope e_c, one row
+  per robot body (the paper keeps the shortest distance of each segment);
+  :meth:`Scene.body_clearances` gives the same rows with the per-body values.
+
+The methods delegate to ``jaxsafe.scene.kinematics`` (forward kinematics) and
+``jaxsafe.scene.clearance`` (pair loop, screening, F_O rows).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from jaxsafe.limits import JointLimits
+from jaxsafe.scene import clearance as scene_clearance
+from jaxsafe.scene import kinematics as scene_kinematics
+from jaxsafe.scene.pairs import (HINGE, SLIDE, find_pairs, joint_moves_body, object_name,
+                                 pair_type_groups, robot_joint_ids)
+
+__all__ = ["Scene", "load_bundled_scene", "BUNDLED_SCENES", "models_dir"]
+
+BUNDLED_SCENES = ("cutterhead", "plane", "empty")
+
+
+def models_dir() -> str:
+  """Directory of the bundled MJCF models.
+
+  ``jaxsafe/models`` in an installed wheel (``pyproject.toml`` maps the
+  repository's ``models/`` there), else ``models/`` next to the package (a
+  source checkout or an editable install).
+  """
+  package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  for candidate in (os.path.join(package, "models"),
+                    os.path.join(os.path.dirname(package), "models")):
+    if os.path.isfile(os.path.join(candidate, "arm6.xml")):
+      return candidate
+  raise FileNotFoundError(
+      f"jaxsafe: the bundled MJCF models (arm6.xml, scene_*.xml) are neither in "
+      f"{os.path.join(package, 'models')} nor in "
+      f"{os.path.join(os.path.dirname(package), 'models')}")
+
+
+def load_bundled_scene(name: str = "cutterhead", **kwargs) -> "Scene":
+  """Loads ``models/scene_<name>.xml`` (one of :data:`BUNDLED_SCENES`)."""
+  if name not in BUNDLED_SCENES:
+    raise ValueError(f"unknown bundled scene {name!r}; choose from {BUNDLED_SCENES}")
+  return Scene.from_mjcf(os.path.join(models_dir(), f"scene_{name}.xml"), **kwargs)
+
+
+def _limits_from_model(m, joint_ids, names):
+  """(JointLimits or None, why not, clearance) from jnt_range and the jaxsafe numerics."""
+  def numeric(key):
+    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, key)
+    if i < 0:
+      return None
+    adr, size = m.numeric_adr[i], m.numeric_size[i]
+    return np.asarray(m.numeric_data[adr:adr + size], float)
+
+  n = len(joint_ids)
+  all_ids = [j for j in range(m.njnt) if m.jnt_type[j] in (HINGE, SLIDE)]
+
+  def per_joint(key, value):
+    if value.size == 1:
+      return np.full(n, value[0])
+    if value.size == n:
+      return value
+    if value.size == len(all_ids):
+      return value[[all_ids.index(j) for j in joint_ids]]
+    raise ValueError(f"<numeric name={key!r}> has {value.size} values; expected 1, {n} "
+                     f"(robot joints) or {len(all_ids)} (hinge/slide joints of the model)")
+
+  clearance = numeric("jaxsafe/clearance")
+  if clearance is not None and (clearance.size != 1 or not clearance[0] >= 0):
+    raise ValueError(f"<numeric name='jaxsafe/clearance'> must be one value >= 0 [m], got {clearance}")
+  clearance = float(clearance[0]) if clearance is not None else 0.0
+
+  v_max, a_max = numeric("jaxsafe/v_max"), numeric("jaxsafe/a_max")
+  missing = [k for k, v in (("jaxsafe/v_max", v_max), ("jaxsafe/a_max", a_max)) if v is None]
+  unlimited = [names[k] for k, j in enumerate(joint_ids) if not m.jnt_limited[j]]
+  if missing or unlimited:
+    why = []
+    if missing:
+      why.append("the model has no " + " and no ".join(f"<numeric name={k!r}>" for k in missing))
+    if unlimited:
+      why.append(f"joints {unlimited} have no range")
+    return None, "scene.limits unavailable: " + "; ".join(why) + \
+        " (build jaxsafe.limits.JointLimits.create(...) yourself)", clearance
+  env = numeric("jaxsafe/envelope")
+  limits = JointLimits.create(
+      q_min=m.jnt_range[joint_ids, 0], q_max=m.jnt_range[joint_ids, 1],
+      v_max=per_joint("jaxsafe/v_max", v_max), a_max=per_joint("jaxsafe/a_max", a_max),
+      envelope=0.0 if env is None else per_joint("jaxsafe/envelope", env), names=names)
+  return limits, None, clearance
+
+
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class Scene:
+  """A robot in a static environment (build with :meth:`from_mjcf`).
+
+  A Scene is static model data: pass it to functions as a closure or a static
+  argument (it hashes by identity), not as a traced pytree.
+
+  Attributes:
+    mj_model: the MuJoCo model.
+    mjx_model: the MJX model (device arrays in the default float dtype).
+    joint_names: names of the n robot joints, in model order.
+    joint_ids: (n,) MuJoCo joint ids; qpos_adr: (n,) their qpos addresses.
+    pairs: (P, 2) int MuJoCo geom ids (robot geom, environment geom).
+    robot_bodies: (nbody,) MuJoCo body ids of the robot bodies with pairs.
+    pair_body: (P,) index into ``robot_bodies`` of each pair's robot body.
+    robot_geoms: (G,) MuJoCo geom ids of the robot geoms in pairs.
+    pair_robot_geom: (P,) index into ``robot_geoms`` of each pair's robot geom.
+    motion_bound: (G, n) coefficients L [m/rad for hinges, 1 for slides]: over
+      any joint motion, a point of robot geom g moves at most
+      ``sum_j L[g, j] |dq_j|`` when every joint moves monotonically.
+    joint_ancestor: (nbody, n) bool, joint j moves robot body b.
+    clearance: default clearance e_c [m] (``<numeric name="jaxsafe/clearance">``, else 0).
+    pair_groups: ``((type_a, type_b, pair indices), ...)``, pairs by geom types.
+    kinematics_plan: static data of the fast forward kinematics.
+    source: the MJCF file, or None when loaded from a string or an MjModel.
+  """
+
+  mj_model: mujoco.MjModel
+  mjx_model: object
+  joint_names: tuple
+  joint_ids: np.ndarray
+  qpos_adr: np.ndarray
+  pairs: np.ndarray
+  robot_bodies: np.ndarray
+  pair_body: np.ndarray
+  robot_geoms: np.ndarray
+  pair_robot_geom: np.ndarray
+  motion_bound: np.ndarray
+  joint_ancestor: np.ndarray
+  clearance: float
+  pair_groups: tuple
+  kinematics_plan: scene_kinematics.KinematicsPlan
+  source: str | None
+  _limits: JointLimits | None
+  _limits_error: str | None
+
+  # ------------------------------------------------------------------ loading
+  @classmethod
+  def from_mjcf(cls, path_or_xml, *, joints: Sequence[str] | None = None,
+                assets: dict | None = None) -> "Scene":
+    """Loads a scene from an MJCF file path, an XML string or an ``MjModel``.
+
+    Args:
+      path_or_xml: path to an ``.xml`` file, an MJCF string (starting with
+        ``<``), or a ``mujoco.MjModel``.
+      joints: names of the robot joints (hinge or slide). Default: all hinge
+        and slide joints of the model.
+      assets: optional assets dict for ``MjModel.from_xml_string``.
+
+    Raises:
+      ValueError: unknown or unsupported joint, no robot joint, a collision
+        geom of an unsupported type or pair of types (naming the geom), a
+        plane on a robot body, or bad ``jaxsafe/*`` custom numerics.
+    """
+    source = None
+    if isinstance(path_or_xml, mujoco.MjModel):
+      m = path_or_xml
+    elif isinstance(path_or_xml, (str, os.PathLike)) and str(path_or_xml).lstrip().startswith("<"):
+      m = mujoco.MjModel.from_xml_string(str(path_or_xml), assets or {})
+    else:
+      source = os.fspath(path_or_xml)
+      if not os.path.exists(source):
+        raise ValueError(f"MJCF file {source!r} does not exist")
+      m = mujoco.MjModel.from_xml_path(source)
+    return cls._from_model(m, joints, source)
+
+  @classmethod
+  def _from_model(cls, m: mujoco.MjModel, joints, source=None) -> "Scene":
+    joint_ids = robot_joint_ids(m, joints)
+    names = tuple(object_name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joint_ids)
+    ancestor = joint_moves_body(m, joint_ids)
+    is_robot = ancestor.any(axis=1)
+    pairs = find_pairs(m, is_robot)
+    if len(pairs) == 0:
+      raise ValueError("no (robot geom, environment geom) collision pair in the model:"
+                       " check contype/conaffinity, <exclude> and the robot joints")
+    groups = pair_type_groups(m, pairs)
+    robot_bodies = np.unique(m.geom_bodyid[pairs[:, 0]])
+    robot_geoms = np.unique(pairs[:, 0])
+    limits, limits_error, clearance = _limits_from_model(m, joint_ids, names)
+    return cls(mj_model=m, mjx_model=scene_kinematics.put_mjx_model(m), joint_names=names,
+               joint_ids=joint_ids, qpos_adr=m.jnt_qposadr[joint_ids].copy(),
+               pairs=pairs, robot_bodies=robot_bodies,
+               pair_body=np.searchsorted(robot_bodies, m.geom_bodyid[pairs[:, 0]]),
+               robot_geoms=robot_geoms,
+               pair_robot_geom=np.searchsorted(robot_geoms, pairs[:, 0]),
+               motion_bound=scene_kinematics.motion_bound(m, joint_ids, robot_geoms, ancestor),
+               joint_ancestor=ancestor[robot_bodies], clearance=clearance,
+               pair_groups=groups,
+               kinematics_plan=scene_kinematics.kinematics_plan(m, joint_ids, is_robot,
+                                                               robot_geoms),
+               source=source, _limits=limits, _limits_error=limits_error)
+
+  def __repr__(self) -> str:
+    name = (os.path.basename(self.source) if self.source
+            else self.mj_model.names.split(b"\0", 1)[0].decode())
+    return (f"Scene({name!r}, joints={self.joint_names}, pairs={self.num_pairs}, "
+            f"bodies={self.body_names()})")
+
+  # --------------------------------------------------------------- properties
+  @property
+  def n(self) -> int:
+    """Number of robot joints."""
+    return len(self.joint_names)
+
+  @property
+  def num_pairs(self) -> int:
+    return len(self.pairs)
+
+  @property
+  def limits(self) -> JointLimits:
+    """Joint limits from ``jnt_range`` and the ``jaxsafe/*`` custom numerics.
+
+    Raises:
+      ValueError: if the model does not define them (say which is missing).
+    """
+    if self._limits is None:
+      raise ValueError(self._limits_error)
+    return self._limits
+
+  def pair_names(self, p: int) -> tuple[str, str]:
+    """(robot geom name, environment geom name) of pair ``p``."""
+    G = mujoco.mjtObj.mjOBJ_GEOM
+    ga, gb = self.pairs[int(p)]
+    return object_name(self.mj_model, G, ga), object_name(self.mj_model, G, gb)
+
+  def body_names(self) -> tuple[str, ...]:
+    B = mujoco.mjtObj.mjOBJ_BODY
+    return tuple(object_name(self.mj_model, B, b) for b in self.robot_bodies)
+
+  # ---------------------------------------------------------------- kinematics
+  def kinematics(self, q):
+    """MJX forward kinematics at ``q`` (:func:`jaxsafe.scene.kinematics.mjx_kinematics`)."""
+    return scene_kinematics.mjx_kinematics(self, q)
+
+  def robot_kinematics(self, q):
+    """Fast forward kinematics of the robot geoms only (same maths as ``mjx.kinematics``).
+
+    Only the robot bodies carrying pair geoms and their ancestors are computed
+    (the environment is static); tested equal to ``mjx.kinematics`` and
+    ``mujoco.mj_kinematics``.
+
+    Args:
+      q: (n,) robot joint positions.
+
+    Returns:
+      (geom_xpos (G, 3), geom_xmat (G, 3, 3), joint_anchor (n, 3), joint_axis (n, 3))
+      for ``robot_geoms`` and the robot joints, in the dtype of ``q``.
+    """
+    return scene_kinematics.robot_kinematics(self, q)
+
+  def point_jacobian(self, anchors, axes, point, body_index):
+    """(3, n) Jacobian of a world point rigidly attached to robot body ``body_index``.
+
+    (:func:`jaxsafe.scene.kinematics.point_jacobian`; anchors and axes from
+    :meth:`robot_kinematics`.)
+    """
+    return scene_kinematics.point_jacobian(self, anchors, axes, point, body_index)
+
+  # ----------------------------------------------------------------- distances
+  def distances(self, q) -> scene_clearance.SceneDistances:
+    """Exact signed distances of all pairs at ``q``, and the closest pair per robot body.
+
+    Args:
+      q: (n,) robot joint positions.
+
+    Returns:
+      :class:`SceneDistances` (arrays in the dtype of ``q``).
+    """
+    return scene_clearance.distances(self, q)
+
+  def pair_distance_values(self, q):
+    """(P,) exact signed pair distances [m] at ``q`` (the cheapest exact query)."""
+    return scene_clearance.pair_distance_values(self, q)
+
+  def screened_distance_values(self, q, exact_per_group: int = 2):
+    """Pair distances where costly pairs are bounded below, exact only where it matters.
+
+    A pair of a robot capsule or box with an environment cylinder or
+    ellipsoid needs the iterative convex kernel of ``jaxsafe.distance.convex``.
+    Such a pair gets a lower bound instead: the cylinder/ellipsoid lies inside
+    two boxes (its bounding box and the same box turned 45 degrees about its
+    axis), so its distance is at least the larger of the two box distances. In
+    each such type group the ``exact_per_group`` pairs with the smallest bounds
+    get the exact distance.
+
+    Args:
+      q: (n,) robot joint positions.
+      exact_per_group: exact evaluations per screened type group (static).
+
+    Returns:
+      (d (P,), exact (P,) bool): ``d <= true distance`` everywhere, equal where
+      ``exact``.
+    """
+    return scene_clearance.screened_distance_values(self, q, exact_per_group)
+
+  def clearance_values(self, q, exact_per_group: int = 2):
+    """Pair values for safety checks (the ASB hot path): fast, never "too safe".
+
+    Every pair gets :func:`jaxsafe.geometry.geom_clearance`: the exact signed
+    distance, except capsule-cylinder / capsule-box pairs whose capsule axis
+    enters the cylinder / box, which get a negative upper bound of it (so a value below a
+    clearance ``>= 0`` is always a real violation). Pairs that would still need
+    the iterative convex kernel (a robot capsule/box with an environment
+    ellipsoid, a robot box with an environment cylinder) are screened as in
+    :meth:`screened_distance_values`; in the bundled scenes there are none.
+
+    Args:
+      q: (n,) robot joint positions.
+      exact_per_group: evaluations of the iterative kernel per screened type
+        group (static).
+
+    Returns:
+      (d (P,), evaluated (P,) bool): where ``evaluated``, ``d`` is the
+      ``geom_clearance`` value (a lower bound within rounding when ``d > 0``);
+      elsewhere a box lower bound of the distance.
+    """
+    return scene_clearance.clearance_values(self, q, exact_per_group)
+
+  # ----------------------------------------------------------------- F_O (22)
+  def obstacle_rows(self, q):
+    """F_O rows (22) on EXACT distances, without envelope: ``J_AB qdot(k+1) <= d / dt``.
+
+    The exact-distance variant (``geom_distance`` for every pair); a controller
+    wants :meth:`obstacle_constraints` (clearance values, envelope e_c).
+    ``J_AB = normal^T J_A`` is the line Jacobian of the robot witness point A
+    of the body's closest pair along the direction A -> B; it equals
+    ``-d distance / d q`` for that pair (environment static).
+
+    Args:
+      q: (n,) robot joint positions.
+
+    Returns:
+      (J_AB (nbody, n), d (nbody,) [m]); bodies are ``scene.robot_bodies``.
+    """
+    return scene_clearance.obstacle_rows(self, q)
+
+  def body_clearances(self, q, exact_per_group: int = 2) -> scene_clearance.BodyClearances:
+    """Per robot body: closest pair by clearance value, its value and F_O row.
+
+    One forward kinematics, one pass of ``geom_clearance`` over the pairs
+    (screened as in :meth:`clearance_values`). ``.constraints(dt, e_c)`` gives
+    :meth:`obstacle_constraints` from the same evaluation, so a controller
+    step that also wants the distances runs the kinematics once.
+
+    Args:
+      q: (n,) robot joint positions.
+      exact_per_group: as in :meth:`clearance_values` (static).
+
+    Returns:
+      :class:`jaxsafe.scene.BodyClearances`.
+    """
+    return scene_clearance.body_clearances(self, q, exact_per_group)
+
+  def obstacle_constraints(self, q, dt, clearance=None, exact_per_group: int = 2):
+    """F_O (22) with the envelope e_c: ``J_AB qdot(k+1) <= (d - e_c) / dt``, per body.
+
+    ``d`` is the value of the body's closest pair by
+    :func:`jaxsafe.geometry.geom_clearance` -- the value the ASB checks, so the
+    controller and the ASB agree on what "too close" means. When separated it
+    is the exact distance (never above it, rounding included); when a
+    capsule's axis enters a cylinder or box it is a negative UPPER bound of
+    the signed distance (the true penetration is at least as deep). Both make
+    the row safe: it never allows more motion toward the obstacle than the
+    exact distance would, and below ``e_c`` it demands motion away. Screened
+    pairs (see :meth:`clearance_values`) contribute a box lower bound with that
+    box's witness points -- the F_O row of a larger obstacle, so conservative.
+
+    Args:
+      q: (n,) robot joint positions [rad or m].
+      dt: control period [s] (may be traced).
+      clearance: envelope e_c [m] (may be traced); default ``self.clearance``.
+      exact_per_group: as in :meth:`clearance_values` (static).
+
+    Returns:
+      ``jaxsafe.constraints.ControlConstraints`` with one row per robot body
+      (``ControlConstraints.from_rows``: no box).
+    """
+    return scene_clearance.obstacle_constraints(self, q, dt, clearance, exact_per_group)

@@ -1,0 +1,176 @@
+"""Which bodies are the robot, and which (robot geom, environment geom) pairs to check.
+
+Robot vs environment. The robot joints are the hinge/slide joints named in
+``joints`` (default: all of them). Robot bodies are the bodies in the kinematic
+subtree of a robot joint; everything else -- the world body, fixed bodies,
+bodies moved only by other joints -- is environment. Other joints are held at
+``qpos0``.
+
+Pairs follow MuJoCo's rules (``mj_collision``): a geom pair is checked if its
+``contype``/``conaffinity`` bits match, its bodies are not in an ``<exclude>``,
+and the bodies are not welded together (same ``body_weldid``); MuJoCo's
+parent-child filter (skipping a body and its parent unless one is welded to the
+world; disabled by ``<flag filterparent="disable"/>``) is applied too -- for
+robot-environment pairs it can only matter for the robot's root link mounted on
+a moving environment body. Explicit ``<pair>`` elements are always kept (their
+geoms need no matching bits). Visual geoms (``contype = conaffinity = 0``) are
+ignored unless named in a ``<pair>``. Robot-robot and environment-environment
+pairs are never returned.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from jaxsafe.geometry import geom_distance
+
+__all__ = ["HINGE", "SLIDE", "object_name", "robot_joint_ids", "joint_moves_body",
+           "find_pairs", "pair_type_groups"]
+
+HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
+SLIDE = int(mujoco.mjtJoint.mjJNT_SLIDE)
+_PLANE = int(mujoco.mjtGeom.mjGEOM_PLANE)
+_NO_DATA = {int(mujoco.mjtGeom.mjGEOM_MESH), int(mujoco.mjtGeom.mjGEOM_HFIELD),
+            int(mujoco.mjtGeom.mjGEOM_SDF)}
+
+
+def object_name(m: mujoco.MjModel, objtype, i: int) -> str:
+  """The MJCF name of object ``i``, or ``<type i>`` for an unnamed one."""
+  n = mujoco.mj_id2name(m, objtype, i)
+  return n if n else f"<{mujoco.mjtObj(objtype).name[6:].lower()} {i}>"
+
+
+def robot_joint_ids(m: mujoco.MjModel, joints) -> np.ndarray:
+  """Sorted MuJoCo ids of the robot joints (default: every hinge and slide joint).
+
+  Raises:
+    ValueError: an unknown, duplicated or non hinge/slide joint, or none at all.
+  """
+  J = mujoco.mjtObj.mjOBJ_JOINT
+  if joints is None:
+    joint_ids = [j for j in range(m.njnt) if m.jnt_type[j] in (HINGE, SLIDE)]
+    if not joint_ids:
+      raise ValueError("the model has no hinge or slide joint to use as robot joints")
+    return np.asarray(joint_ids, int)
+  joint_ids = []
+  for name in joints:
+    j = mujoco.mj_name2id(m, J, name)
+    if j < 0:
+      raise ValueError(f"joint {name!r} is not in the model")
+    if m.jnt_type[j] not in (HINGE, SLIDE):
+      raise ValueError(f"joint {name!r} has type {mujoco.mjtJoint(m.jnt_type[j]).name};"
+                       " robot joints must be hinge or slide")
+    joint_ids.append(j)
+  if len(set(joint_ids)) != len(joint_ids):
+    raise ValueError(f"joints {list(joints)} contain duplicates")
+  return np.asarray(sorted(joint_ids), int)
+
+
+def joint_moves_body(m: mujoco.MjModel, joint_ids: np.ndarray) -> np.ndarray:
+  """(nbody, n) bool: robot joint k moves body b (b is in the subtree of its body).
+
+  A body is a robot body iff some robot joint moves it (``.any(axis=1)``).
+  """
+  parent = m.body_parentid
+
+  def ancestors(b):
+    out = [b]
+    while b != 0:
+      b = parent[b]
+      out.append(b)
+    return out
+
+  jbody = m.jnt_bodyid[joint_ids]
+  ancestor = np.zeros((m.nbody, len(joint_ids)), bool)
+  for b in range(1, m.nbody):
+    anc = set(ancestors(b))
+    for k, jb in enumerate(jbody):
+      if jb in anc:
+        ancestor[b, k] = True
+  return ancestor
+
+
+def find_pairs(m: mujoco.MjModel, is_robot: np.ndarray) -> np.ndarray:
+  """(P, 2) sorted (robot geom, env geom) pairs by MuJoCo's rules (module docstring)."""
+  found = []
+  seen = set()
+  body = m.geom_bodyid
+
+  def add(ga, gb):
+    key = (int(ga), int(gb))
+    if key not in seen:
+      seen.add(key)
+      found.append(key)
+
+  # explicit <pair>: always kept
+  for i in range(m.npair):
+    g1, g2 = int(m.pair_geom1[i]), int(m.pair_geom2[i])
+    r1, r2 = is_robot[body[g1]], is_robot[body[g2]]
+    if r1 and not r2:
+      add(g1, g2)
+    elif r2 and not r1:
+      add(g2, g1)
+  exclude = set(int(s) for s in m.exclude_signature)
+  filterparent = not (m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT))
+  weld = m.body_weldid
+  parent = m.body_parentid
+  robot_geoms = [g for g in range(m.ngeom) if is_robot[body[g]]]
+  env_geoms = [g for g in range(m.ngeom) if not is_robot[body[g]]]
+  for ga in robot_geoms:
+    for gb in env_geoms:
+      ba, bb = int(body[ga]), int(body[gb])
+      if not ((m.geom_contype[ga] & m.geom_conaffinity[gb]) or
+              (m.geom_contype[gb] & m.geom_conaffinity[ga])):
+        continue
+      b1, b2 = min(ba, bb), max(ba, bb)
+      if ((b1 << 16) + b2) in exclude:
+        continue
+      w1, w2 = weld[ba], weld[bb]
+      if w1 == w2:
+        continue
+      if filterparent and w1 != 0 and w2 != 0 and (
+          w1 == weld[parent[w2]] or w2 == weld[parent[w1]]):
+        continue
+      add(ga, gb)
+  return np.asarray(sorted(found), dtype=int).reshape(-1, 2)
+
+
+def pair_type_groups(m: mujoco.MjModel, pairs: np.ndarray) -> tuple:
+  """Pairs grouped by (robot geom type, env geom type): ``((ta, tb, indices), ...)``.
+
+  Each group is evaluated by one vmapped kernel (``jaxsafe.scene.clearance``).
+
+  Raises:
+    ValueError: naming the geom, for a mesh/hfield/sdf collision geom, a plane
+      on the robot, or a pair of types that jaxsafe distances cannot evaluate.
+  """
+  G = mujoco.mjtObj.mjOBJ_GEOM
+  for g in np.unique(pairs):
+    if int(m.geom_type[g]) in _NO_DATA:
+      raise ValueError(
+          f"collision geom {object_name(m, G, g)!r} has type "
+          f"{mujoco.mjtGeom(m.geom_type[g]).name[7:].lower()}, which jaxsafe scenes do not "
+          "support (use sphere, capsule, box, cylinder, ellipsoid or plane primitives, or "
+          "make it visual with contype=conaffinity=0)")
+  for ga in np.unique(pairs[:, 0]):
+    if m.geom_type[ga] == _PLANE:
+      raise ValueError(f"geom {object_name(m, G, ga)!r}: a plane cannot be a robot geom")
+  groups = {}
+  for p, (ga, gb) in enumerate(pairs):
+    groups.setdefault((int(m.geom_type[ga]), int(m.geom_type[gb])), []).append(p)
+  for (ta, tb), idx in groups.items():
+    ga, gb = pairs[idx[0]]
+    z3 = jnp.zeros(3)
+    try:  # the kernel table decides at trace time: trace once per type pair
+      jax.eval_shape(lambda: geom_distance(ta, z3, z3, jnp.eye(3), tb, z3, z3, jnp.eye(3)))
+    except ValueError as e:
+      tn = lambda t: mujoco.mjtGeom(t).name[7:].lower()
+      raise ValueError(
+          f"unsupported collision geoms: robot geom {object_name(m, G, ga)!r} ({tn(ta)}) and "
+          f"environment geom {object_name(m, G, gb)!r} ({tn(tb)}) form a collision pair "
+          f"({len(idx)} pair(s) of these types) that jaxsafe distances cannot evaluate: {e}"
+      ) from e
+  return tuple((ta, tb, np.asarray(idx)) for (ta, tb), idx in sorted(groups.items()))
