@@ -26,6 +26,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -122,10 +123,12 @@ def flops_per_evaluation(scene, limits, dt, alpha, clearance, exact_per_group, b
   import jax
   import jax.numpy as jnp
   from jaxsafe import asb
+  from jaxsafe.asb import certified, verdict
   q, qdot = asb.random_candidates(scene, limits, batch, 0)
-  ctx = jax.vmap(lambda a, b: asb._prepare(scene, limits, a, b, dt, alpha, clearance, None))(
+  ctx = jax.vmap(lambda a, b: verdict.prepare_candidate(scene, limits, a, b, dt, alpha,
+                                                        clearance, None))(
       jnp.asarray(q, limits.dtype), jnp.asarray(qdot, limits.dtype))
-  cert = asb._Certifier(scene, limits, 1.0, exact_per_group)
+  cert = certified.Certifier(scene, limits, 1.0, exact_per_group)
   st = jax.vmap(cert.init)(ctx)
   try:
     cost = jax.jit(jax.vmap(cert.step)).lower(ctx, st).compile().cost_analysis()
@@ -215,8 +218,8 @@ def main(argv=None):
   runs = [(B, s) for B in args.batches for s in args.slots]
   for B, slots in tqdm(runs, desc="jaxsafe batches"):
     slots = asb.default_slots(B) if slots <= 0 else min(slots, B)
-    check = asb.make_asb_checker(scene, budget=args.budget, slots=slots,
-                                 exact_per_group=args.exact_per_group)
+    check = jax.jit(functools.partial(asb.asb_check, scene, budget=args.budget, slots=slots,
+                                      exact_per_group=args.exact_per_group))
     q, qdot = asb.random_candidates(scene, limits, B, args.seed, args.speed_fraction)
     qj, vj = jnp.asarray(q, dtype), jnp.asarray(qdot, dtype)
     t0 = time.perf_counter()
@@ -224,7 +227,7 @@ def main(argv=None):
     compile_s = time.perf_counter() - t0
     run_s, times, res = _median_time(
         lambda: compiled(limits, qj, vj, args.dt, args.alpha, clearance), args.repeats)
-    summ = asb.summarize(res)
+    summ = asb.summarize_results(res)
     ev = int(np.asarray(res.evaluations).sum())
     report["results"].append(dict(
         batch=B, slots=slots, compile_s=compile_s, run_s=run_s, times=times,
@@ -273,6 +276,7 @@ def main(argv=None):
 
 def validate(scene, limits, count, dt, seed, budget, exact_per_group, chunk=1000):
   """Verdicts vs the MuJoCo C reference loop on ``count`` candidates."""
+  import jax
   import jax.numpy as jnp
   from tqdm import tqdm
   from jaxsafe import asb
@@ -280,9 +284,10 @@ def validate(scene, limits, count, dt, seed, budget, exact_per_group, chunk=1000
   from test_asb import _mj_reference  # the reference of the test suite
   q, qdot = asb.random_candidates(scene, limits, count, seed)
   num_steps = asb.stop_horizon_steps(limits, dt)
-  cert = asb.make_asb_checker(scene, budget=budget, exact_per_group=exact_per_group)
-  samp = asb.make_asb_checker(scene, mode="sampled", num_steps=num_steps,
-                              exact_per_group=exact_per_group)
+  cert = jax.jit(functools.partial(asb.asb_check, scene, budget=budget,
+                                   exact_per_group=exact_per_group))
+  samp = jax.jit(functools.partial(asb.asb_check, scene, mode="sampled", num_steps=num_steps,
+                                   exact_per_group=exact_per_group))
   c_safe, s_safe, ref_safe, c_reason = [], [], [], []
   for i in tqdm(range(0, count, chunk), desc="validate"):
     qq, vv = jnp.asarray(q[i:i + chunk], limits.dtype), jnp.asarray(qdot[i:i + chunk], limits.dtype)

@@ -7,6 +7,7 @@ import numpy as np
 from matplotlib.colors import ListedColormap
 from matplotlib.patches import Patch
 
+from jaxsafe.asb import REASON_NAMES, AsbResult, Reason, reason_counts
 from jaxsafe.sweep import LABEL_NAMES, Boundaries, SweepResult
 
 __all__ = ["plot_sweep", "plot_asb_summary", "REGION_COLORS"]
@@ -73,24 +74,24 @@ def region_counts_text(result: SweepResult) -> str:
                    for n in LABEL_NAMES)
 
 
-def plot_asb_summary(min_distance, reason, reason_names, clearance, stop_time=None,
-                     title: str | None = None):
+def plot_asb_summary(result: AsbResult, clearance: float, title: str | None = None,
+                     show_stop_time: bool = True):
   """ASB verdicts of a batch: minimum clearance along each stop, by verdict.
 
   Args:
-    min_distance: (B,) smallest pair distance along each stop [m].
-    reason: (B,) int reason codes (0 = safe).
-    reason_names: names of the reason codes.
+    result: a batched :class:`jaxsafe.asb.AsbResult` (its ``min_distance``
+      [m], ``reason`` and ``stop_time`` [s] are drawn as they are).
     clearance: the required clearance e_c [m], drawn as a line.
-    stop_time: optional (B,) stop durations [s] for a second panel.
     title: figure title.
+    show_stop_time: add a second panel, minimum distance against stop duration.
 
   Returns:
     The matplotlib figure.
   """
-  min_distance = np.asarray(min_distance, np.float64)
-  reason = np.asarray(reason)
-  ncols = 2 if stop_time is not None else 1
+  min_distance = np.asarray(result.min_distance, np.float64)
+  reason = np.asarray(result.reason)
+  counts = reason_counts(result)
+  ncols = 2 if show_stop_time else 1
   fig, axes = plt.subplots(1, ncols, figsize=(6.5 * ncols, 4.5), constrained_layout=True,
                            squeeze=False)
   ax = axes[0, 0]
@@ -98,24 +99,23 @@ def plot_asb_summary(min_distance, reason, reason_names, clearance, stop_time=No
   lo = np.nanmin(min_distance[finite]) if finite.any() else -0.1
   hi = np.nanmax(min_distance[finite]) if finite.any() else 1.0
   bins = np.linspace(min(lo, 0.0), max(hi, clearance * 1.5), 60)
-  present = [r for r in range(len(reason_names)) if np.any(reason == r)]
+  present = [r for r, name in enumerate(REASON_NAMES) if name in counts]
   colors = plt.get_cmap("tab10")
+  color = lambda r: "#5cb85c" if r == Reason.SAFE else colors(r % 10)
   data = [np.clip(min_distance[(reason == r) & finite], bins[0], bins[-1]) for r in present]
-  labels = [f"{reason_names[r]} ({int(np.sum(reason == r))})" for r in present]
-  ax.hist(data, bins=bins, stacked=True, label=labels,
-          color=[("#5cb85c" if r == 0 else colors(r % 10)) for r in present])
+  labels = [f"{REASON_NAMES[r]} ({counts[REASON_NAMES[r]]})" for r in present]
+  ax.hist(data, bins=bins, stacked=True, label=labels, color=[color(r) for r in present])
   ax.axvline(clearance, color="k", ls="--", lw=1.2, label=f"clearance e_c = {clearance:g} m")
   ax.set_xlabel("minimum distance along the stop [m]")
   ax.set_ylabel("candidates")
   ax.legend(fontsize=8)
   ax.set_title("maximum-deceleration stops (ASB): verdicts")
-  if stop_time is not None:
+  if show_stop_time:
     ax2 = axes[0, 1]
-    stop_time = np.asarray(stop_time, np.float64)
+    stop_time = np.asarray(result.stop_time, np.float64)
     for r, lab in zip(present, labels):
       sel = (reason == r) & finite
-      ax2.scatter(stop_time[sel], min_distance[sel], s=6, label=lab,
-                  color=("#5cb85c" if r == 0 else colors(r % 10)))
+      ax2.scatter(stop_time[sel], min_distance[sel], s=6, label=lab, color=color(r))
     ax2.axhline(clearance, color="k", ls="--", lw=1.2)
     ax2.set_xlabel("stop duration [s]")
     ax2.set_ylabel("minimum distance along the stop [m]")

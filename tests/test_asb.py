@@ -2,6 +2,7 @@
 and agreement with a slow MuJoCo-C reference loop (mj_kinematics +
 mj_geomDistance at every control step of an independently iterated stop (32))."""
 
+import functools
 import os
 
 import jax
@@ -11,9 +12,14 @@ import numpy as np
 import pytest
 
 from jaxsafe import asb, deceleration
-from jaxsafe.asb import Reason
+from jaxsafe.asb import Reason, certified
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene, load_bundled_scene
+
+def _jit_check(scene, **options):
+  """``check(limits, q, qdot, dt, alpha, clearance)``, jitted here at the call site."""
+  return jax.jit(functools.partial(asb.asb_check, scene, **options))
+
 
 # One hinge about z; a 1 m thin link sweeping the horizontal plane; obstacles
 # placed at known angles (radius 0.8 m from the axis).
@@ -120,8 +126,8 @@ def sweep_cases():
   out = {}
   for name, xml in cases.items():
     scene = Scene.from_mjcf(xml)
-    out[name] = (scene, asb.make_asb_checker(scene, budget=64),
-                 asb.make_asb_checker(scene, mode="sampled", num_steps=40))
+    out[name] = (scene, _jit_check(scene, budget=64),
+                 _jit_check(scene, mode="sampled", num_steps=40))
   return out
 
 
@@ -135,7 +141,7 @@ def test_stop_that_clearly_clears(sweep_cases):
   lim = _sweep_limits()
   for checker in (cert, samp):
     r = _run(checker, lim, [[0.0]], [[1.0]])
-    assert bool(r.safe[0]), asb.describe(scene, r, 0)
+    assert bool(r.safe[0]), asb.describe_result(scene, r, 0)
     assert float(r.stop_time[0]) == pytest.approx(1.0)
   r = _run(cert, lim, [[0.0]], [[1.0]])
   assert int(r.evaluations[0]) < 11  # fewer than the 11 samples of the stop
@@ -156,7 +162,7 @@ def test_stop_that_clearly_hits(sweep_cases):
   r = _run(cert, lim, [[0.0]], [[1.0]])
   # certified: first violation in (certified_until, violation_time]
   assert float(r.certified_until[0]) < ref[2] * DT <= float(r.violation_time[0]) + DT
-  assert "collision of 'rod' with 'post'" in asb.describe(scene, r, 0)
+  assert "collision of 'rod' with 'post'" in asb.describe_result(scene, r, 0)
 
 
 def test_hit_only_between_samples_is_caught(sweep_cases):
@@ -181,7 +187,7 @@ def test_hit_only_between_samples_is_caught(sweep_cases):
 def test_float32_is_conservative_on_hand_cases(sweep_cases):
   lim32 = _sweep_limits(jnp.float32)
   for name, (scene, _, _) in sweep_cases.items():
-    cert = asb.make_asb_checker(scene, budget=64)
+    cert = _jit_check(scene, budget=64)
     r = _run(cert, lim32, [[0.0]], [[1.0]])
     assert bool(r.safe[0]) == (name == "clear"), name
 
@@ -226,18 +232,18 @@ def test_invalid_and_violating_inputs_are_not_safe(sweep_cases):
 def test_tiny_budget_is_undecided_never_safe(sweep_cases):
   scene, _, _ = sweep_cases["between"]
   lim = _sweep_limits()
-  tiny = asb.make_asb_checker(scene, budget=2)
+  tiny = _jit_check(scene, budget=2)
   r = _run(tiny, lim, [[0.0]], [[1.0]])
   assert not bool(r.safe[0])
   assert int(r.reason[0]) == Reason.UNDECIDED
-  assert "undecided" in asb.describe(scene, r, 0)
+  assert "undecided" in asb.describe_result(scene, r, 0)
 
 
-def test_asb2_reduced_deceleration_and_mixable(sweep_cases):
+def test_asb2_reduced_deceleration_and_asb1_and_asb2(sweep_cases):
   scene, _, _ = sweep_cases["clear"]
   lim = _sweep_limits()
   q, qdot = jnp.zeros((1, 1)), jnp.ones((1, 1))
-  r1, r2, both = asb.mixable_asb_check(scene, lim, q, qdot, DT, 0.5, 0.0)
+  r1, r2, both = asb.asb1_and_asb2_check(scene, lim, q, qdot, DT, 0.5, 0.0)
   assert float(r2.stop_time[0]) == pytest.approx(2 * float(r1.stop_time[0]))
   ref2 = _np_stop(lim, [0.0], [1.0], DT, alpha=0.5)
   assert len(ref2) - 1 == pytest.approx(float(r2.stop_time[0]) / DT)
@@ -282,8 +288,8 @@ def test_verdicts_agree_with_mujoco_c_reference_loop(cutterhead):
   ref = _mj_reference(scene, lim, q, qdot, dt, scene.clearance)
   ref_safe = np.array([r[0] for r in ref])
   num_steps = asb.stop_horizon_steps(lim, dt)
-  samp = asb.make_asb_checker(scene, mode="sampled", num_steps=num_steps)
-  cert = asb.make_asb_checker(scene)
+  samp = _jit_check(scene, mode="sampled", num_steps=num_steps)
+  cert = _jit_check(scene)
   rs = samp(lim, jnp.asarray(q), jnp.asarray(qdot), dt)
   rc = cert(lim, jnp.asarray(q), jnp.asarray(qdot), dt)
   s_safe, c_safe = np.asarray(rs.safe), np.asarray(rc.safe)
@@ -296,7 +302,7 @@ def test_verdicts_agree_with_mujoco_c_reference_loop(cutterhead):
   assert not np.any(c_safe & ~ref_safe)
   for i in np.flatnonzero(~c_safe & ref_safe):
     reason = int(rc.reason[i])
-    assert reason in (Reason.COLLISION, Reason.UNDECIDED), asb.describe(scene, rc, i)
+    assert reason in (Reason.COLLISION, Reason.UNDECIDED), asb.describe_result(scene, rc, i)
     if reason == Reason.COLLISION:  # a between-sample hit: confirm with MuJoCo C
       t = float(rc.violation_time[i])
       traj = _np_stop(lim, q[i], qdot[i], dt)
@@ -322,10 +328,10 @@ def test_penetration_upper_bound_is_never_certified_safe(cutterhead):
   fast, _ = jax.jit(scene.clearance_values)(jnp.asarray(q))
   p = int(np.argmin(exact))
   assert exact[p] < -0.2 < float(np.min(np.asarray(fast)))  # the premise
-  check = asb.make_asb_checker(scene)  # (sampled mode uses the same _evaluate)
+  check = _jit_check(scene)  # (sampled mode uses the same evaluate_pairs)
   for clearance in (-0.2, 0.0):
     r = check(lim, jnp.asarray(q[None]), jnp.zeros((1, scene.n)), 0.01, 1.0, clearance)
-    assert not bool(r.safe[0]), (clearance, asb.describe(scene, r, 0))
+    assert not bool(r.safe[0]), (clearance, asb.describe_result(scene, r, 0))
     if clearance == 0.0:
       assert int(r.reason[0]) == Reason.INITIAL_COLLISION
 
@@ -354,13 +360,13 @@ def test_verdict_does_not_depend_on_the_batch(cutterhead):
   dt = 0.01
   q, qdot = asb.random_candidates(scene, lim, 48, seed=11, speed_fraction=1.0)
   q, qdot = jnp.asarray(q), jnp.asarray(qdot)
-  few_slots = asb.make_asb_checker(scene, budget=32, slots=5)(lim, q, qdot, dt)
+  few_slots = _jit_check(scene, budget=32, slots=5)(lim, q, qdot, dt)
   one = jax.jit(jax.vmap(lambda a, b: asb.asb_check_one(scene, lim, a, b, dt, budget=32)))
   alone = one(q, qdot)
   assert len(set(np.asarray(alone.reason).tolist())) >= 3     # a mix of outcomes
   assert np.asarray(alone.evaluations).max() > 2 * np.median(np.asarray(alone.evaluations))
   # some candidates need the second phase of the compacted driver
-  assert np.sum(np.asarray(alone.evaluations) > asb._FIRST_PHASE_EVALUATIONS) >= 2
+  assert np.sum(np.asarray(alone.evaluations) > certified.FIRST_PHASE_EVALUATIONS) >= 2
   for field in ("safe", "reason", "evaluations", "violation_pair"):
     np.testing.assert_array_equal(np.asarray(getattr(few_slots, field)),
                                   np.asarray(getattr(alone, field)), err_msg=field)
@@ -369,7 +375,7 @@ def test_verdict_does_not_depend_on_the_batch(cutterhead):
   # A budget that many candidates exhaust at different times: with 8 slots a
   # refill waits for 2 finished lanes, so a lane out of budget sits in its
   # slot while the others step, and must not be stepped again.
-  tight = asb.make_asb_checker(scene, budget=4, slots=8)(lim, q, qdot, dt)
+  tight = _jit_check(scene, budget=4, slots=8)(lim, q, qdot, dt)
   tight_alone = jax.jit(jax.vmap(
       lambda a, b: asb.asb_check_one(scene, lim, a, b, dt, budget=4)))(q, qdot)
   assert np.sum(np.asarray(tight_alone.reason) == Reason.UNDECIDED) >= 3
@@ -392,3 +398,9 @@ def test_default_slots():
   for b in (1, 7, 1000, 32769, 10**5, 123457, 10**6, 3 * 10**6):
     s = asb.default_slots(b, "gpu")
     assert 1 <= s <= b and (s == b or s & (s - 1) == 0)
+
+
+def test_old_names_are_aliases():
+  assert asb.describe is asb.describe_result
+  assert asb.summarize is asb.summarize_results
+  assert asb.mixable_asb_check is asb.asb1_and_asb2_check

@@ -1,0 +1,213 @@
+"""Certified (continuous-time) distance check of a stop: conservative advancement.
+
+A point of robot geom ``g`` moves at most
+``M_g = sum_j L[g, j] |q_j(t1) - q_j(t0)|`` over ``[t0, t1]``
+(``Scene.motion_bound``), so every pair distance satisfies
+``d(t) >= (d(t0) + d(t1) - M_g) / 2`` on the interval (1-Lipschitz distance,
+joints monotone under (32)). From a certified time ``t0`` with distances
+``d(t0)`` the :class:`Certifier` jumps to the farthest ``t1`` with
+``M_g(t0, t1) <= d_g(t0) - e_c`` (at least to the next control sample),
+evaluates the distances there, accepts ``[t0, t1]`` when the two-endpoint
+bound is ``>= e_c`` for every pair, and otherwise bisects the interval (also
+below ``dt``: between samples ``q`` is linear, Sect. 2). A distance ``< e_c``
+at any evaluated time is a real violation; anything not certified within the
+``budget`` of evaluations is UNDECIDED (Definition 2: validity between samples).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxsafe import deceleration, lanes
+from jaxsafe.asb.verdict import CandidateContext, PairOutcome, Reason, evaluate_pairs
+from jaxsafe.limits import JointLimits
+from jaxsafe.scene import Scene
+
+__all__ = [
+    "Certifier",
+    "certify_one",
+    "certify_batch",
+    "default_slots",
+    "FIRST_PHASE_EVALUATIONS",
+]
+
+# Evaluations every candidate gets in the first phase of certify_batch.
+FIRST_PHASE_EVALUATIONS = 16
+
+
+def _interp_q(limits, q0, qdot0, dt, tau, alpha):
+  """q at fractional step ``tau`` (linear between samples, Sect. 2)."""
+  k = jnp.floor(tau)
+  qa, _ = deceleration.stop_state(limits, q0, qdot0, dt, k, alpha)
+  qb, _ = deceleration.stop_state(limits, q0, qdot0, dt, k + 1, alpha)
+  return qa + (tau - k) * (qb - qa)
+
+
+class Certifier:
+  """Conservative advancement with two-endpoint certification (module docstring).
+
+  ``init`` / ``step`` / ``outcome`` act on ONE candidate (its
+  :class:`~jaxsafe.asb.verdict.CandidateContext`); :func:`certify_batch`
+  vmaps them over the slots of :func:`jaxsafe.lanes.compacted_while`.
+  """
+
+  def __init__(self, scene: Scene, limits: JointLimits, advance: float,
+               exact_per_group: int = 2, min_substep: float = 2.0**-12,
+               bisection_steps: int = 24, budget: int = 48):
+    self.scene = scene
+    self.budget = budget
+    self.exact_per_group = exact_per_group
+    self.limits = limits
+    self.advance = advance
+    self.min_substep = min_substep
+    self.bisection_steps = bisection_steps
+    dtype = limits.dtype
+    self.L = jnp.asarray(scene.motion_bound, dtype)      # (G, n)
+    self.pg = jnp.asarray(scene.pair_robot_geom)         # (P,)
+
+  def q_at(self, ctx, tau):
+    return _interp_q(self.limits, ctx.q, ctx.qdot, ctx.dt, tau, ctx.alpha)
+
+  def motion(self, qa, qb):
+    return self.L @ jnp.abs(qb - qa)                     # (G,)
+
+  def propose(self, ctx, tau0, q_tau0, d0):
+    """Farthest tau with M_g(tau0, tau) <= advance * slack_g, at least the next sample."""
+    G = self.L.shape[0]
+    slack = (jnp.full((G,), jnp.inf, d0.dtype).at[self.pg].min(d0) - ctx.c_eff) * self.advance
+    def fits(tau):
+      return jnp.all(self.motion(q_tau0, self.q_at(ctx, tau)) <= slack)
+    def body(_, ab):
+      a, b = ab
+      mid = 0.5 * (a + b)
+      f = fits(mid)
+      return jnp.where(f, mid, a), jnp.where(f, b, mid)
+    a, _ = jax.lax.fori_loop(0, self.bisection_steps, body, (tau0, ctx.tau_end))
+    t_adv = jnp.where(fits(ctx.tau_end), ctx.tau_end, a)
+    t_next_sample = jnp.minimum(jnp.floor(tau0) + 1.0, ctx.tau_end)
+    return jnp.maximum(t_adv, t_next_sample)
+
+  def init(self, ctx):
+    """State before any evaluation (the first ``step`` evaluates t = 0)."""
+    dtype = ctx.q.dtype
+    P = self.pg.shape[0]
+    zero = jnp.zeros((), dtype)
+    status = jnp.where(ctx.ok0, -1, Reason.NON_FINITE_INPUT).astype(jnp.int32)
+    return dict(status=status, started=jnp.asarray(False), tau0=zero, q_tau0=ctx.q,
+                d0=jnp.full((P,), jnp.inf, dtype), tau1=zero,
+                evals=jnp.zeros((), jnp.int32), dmin=jnp.asarray(jnp.inf, dtype),
+                pmin=jnp.int32(-1), vtime=jnp.asarray(jnp.inf, dtype), vpair=jnp.int32(-1))
+
+  def done(self, c):
+    """Decided, or out of budget."""
+    return (c["status"] >= 0) | (c["evals"] >= self.budget)
+
+  def step(self, ctx, c):
+    """One distance evaluation at ``tau1``; a no-op for a candidate that is
+    decided or has used its budget."""
+    running0 = (c["status"] < 0) & (c["evals"] < self.budget)
+    first = ~c["started"]
+    tau0, tau1 = c["tau0"], c["tau1"]
+    q1 = self.q_at(ctx, tau1)
+    e1 = evaluate_pairs(self.scene, q1, ctx.c_eff, self.exact_per_group)
+    finite = jnp.all(jnp.isfinite(e1.d))
+    hit = e1.hit
+    m = self.motion(c["q_tau0"], q1)[self.pg]            # (P,)
+    # d(t) >= (d0 + d1 - M) / 2 on [tau0, tau1] (1-Lipschitz, monotone joints)
+    lb = jnp.minimum(0.5 * (c["d0"] + e1.d - m), jnp.minimum(c["d0"], e1.d))
+    certified = first | jnp.all(lb >= ctx.c_eff)
+    reached_end = certified & (tau1 >= ctx.tau_end)
+    too_fine = (~certified) & ((tau1 - tau0) < 2 * self.min_substep)
+    status = jnp.where(~finite, Reason.NON_FINITE_DISTANCE,
+                       jnp.where(hit, jnp.where(first, Reason.INITIAL_COLLISION,
+                                                Reason.COLLISION),
+                                 # an undecidable value is never certified away
+                                 # (the first evaluation is "certified" as a point)
+                                 jnp.where(e1.unsure, Reason.UNDECIDED,
+                                           jnp.where(reached_end, Reason.SAFE,
+                                                     jnp.where(too_fine,
+                                                               Reason.UNDECIDED, -1)))))
+    new_tau0 = jnp.where(certified, tau1, tau0)
+    new_q0 = jnp.where(certified, q1, c["q_tau0"])
+    new_d0 = jnp.where(certified, e1.d, c["d0"])
+    nxt = self.propose(ctx, new_tau0, new_q0, new_d0)
+    new = dict(status=status.astype(jnp.int32), started=jnp.asarray(True),
+               tau0=new_tau0, q_tau0=new_q0, d0=new_d0,
+               tau1=jnp.where(certified, nxt, 0.5 * (tau0 + tau1)),
+               evals=c["evals"] + 1,
+               dmin=jnp.minimum(c["dmin"], e1.dmin),
+               pmin=jnp.where(e1.dmin < c["dmin"], e1.pmin, c["pmin"]),
+               vtime=jnp.where(hit, tau1 * ctx.dt, c["vtime"]),
+               vpair=jnp.where(hit, e1.pmin, c["vpair"]).astype(jnp.int32))
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(running0, a, b), new, c)
+
+  def outcome(self, ctx, c) -> PairOutcome:
+    """The :class:`PairOutcome`; still running means UNDECIDED."""
+    status = jnp.where(c["status"] < 0, Reason.UNDECIDED, c["status"]).astype(jnp.int32)
+    return PairOutcome(status, c["vtime"], c["vpair"], c["tau0"] * ctx.dt, c["dmin"],
+                       c["pmin"], c["evals"])
+
+
+def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget: int,
+                advance: float, exact_per_group: int) -> PairOutcome:
+  """Certifies the stop of ONE candidate, with the whole ``budget`` of evaluations."""
+  cert = Certifier(scene, limits, advance, exact_per_group, budget=budget)
+  st = jax.lax.while_loop(lambda s: ~cert.done(s), lambda s: cert.step(ctx, s),
+                          cert.init(ctx))
+  return cert.outcome(ctx, st)
+
+
+def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slots: int,
+                  budget: int, advance: float, exact_per_group: int) -> PairOutcome:
+  """Runs the certifier on a batch (leading axis of ``ctx``), compacted into slots.
+
+  Each candidate gets up to ``budget`` evaluations, whatever the rest of the
+  batch does; one still running after them ends UNDECIDED. Candidates that
+  finish leave their slot to a waiting one (:func:`jaxsafe.lanes.compacted_while`),
+  so the work follows the evaluations the candidates need, not the batch size
+  times the slowest candidate. Two phases: every candidate gets up to
+  ``FIRST_PHASE_EVALUATIONS`` in ``slots`` slots; the few still running
+  continue in ``slots // 8`` slots (at least 32, at most ``slots``), so that
+  a long tail of hard candidates does not keep all slots stepping.
+  """
+  cert = Certifier(scene, limits, advance, exact_per_group, budget=budget)
+  done = cert.done
+  first = min(budget, FIRST_PHASE_EVALUATIONS)
+  st = lanes.compacted_while(cert.step, lambda c: done(c) | (c["evals"] >= first),
+                             cert.init, ctx, slots=slots)
+  if first < budget:
+    running = ~jax.vmap(done)(st)
+    order = jnp.argsort(~running, stable=True)          # running candidates first
+    take = lambda tree: jax.tree_util.tree_map(lambda a: a[order], tree)
+    st_sorted = take(st)
+    tail = lanes.compacted_while(
+        lambda op, c: cert.step(op[0], c), done, lambda op: op[1], (take(ctx), st_sorted),
+        slots=min(slots, max(slots // 8, 32)), num_active=jnp.sum(running.astype(jnp.int32)))
+    # lanes past num_active come back as zeros: keep their phase-1 state
+    keep = running[order]
+    merged = jax.tree_util.tree_map(
+        lambda part, old: jnp.where(keep.reshape(keep.shape + (1,) * (part.ndim - 1)), part, old),
+        tail, st_sorted)
+    st = jax.tree_util.tree_map(lambda full, m: full.at[order].set(m), st, merged)
+  return jax.vmap(cert.outcome)(ctx, st)
+
+
+def default_slots(batch: int, backend: str | None = None) -> int:
+  """Default number of candidates :func:`certify_batch` evaluates at once.
+
+  Most stops are certified in a few evaluations, a few need tens; slots
+  freed by the quick ones are refilled with waiting candidates. On CPU 512
+  slots were fastest (cutter-head scene, B = 10^4, 2 cores: 128..10^4
+  tried), and an eighth of smaller batches. A GPU needs many lanes in
+  flight: an eighth of the batch rounded up to a power of two, at least
+  32768. Measured at B = 10^6: on an H200 32768 / 65536 / 131072 / 250000 /
+  10^6 slots gave 1.14 / 1.19 / 1.31 / 1.00 / 0.55 M candidates/s; on an
+  H100 131072 slots gave 1.09 M/s and 125000 (B / 8) 0.97 M/s. B = 10^5:
+  32768 slots 0.68 M/s (H200) and 0.62 M/s (H100), 25000 0.59 M/s (H200).
+  """
+  backend = jax.default_backend() if backend is None else backend
+  if backend == "cpu":
+    return int(min(batch, max(128, min(512, batch // 8))))
+  eighth = max(1, -(-batch // 8))
+  return int(min(batch, max(32768, 1 << (eighth - 1).bit_length())))

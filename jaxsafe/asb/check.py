@@ -1,0 +1,184 @@
+"""The public ASB checks: one candidate, a batch, and both stops of Algorithm 2.
+
+No ``jax.jit`` here: the caller decides where to compile, e.g.
+``jax.jit(functools.partial(asb_check, scene, mode="sampled", num_steps=n))``
+with limits, q, qdot, dt, alpha and clearance as traced arguments (changing
+them does not recompile).
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from typing import NamedTuple
+
+import jax
+import numpy as np
+
+from jaxsafe.asb.certified import certify_batch, certify_one, default_slots
+from jaxsafe.asb.sampled import check_samples
+from jaxsafe.asb.verdict import AsbResult, finalize_result, prepare_candidate
+from jaxsafe.limits import JointLimits
+from jaxsafe.scene import Scene
+
+__all__ = [
+    "asb_check",
+    "asb_check_one",
+    "asb1_and_asb2_check",
+    "BothStopsResult",
+    "stop_horizon_steps",
+    "mixable_asb_check",
+    "make_asb_checker",
+]
+
+_MODES = ("certified", "sampled")
+
+
+def _check_mode(mode):
+  if mode not in _MODES:
+    raise ValueError(f"mode must be 'certified' or 'sampled', got {mode!r}")
+
+
+def stop_horizon_steps(limits: JointLimits, dt: float, alpha: float = 1.0) -> int:
+  """Static number of steps that covers every stop from ``|qdot| <= v``-limits.
+
+  ``max_j ceil(max(v_max_j, -v_min_j) / (alpha a_j dt))`` (concrete values only).
+  """
+  v = np.maximum(np.asarray(limits.v_max), -np.asarray(limits.v_min))
+  a = np.minimum(np.asarray(limits.a_max), -np.asarray(limits.a_min)) * float(alpha)
+  return int(np.max(np.ceil(v / (a * float(dt)) - 1e-9)))
+
+
+def asb_check_one(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
+                  clearance=None, *, mode: str = "certified", budget: int = 48,
+                  num_steps: int | None = None, advance: float = 1.0,
+                  tolerance=None, exact_per_group: int = 2) -> AsbResult:
+  """ASB check of ONE candidate, ``q``, ``qdot`` of shape (n,) (see :func:`asb_check`).
+
+  In certified mode the candidate gets the whole ``budget`` of evaluations.
+  """
+  _check_mode(mode)
+  ctx = prepare_candidate(scene, limits, q, qdot, dt, alpha, clearance, tolerance)
+  if mode == "certified":
+    pairs = certify_one(scene, limits, ctx, budget, advance, exact_per_group)
+  else:
+    if num_steps is None:
+      num_steps = stop_horizon_steps(limits, dt, alpha)
+    pairs = check_samples(scene, limits, ctx, num_steps, exact_per_group)
+  return finalize_result(ctx, pairs, mode, num_steps)
+
+
+def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
+              clearance=None, *, mode: str = "certified", budget: int = 48,
+              num_steps: int | None = None, advance: float = 1.0,
+              tolerance=None, slots: int | None = None,
+              exact_per_group: int = 2) -> AsbResult:
+  """Batched ASB check: is the maximum-deceleration stop of each candidate safe?
+
+  Args:
+    scene: the :class:`~jaxsafe.scene.Scene` (static).
+    limits: joint limits (array leaves; the controller position limits shrunk
+      by the envelope e_j are enforced).
+    q: (B, n) joint positions [rad].
+    qdot: (B, n) joint velocities [rad/s].
+    dt: control period [s].
+    alpha: acceleration scale in (0, 1] (1: ASB1, < 1: ASB2, Sect. 4.5.2).
+    clearance: e_c [m]: a pair closer than this is a collision (Sect. 5.1.2).
+      Default ``scene.clearance``.
+    mode: ``"certified"`` (continuous time, Definition 2) or ``"sampled"``
+      (control samples only).
+    budget: certified mode: maximum distance evaluations per candidate
+      (static); a candidate not decided within it is UNDECIDED (not safe).
+    slots: certified mode: candidates evaluated at once (static; default
+      :func:`~jaxsafe.asb.certified.default_slots`). Only the speed depends on
+      it: every candidate gets its ``budget`` whatever the rest of the batch needs.
+    num_steps: sampled mode: number of samples after the start (static);
+      default :func:`stop_horizon_steps` (needs concrete limits, dt and alpha:
+      pass it when ``asb_check`` is jitted).
+    advance: certified mode: fraction (0, 2) of the distance slack used per
+      conservative step (1 is always certifiable; larger is greedier).
+    tolerance: extra distance margin [m] covering forward-kinematics rounding
+      (default 0 in float64, 1e-5 m in float32).
+    exact_per_group: distances come from :meth:`Scene.clearance_values`
+      (``jaxsafe.geometry.geom_clearance``: capsule-cylinder and capsule-box
+      pairs use a fast kernel, exact when separated). Pairs that still need the iterative
+      convex kernel (a robot capsule/box with an environment ellipsoid, a
+      robot box with an environment cylinder) are bounded below by boxes; this
+      many per type group, the nearest by the bound, get exact distances at
+      each evaluation. A bound below the clearance that is not resolved
+      exactly makes the candidate UNDECIDED. No effect on scenes without such
+      pairs (the bundled ones).
+
+  Returns:
+    :class:`~jaxsafe.asb.verdict.AsbResult` with leading axis B.
+
+  Raises:
+    ValueError: if q or qdot do not have shape (B, n), or ``mode`` is unknown.
+  """
+  n = scene.n
+  if limits.n != n:
+    raise ValueError(f"limits have {limits.n} joints, the scene has {n} ({scene.joint_names})")
+  for name, x in (("q", q), ("qdot", qdot)):
+    shape = np.shape(x)
+    if len(shape) != 2 or shape[1] != n:
+      raise ValueError(f"{name} must have shape (B, {n}) (joints {scene.joint_names}), got {shape}")
+  if np.shape(q) != np.shape(qdot):
+    raise ValueError(f"q and qdot shapes differ: {np.shape(q)} vs {np.shape(qdot)}")
+  _check_mode(mode)
+  if mode == "sampled" and num_steps is None:
+    num_steps = stop_horizon_steps(limits, dt, alpha)
+  # the per-candidate kernels, vmapped here over the batch
+  vm = lambda f: jax.vmap(f, in_axes=(0, 0, None, None, None))
+  ctx = vm(functools.partial(prepare_candidate, scene, limits, tolerance=tolerance))(
+      q, qdot, dt, alpha, clearance)
+  if mode == "certified":
+    if slots is None:
+      slots = default_slots(np.shape(q)[0])
+    pairs = certify_batch(scene, limits, ctx, slots, budget, advance, exact_per_group)
+  else:
+    pairs = jax.vmap(functools.partial(check_samples, scene, limits, num_steps=num_steps,
+                                       exact_per_group=exact_per_group))(ctx)
+  return jax.vmap(functools.partial(finalize_result, mode=mode, num_steps=num_steps))(ctx, pairs)
+
+
+class BothStopsResult(NamedTuple):
+  """Algorithm 2 step (3) on a batch: the two stops and the joint verdict."""
+
+  asb1: AsbResult   # full deceleration (Sect. 4.5.1)
+  asb2: AsbResult   # deceleration scaled by alpha (Sect. 4.5.2)
+  safe: jax.Array   # (B,) asb1.safe & asb2.safe
+
+
+def asb1_and_asb2_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha,
+                        clearance=None, **kwargs) -> BothStopsResult:
+  """Algorithm 2 step (3), the mixable joint deceleration ASB: ASB1 and ASB2 both safe.
+
+  Args:
+    scene, limits, q, qdot, dt, clearance: as :func:`asb_check`.
+    alpha: ASB2's acceleration scale in (0, 1].
+    **kwargs: the keyword options of :func:`asb_check`, for both checks.
+
+  Returns:
+    :class:`BothStopsResult` ``(asb1, asb2, safe)``.
+  """
+  r1 = asb_check(scene, limits, q, qdot, dt, 1.0, clearance, **kwargs)
+  r2 = asb_check(scene, limits, q, qdot, dt, alpha, clearance, **kwargs)
+  return BothStopsResult(r1, r2, r1.safe & r2.safe)
+
+
+# Old names, kept for one release.
+mixable_asb_check = asb1_and_asb2_check
+
+
+def make_asb_checker(scene: Scene, **options):
+  """Deprecated: ``asb_check`` with the scene and static options bound, NOT jitted.
+
+  ``make_asb_checker(scene, **options)(limits, q, qdot, dt, alpha, clearance)``
+  is ``asb_check(scene, limits, q, qdot, dt, alpha, clearance, **options)``.
+  It used to return a jitted function; jit at the call site instead:
+  ``jax.jit(functools.partial(asb_check, scene, **options))``.
+  """
+  warnings.warn("make_asb_checker is deprecated: use "
+                "jax.jit(functools.partial(jaxsafe.asb_check, scene, **options))",
+                DeprecationWarning, stacklevel=2)
+  return functools.partial(asb_check, scene, **options)

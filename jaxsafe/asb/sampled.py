@@ -1,0 +1,59 @@
+"""Sampled distance check of a stop: the paper's own check (Sect. 4.5).
+
+The state at every control sample ``k dt``, ``k = 0..num_steps``, of the
+maximum-deceleration stop (32). It can miss a collision between two samples
+(``jaxsafe.asb.certified`` exists for that) and certifies nothing between them.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxsafe import deceleration
+from jaxsafe.asb.verdict import CandidateContext, PairOutcome, Reason, evaluate_pairs
+from jaxsafe.limits import JointLimits
+from jaxsafe.scene import Scene
+
+__all__ = ["check_samples"]
+
+
+def check_samples(scene: Scene, limits: JointLimits, ctx: CandidateContext, num_steps: int,
+                  exact_per_group: int = 2) -> PairOutcome:
+  """Distances at every control sample k = 0..num_steps of ONE candidate's stop.
+
+  Samples after the end of the stop (``ctx.tau_end``: rest, or a joint-limit
+  violation) do not count; ``num_steps`` is static.
+  """
+  dtype = ctx.q.dtype
+
+  def step(carry, k):
+    first_k, first_p, dmin, pmin, nonfinite, unsure = carry
+    qk, _ = deceleration.stop_state(limits, ctx.q, ctx.qdot, ctx.dt, k, ctx.alpha)
+    e = evaluate_pairs(scene, qk, ctx.c_eff, exact_per_group)
+    active = k.astype(dtype) <= ctx.tau_end
+    unsure = unsure | (active & e.unsure & (first_k < 0))
+    hit = active & e.hit & (first_k < 0)
+    first_p = jnp.where(hit, e.pmin, first_p)
+    first_k = jnp.where(hit, k, first_k)
+    better = active & (e.dmin < dmin)
+    dmin = jnp.where(better, e.dmin, dmin)
+    pmin = jnp.where(better, e.pmin, pmin)
+    nonfinite = nonfinite | (active & ~jnp.all(jnp.isfinite(e.d)))
+    return (first_k, first_p, dmin, pmin, nonfinite, unsure), None
+
+  init = (jnp.int32(-1), jnp.int32(-1), jnp.asarray(jnp.inf, dtype), jnp.int32(-1),
+          jnp.asarray(False), jnp.asarray(False))
+  (first_k, first_p, dmin, pmin, nonfinite, unsure), _ = jax.lax.scan(
+      step, init, jnp.arange(num_steps + 1, dtype=jnp.int32))
+  hit = first_k >= 0
+  status = jnp.where(nonfinite, Reason.NON_FINITE_DISTANCE,
+                     jnp.where(hit & (first_k == 0), Reason.INITIAL_COLLISION,
+                               jnp.where(hit, Reason.COLLISION,
+                                         jnp.where(unsure, Reason.UNDECIDED,
+                                                   Reason.SAFE)))).astype(jnp.int32)
+  vtime = jnp.where(hit, first_k.astype(dtype) * ctx.dt, jnp.inf)
+  # samples only: nothing is certified between samples
+  cert_until = jnp.zeros((), dtype)
+  evals = jnp.full((), num_steps + 1, jnp.int32)
+  return PairOutcome(status, vtime, first_p, cert_until, dmin, pmin, evals)

@@ -1,0 +1,276 @@
+"""What an ASB verdict is made of: reason codes, the result, and the checks around the distances.
+
+A stop's verdict (:class:`AsbResult`) combines three parts: the start state
+alone (:func:`prepare_candidate`: finite inputs, position (10)-(11) and
+velocity (12)-(13) limits), the joint limits along the stop (closed form,
+monotone joints under (32)), and the pair distances along the stop, which a
+driver (``jaxsafe.asb.certified`` or ``jaxsafe.asb.sampled``) walks with
+:func:`evaluate_pairs` and reports as a :class:`PairOutcome`.
+:func:`finalize_result` merges them; whatever cannot be decided is not safe.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxsafe import deceleration
+from jaxsafe.limits import JointLimits
+from jaxsafe.rounding import checked_position_limits
+from jaxsafe.scene import Scene
+
+__all__ = [
+    "Reason",
+    "REASON_NAMES",
+    "AsbResult",
+    "PairEvaluation",
+    "evaluate_pairs",
+    "PairOutcome",
+    "CandidateContext",
+    "prepare_candidate",
+    "finalize_result",
+]
+
+
+class Reason(enum.IntEnum):
+  """Why a candidate is (not) safe. ``SAFE`` is the only safe code."""
+
+  SAFE = 0
+  NON_FINITE_INPUT = 1        # q, qdot, dt, alpha or clearance not finite / invalid
+  INITIAL_POSITION_LIMIT = 2  # q(0) outside the controller position limits
+  INITIAL_VELOCITY_LIMIT = 3  # qdot(0) outside [v_min, v_max]
+  INITIAL_COLLISION = 4       # a pair closer than the clearance at t = 0
+  POSITION_LIMIT = 5          # a joint leaves its limits during the stop
+  COLLISION = 6               # a pair closer than the clearance during the stop
+  UNDECIDED = 7               # certified mode: budget exhausted / not certifiable
+  HORIZON_EXCEEDED = 8        # sampled mode: the stop lasts longer than num_steps
+  NON_FINITE_DISTANCE = 9     # a distance kernel returned NaN/inf
+
+
+REASON_NAMES = tuple(r.name.lower() for r in Reason)
+
+
+class AsbResult(NamedTuple):
+  """Verdicts of a batch of B candidates (leading axis B; one candidate: none).
+
+  Attributes:
+    safe: (B,) bool, True only if the whole stop is certified safe.
+    reason: (B,) int32 :class:`Reason` code.
+    violation_time: (B,) time of the violation found [s] (inf if none). For
+      collisions in certified mode, the first violation lies in
+      ``(certified_until, violation_time]``.
+    violation_pair: (B,) int32 index into ``scene.pairs`` of the colliding
+      pair (-1 if none).
+    violation_joint: (B,) int32 index of the joint leaving its limits (-1 if none).
+    certified_until: (B,) time up to which the stop is known to be safe [s].
+    min_distance: (B,) smallest signed pair distance evaluated along the stop
+      [m] (certified mode: at the evaluated times only, an upper estimate of
+      the continuous minimum, which is >= clearance whenever ``safe``; a
+      negative value may understate the depth of a capsule-cylinder/box
+      penetration, see ``jaxsafe.geometry.geom_clearance``).
+    min_distance_pair: (B,) int32 pair index of ``min_distance``.
+    stop_time: (B,) duration of the stop until rest [s].
+    evaluations: (B,) int32 distance evaluations used (FK + all pairs each).
+  """
+
+  safe: jax.Array
+  reason: jax.Array
+  violation_time: jax.Array
+  violation_pair: jax.Array
+  violation_joint: jax.Array
+  certified_until: jax.Array
+  min_distance: jax.Array
+  min_distance_pair: jax.Array
+  stop_time: jax.Array
+  evaluations: jax.Array
+
+
+# ------------------------------------------------------------ pair distances
+class PairEvaluation(NamedTuple):
+  """The pair values of one distance evaluation, judged against the clearance."""
+
+  d: jax.Array          # (P,) distances [m], lower bounds where not exact
+  dmin: jax.Array       # smallest exact distance [m]
+  pmin: jax.Array       # its pair
+  hit: jax.Array        # an exact distance < clearance: a real violation
+  unsure: jax.Array     # a lower bound < clearance (cannot decide this time)
+
+
+def evaluate_pairs(scene: Scene, q, c_eff, exact_per_group) -> PairEvaluation:
+  """Pair values at one robot position ``q`` (n,) (:meth:`Scene.clearance_values`).
+
+  Evaluated values are exact (within rounding, never above) when positive; a
+  negative one may be an upper bound of a deeper penetration (capsule axis
+  inside a cylinder or box). So: evaluated and below ``c_eff`` is a real violation;
+  a lower bound below ``c_eff`` is undecidable; and a negative value that is
+  NOT below ``c_eff`` (only possible with a negative clearance) is not a lower
+  bound either, hence undecidable too.
+  """
+  d, exact = scene.clearance_values(q, exact_per_group)
+  d_exact = jnp.where(exact, d, jnp.inf)
+  p = jnp.argmin(d_exact)
+  below = d < c_eff
+  unsure = jnp.any(below & ~exact) | jnp.any(exact & ~below & (d < 0))
+  return PairEvaluation(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact), unsure)
+
+
+class PairOutcome(NamedTuple):
+  """What a distance driver found along ONE stop (joint limits aside)."""
+
+  reason: jax.Array            # int32 Reason: SAFE, (INITIAL_)COLLISION, UNDECIDED, NON_FINITE_DISTANCE
+  violation_time: jax.Array    # [s], inf if none
+  violation_pair: jax.Array    # int32, -1 if none
+  certified_until: jax.Array   # [s]
+  min_distance: jax.Array      # [m], smallest exact distance evaluated
+  min_distance_pair: jax.Array  # int32
+  evaluations: jax.Array       # int32
+
+
+# --------------------------------------------------------- start and joints
+def _joint_limit_violation(limits, q0, qdot0, dt, alpha, k_end, lo, hi):
+  """First step at which a joint leaves [lo, hi] during the stop (monotone q).
+
+  Returns (violated bool, first step int, joint int).
+  """
+  prof = deceleration.stop_profile(limits, q0, qdot0, dt, alpha)
+  q_end = prof.stop_position
+  bad_end = (q_end < lo) | (q_end > hi)
+
+  def out(k):
+    qk, _ = deceleration.stop_state(limits, q0, qdot0, dt, k, alpha)
+    return (qk < lo) | (qk > hi)
+
+  # per-joint binary search for the first k in [1, k_end] with out(k)
+  k_max = jnp.maximum(k_end, 1).astype(q0.dtype)
+  lo_k = jnp.zeros_like(q0)              # known inside
+  hi_k = jnp.full_like(q0, k_max)        # known outside where bad_end
+  def body(_, c):
+    a, b = c
+    mid = jnp.floor((a + b) / 2)
+    o = out(mid)
+    return jnp.where(o, a, mid), jnp.where(o, mid, b)
+  lo_k, hi_k = jax.lax.fori_loop(0, 32, body, (lo_k, hi_k))
+  first = jnp.where(bad_end, hi_k, jnp.inf)
+  joint = jnp.argmin(first)
+  return bad_end.any(), first[joint], joint.astype(jnp.int32)
+
+
+def _initial_checks(limits, q, qdot, dt, alpha, clearance):
+  """Reason code for the start state alone (before any distance)."""
+  finite = (jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qdot)) & jnp.isfinite(dt)
+            & (dt > 0) & jnp.isfinite(alpha) & (alpha > 0) & (alpha <= 1)
+            & jnp.isfinite(clearance))
+  lo, hi = checked_position_limits(limits)
+  pos_bad = jnp.any((q < lo) | (q > hi))
+  vel_bad = jnp.any((qdot < limits.v_min) | (qdot > limits.v_max))
+  reason = jnp.where(~finite, Reason.NON_FINITE_INPUT,
+                     jnp.where(pos_bad, Reason.INITIAL_POSITION_LIMIT,
+                               jnp.where(vel_bad, Reason.INITIAL_VELOCITY_LIMIT,
+                                         Reason.SAFE)))
+  return reason.astype(jnp.int32)
+
+
+class CandidateContext(NamedTuple):
+  """Per-candidate constants of a check (sanitised inputs and joint-limit results)."""
+
+  q: jax.Array          # (n,) start position [rad] (sanitised)
+  qdot: jax.Array       # (n,) [rad/s]
+  dt: jax.Array         # [s]
+  alpha: jax.Array
+  c_eff: jax.Array      # clearance + tolerance [m]
+  ok0: jax.Array        # start state passes the input / limit checks
+  reason0: jax.Array
+  k_end: jax.Array      # steps until rest (float)
+  tau_end: jax.Array    # steps to check collisions (up to a joint-limit violation)
+  jl_bad: jax.Array
+  jl_time: jax.Array    # [s]
+  jl_joint: jax.Array
+
+
+def prepare_candidate(scene: Scene, limits: JointLimits, q, qdot, dt, alpha, clearance,
+                      tolerance) -> CandidateContext:
+  """Start-state checks and the joint limits along the stop of ONE candidate.
+
+  Args:
+    scene: the scene (its ``clearance`` when ``clearance`` is None).
+    limits: joint limits; the checked position limits are the controller
+      limits (10)-(11) nudged inward by ``jaxsafe.rounding.checked_position_limits``.
+    q: (n,) start position [rad].
+    qdot: (n,) start velocity [rad/s].
+    dt: control period [s].
+    alpha: deceleration scale in (0, 1] (ASB2, Sect. 4.5.2).
+    clearance: e_c [m] or None.
+    tolerance: extra distance margin [m] or None (0 in float64, 1e-5 m in float32).
+
+  Returns:
+    The :class:`CandidateContext`; rejected inputs are replaced by harmless
+    ones (``ok0`` False) so that the closed forms stay finite.
+  """
+  dtype = limits.dtype
+  q = jnp.asarray(q, dtype)
+  qdot = jnp.asarray(qdot, dtype)
+  dt = jnp.asarray(dt, dtype)
+  alpha = jnp.asarray(alpha, dtype)
+  clearance = jnp.asarray(scene.clearance if clearance is None else clearance, dtype)
+  if tolerance is None:
+    tolerance = 0.0 if dtype == jnp.float64 else 1e-5
+  reason0 = _initial_checks(limits, q, qdot, dt, alpha, clearance)
+  ok0 = reason0 == Reason.SAFE
+  # sanitise so that the closed forms below stay finite for rejected inputs
+  q_s = jnp.where(ok0, q, 0.5 * (limits.q_min + limits.q_max))
+  qdot_s = jnp.where(ok0, qdot, 0.0)
+  dt_s = jnp.where(ok0, dt, 1.0)
+  alpha_s = jnp.where(ok0, alpha, 1.0)
+  steps = deceleration.stop_steps(limits, qdot_s, dt_s, alpha_s)
+  k_end = jnp.max(steps).astype(dtype)
+  lo, hi = checked_position_limits(limits)
+  jl_bad, jl_step, jl_joint = _joint_limit_violation(limits, q_s, qdot_s, dt_s, alpha_s,
+                                                     k_end, lo, hi)
+  jl_step = jl_step.astype(dtype)
+  tau_end = jnp.where(jl_bad, jl_step, k_end)
+  return CandidateContext(q_s, qdot_s, dt_s, alpha_s,
+                          jnp.where(ok0, clearance + tolerance, 0.0),
+                          ok0, reason0, k_end, tau_end, jl_bad,
+                          jnp.where(jl_bad, jl_step * dt_s, jnp.inf), jl_joint)
+
+
+# ------------------------------------------------------------------ verdict
+def finalize_result(ctx: CandidateContext, pairs: PairOutcome, mode: str,
+                    num_steps: int | None) -> AsbResult:
+  """The verdict of ONE candidate: start checks, joint limits and pair outcome merged.
+
+  The earlier of a joint-limit and a definite collision violation is reported;
+  in sampled mode a stop longer than ``num_steps`` samples is not safe.
+  """
+  c_reason, c_time, c_pair = pairs.reason, pairs.violation_time, pairs.violation_pair
+  stop_time = ctx.k_end * ctx.dt
+  col_definite = (c_reason == Reason.COLLISION) | (c_reason == Reason.INITIAL_COLLISION)
+  use_jl = ctx.jl_bad & ~(col_definite & (c_time <= ctx.jl_time))
+  reason = jnp.where(use_jl, Reason.POSITION_LIMIT, c_reason)
+  if mode == "sampled":
+    reason = jnp.where((reason == Reason.SAFE) & (ctx.k_end > num_steps),
+                       Reason.HORIZON_EXCEEDED, reason)
+  reason = jnp.where(ctx.ok0, reason, ctx.reason0).astype(jnp.int32)
+  safe = reason == Reason.SAFE
+  definite = ((reason == Reason.COLLISION) | (reason == Reason.INITIAL_COLLISION)
+              | (reason == Reason.POSITION_LIMIT))
+  vtime = jnp.where(use_jl, ctx.jl_time, c_time)
+  vtime = jnp.where(definite, vtime, jnp.inf)
+  vtime = jnp.where(reason == Reason.INITIAL_COLLISION, 0.0, vtime)
+  vpair = jnp.where((reason == Reason.COLLISION) | (reason == Reason.INITIAL_COLLISION),
+                    c_pair, -1).astype(jnp.int32)
+  vjoint = jnp.where(reason == Reason.POSITION_LIMIT, ctx.jl_joint, -1).astype(jnp.int32)
+  cert_until = jnp.where(safe, stop_time,
+                         jnp.minimum(pairs.certified_until,
+                                     jnp.where(use_jl, ctx.jl_time, jnp.inf)))
+  cert_until = jnp.where(ctx.ok0, cert_until, 0.0)
+  return AsbResult(
+      safe=safe, reason=reason, violation_time=vtime, violation_pair=vpair,
+      violation_joint=vjoint, certified_until=cert_until,
+      min_distance=jnp.where(ctx.ok0, pairs.min_distance, jnp.nan),
+      min_distance_pair=jnp.where(ctx.ok0, pairs.min_distance_pair, -1).astype(jnp.int32),
+      stop_time=jnp.where(ctx.ok0, stop_time, jnp.nan),
+      evaluations=jnp.where(ctx.ok0, pairs.evaluations, 0).astype(jnp.int32))
