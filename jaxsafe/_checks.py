@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def _is_concrete(x) -> bool:
+def is_concrete(x) -> bool:
+  """True where ``x`` has a value now (not a tracer under jit / vmap)."""
   try:
     np.asarray(x)
   except (jax.errors.TracerArrayConversionError,
@@ -23,7 +24,7 @@ def positive_scalar(name: str, value):
   non-positive or non-finite entries replaced by NaN, so every verdict built
   on them is "not safe".
   """
-  if _is_concrete(value):
+  if is_concrete(value):
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim != 0:
       raise ValueError(f"{name} must be a scalar, got shape {arr.shape}")
@@ -42,3 +43,12 @@ def joint_vector(name: str, value, n: int, dtype, batched: bool = False):
     raise ValueError(
         f"{name} must have shape {expected} (one entry per joint), got {arr.shape}")
   return arr
+
+
+def single_joint(who: str, limits):
+  """Returns ``limits`` if they are for one joint; raises ValueError otherwise."""
+  if limits.n != 1:
+    raise ValueError(
+        f"{who} maps one joint; got limits for {limits.n} joints ({limits.names}). "
+        "Select one, e.g. with jax.tree_util.tree_map(lambda x: x[i:i+1], limits)")
+  return limits

@@ -9,6 +9,10 @@ command ``qdot(k+1)``:
 * ``F_P'`` compatible position bound (26)-(29), which keeps the distance to the
   limit larger than the distance needed to stop.
 
+:func:`joint_command_bounds` intersects them into one box ``(lb, ub)``;
+:func:`joint_constraints` returns the same box as a :class:`ControlConstraints`,
+the form the obstacle rows F_O (22) and smooth-avoidance rows F_C (36) take too.
+
 Note on (27): as printed it pairs ``J_{c_i^-}`` (i.e. ``-qdot(k+1) <= ...``)
 with an expression that is already a *lower* bound on ``qdot(k+1)``. Mirroring
 (26) (``q -> -q``, ``q_M -> -q_m``, ``a_m -> -a_M``) gives::
@@ -31,6 +35,10 @@ import numpy as np
 
 from jaxsafe import _checks
 from jaxsafe.limits import JointLimits
+from jaxsafe.rounding import rounding_safe_limits, sum_rounding_bound
+
+# Kept for callers of the old name; the bound lives in jaxsafe.rounding.
+rounding_margin = sum_rounding_bound
 
 __all__ = [
     "ESTATE_CONSTRAINTS",
@@ -41,8 +49,11 @@ __all__ = [
     "compatible_position_bounds",
     "velocity_limit_bounds",
     "acceleration_bounds",
+    "joint_command_bounds",
+    "joint_constraints",
     "velocity_bounds",
     "is_incompatible",
+    "ControlConstraints",
     "reduced_position_limits",
     "rounding_margin",
 ]
@@ -75,16 +86,6 @@ class EStateCheck(NamedTuple):
   margin: jax.Array
   violated: jax.Array
   instant_safe: jax.Array
-
-
-def rounding_margin(dtype, *magnitudes):
-  """A bound on the rounding error of sums of terms of the given magnitudes.
-
-  Used to make float32 verdicts and bounds conservative; negligible in float64.
-  """
-  eps = jnp.finfo(dtype).eps
-  total = sum(jnp.abs(m) for m in magnitudes)
-  return 8 * eps * total
 
 
 def estate_check(limits: JointLimits, q, qdot, qddot=None,
@@ -162,7 +163,7 @@ def compatible_position_bounds(q, q_min, q_max, a_min, a_max, dt):
 
   The upper bound is (26) with (28); the lower bound is (27) with (29) read as
   a lower bound on ``qdot(k+1)`` (see the module docstring). Positions past a
-  limit give NaN for that side; :func:`velocity_bounds` decides what they mean.
+  limit give NaN for that side; :func:`joint_command_bounds` decides what they mean.
 
   Args:
     q: (n,) joint positions [rad].
@@ -198,7 +199,7 @@ def acceleration_bounds(limits: JointLimits, qdot, dt):
   return qdot + limits.a_min * dt, qdot + limits.a_max * dt
 
 
-def velocity_bounds(
+def joint_command_bounds(
     limits: JointLimits,
     q,
     qdot,
@@ -229,19 +230,19 @@ def velocity_bounds(
     condition (25) for naive F_P), ``lb > ub``. Non-finite input gives NaN
     bounds, which :func:`is_incompatible` reports. Position and velocity
     limits are nudged inward by a rounding bound (a few ulps) so that float32
-    is conservative, see ``_rounding_safe_limits``.
+    is conservative, see :func:`jaxsafe.rounding.rounding_safe_limits`.
   """
   if position not in ("compatible", "naive"):
     raise ValueError(
-        f"velocity_bounds: position must be 'compatible' or 'naive', got {position!r}")
+        f"joint_command_bounds: position must be 'compatible' or 'naive', got {position!r}")
   if past_limit not in ("infeasible", "deny"):
     raise ValueError(
-        f"velocity_bounds: past_limit must be 'infeasible' or 'deny', got {past_limit!r}")
+        f"joint_command_bounds: past_limit must be 'infeasible' or 'deny', got {past_limit!r}")
   dtype = limits.dtype
   dt = _checks.positive_scalar("dt", dt)
   q = _checks.joint_vector("q", q, limits.n, dtype)
   qdot = _checks.joint_vector("qdot", qdot, limits.n, dtype)
-  q_min, q_max, v_min, v_max, a_min, a_max = _rounding_safe_limits(limits, dt)
+  q_min, q_max, v_min, v_max, a_min, a_max = rounding_safe_limits(limits, dt)
   past_max = q > q_max
   past_min = q < q_min
   if past_limit == "deny":
@@ -269,23 +270,8 @@ def velocity_bounds(
   return lb, ub
 
 
-def _rounding_safe_limits(limits: JointLimits, dt):
-  """Controller limits nudged inward so that rounding cannot make them optimistic.
-
-  Positions are shrunk by a few ulps of their magnitude and velocities by a few
-  ulps; F_P' is built for a deceleration reduced by ``16 eps (v_max/(a dt) + 1)``
-  so that Proposition 4 holds with a slack of ~16 ulps of ``v_max`` instead of
-  exactly, which keeps F_P' ∩ F_A non-empty in float32. In float64 the changes
-  are ~1e-12 relative.
-  """
-  eps = jnp.finfo(limits.dtype).eps
-  q_min, q_max = limits.controller_position_limits()
-  q_tol = 8 * eps * jnp.maximum(jnp.abs(limits.q_min), jnp.abs(limits.q_max))
-  v_max, v_min = limits.v_max * (1 - 8 * eps), limits.v_min * (1 - 8 * eps)
-  speed = jnp.maximum(limits.v_max, -limits.v_min)
-  a_min = limits.a_min * (1 - 16 * eps * (speed / (-limits.a_min * dt) + 1))
-  a_max = limits.a_max * (1 - 16 * eps * (speed / (limits.a_max * dt) + 1))
-  return q_min + q_tol, q_max - q_tol, v_min, v_max, a_min, a_max
+# The name README has always used; F_P' ∩ F_V ∩ F_A, not F_V alone.
+velocity_bounds = joint_command_bounds
 
 
 def is_incompatible(lb, ub):
@@ -337,3 +323,20 @@ class ControlConstraints(NamedTuple):
       G = jnp.concatenate([G, o.G], axis=-2)
       h = jnp.concatenate([h, o.h], axis=-1)
     return ControlConstraints(lb, ub, G, h)
+
+
+def joint_constraints(
+    limits: JointLimits,
+    q,
+    qdot,
+    dt,
+    position: PositionRule = "compatible",
+    past_limit: PastLimitRule = "infeasible",
+) -> ControlConstraints:
+  """F_P (or F_P') ∩ F_V ∩ F_A on ``qdot(k+1)`` as a :class:`ControlConstraints` (no rows).
+
+  The box of :func:`joint_command_bounds` (same arguments, same rules); intersect
+  it with obstacle rows F_O (22) with ``.intersect(ControlConstraints.from_rows(G, h))``.
+  """
+  return ControlConstraints.from_box(*joint_command_bounds(
+      limits, q, qdot, dt, position=position, past_limit=past_limit))

@@ -9,14 +9,15 @@ control constraints::
          G_O qdot <= h_O         F_O (22): J_AB qdot <= d_AB / dt
          G_C qdot <= h_C         F_C (36): smooth avoidance (SAT), optional   (3)
 
-The box comes from :func:`jaxsafe.constraints.velocity_bounds`. Following
+The box comes from :func:`jaxsafe.constraints.joint_command_bounds`. Following
 Algorithm 2 (Sect. 4.5.2), the smooth-avoidance rows F_C are a desired
 behaviour, not a safety constraint: when the maximum-deceleration command
 (32) violates them they are dropped for this step. When the QP has no
 solution the command is the maximum-deceleration command (32), clipped to
 the box; the status says so. The returned command is always inside
 ``[lb, ub]`` unless the box itself is empty (status ``INCOMPATIBLE_BOX``:
-the state is not safe).
+the state is not safe): then every joint gets (32), the fallback rule of
+:mod:`jaxsafe.fallback` as Algorithm 1 applies it.
 
 Written for ONE state; ``jax.vmap`` it over batches of states.
 """
@@ -29,8 +30,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxsafe.constraints import is_incompatible, velocity_bounds
+import numpy as np
+
+from jaxsafe import _checks
+from jaxsafe.constraints import ControlConstraints, joint_command_bounds
 from jaxsafe.deceleration import max_deceleration_command
+from jaxsafe.fallback import command_or_stop
 from jaxsafe.limits import JointLimits
 from jaxsafe.qp import QPSolution, QPStatus, solve_least_squares
 
@@ -79,8 +84,18 @@ class CommandResult(NamedTuple):
 
 
 def _rows(rows, n, dtype, name):
+  """(G, h) from a ``(G, h)`` pair or the rows of a :class:`ControlConstraints`."""
   if rows is None:
     return jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)
+  if isinstance(rows, ControlConstraints):
+    # The joint box comes from the limits; a box here would be dropped unseen.
+    box = (rows.lb, rows.ub)
+    if all(_checks.is_concrete(b) for b in box) and (
+        np.any(np.isfinite(np.asarray(rows.lb))) or np.any(np.isfinite(np.asarray(rows.ub)))):
+      raise ValueError(
+          f"project_command: {name} must be rows only (ControlConstraints.from_rows); "
+          "the joint box comes from the limits")
+    rows = (rows.G, rows.h)
   G, h = rows
   G = jnp.asarray(G, dtype)
   h = jnp.asarray(h, dtype)
@@ -118,12 +133,14 @@ def project_command(
     desired_velocity: (m,) desired task velocity xdot_des(k+1).
     damping: scalar lambda >= 0 [same units as J^T J]; differentiable. With
       a redundant or singular J_T, ``damping > 0`` is needed.
-    obstacle_rows: optional ``(G, h)``, G (k, n), h (k,): F_O (22) rows
-      ``J_AB qdot <= d_AB / dt``, one per robot body; ``h = +inf`` disables a
-      row. Hard constraints.
-    smooth_rows: optional ``(G, h)``: F_C (36) rows (SAT), dropped for this
-      step when the maximum-deceleration command violates one of them.
-    position, past_limit: passed to :func:`jaxsafe.constraints.velocity_bounds`.
+    obstacle_rows: optional ``(G, h)``, G (k, n), h (k,), or a rows-only
+      :class:`jaxsafe.constraints.ControlConstraints` (``from_rows``): F_O
+      (22) rows ``J_AB qdot <= d_AB / dt``, one per robot body; ``h = +inf``
+      disables a row. Hard constraints.
+    smooth_rows: optional ``(G, h)`` or rows-only ControlConstraints: F_C (36)
+      rows (SAT), dropped for this step when the maximum-deceleration command
+      violates one of them.
+    position, past_limit: passed to :func:`jaxsafe.constraints.joint_command_bounds`.
     alpha: deceleration scale of the fallback command (32) (1 for ASB1).
     max_iter: iteration budget of the QP (default of :func:`jaxsafe.qp.solve_qp`).
 
@@ -142,9 +159,8 @@ def project_command(
   G_o, h_o = _rows(obstacle_rows, n, dtype, "obstacle_rows")
   G_c, h_c = _rows(smooth_rows, n, dtype, "smooth_rows")
 
-  lb, ub = velocity_bounds(limits, q, qdot, dt, position=position, past_limit=past_limit)
+  lb, ub = joint_command_bounds(limits, q, qdot, dt, position=position, past_limit=past_limit)
   qdec = max_deceleration_command(limits, qdot, dt, alpha)
-  box_empty = jnp.any(is_incompatible(lb, ub))
 
   # Algorithm 2: keep F_C only if the maximum deceleration satisfies it.
   smooth_ok = jnp.all(G_c @ qdec <= h_c) if G_c.shape[0] else jnp.asarray(True)
@@ -154,16 +170,21 @@ def project_command(
   qp = solve_least_squares(J, xdot_des, lb, ub, damping, G, h, max_iter=max_iter)
   solved = qp.status == QPStatus.SOLVED
 
-  fallback = jnp.where(box_empty, qdec, jnp.clip(qdec, lb, ub))
-  # Where the box is fine, clip the QP solution too: it is exact at active
-  # bounds, the clip only guards rounding of free variables (float32).
-  command = jnp.where(solved & ~box_empty, jnp.clip(jnp.nan_to_num(qp.x), lb, ub), fallback)
+  # Unsolved: propose (32). The rule clips the proposal to the box (the QP
+  # solution is exact at active bounds, the clip guards rounding of free
+  # variables in float32) and stops all joints where some box is empty.
+  proposal = jnp.where(solved, jnp.nan_to_num(qp.x), qdec)
+  command, incompatible = command_or_stop(limits, qdot, dt, proposal, lb, ub, alpha=alpha)
+  box_empty = jnp.any(incompatible)
   status = jnp.where(
       box_empty, CommandStatus.INCOMPATIBLE_BOX,
       jnp.where(~solved, CommandStatus.FALLBACK_DECELERATION,
                 jnp.where(smooth_ok | (G_c.shape[0] == 0), CommandStatus.SOLVED,
                           CommandStatus.SOLVED_WITHOUT_SMOOTH_ROWS))).astype(jnp.int32)
   if G_o.shape[0]:
+    # A check tolerance, not a safety margin: an active row holds with
+    # equality up to the rounding of G x (n products), so a strict test would
+    # report a solved command as violating its row.
     scale = jnp.sqrt(jnp.sum(G_o * G_o, axis=1)) * jnp.max(jnp.abs(command)) + jnp.abs(h_o)
     tol = 100 * jnp.finfo(dtype).eps * scale
     rows_satisfied = jnp.all(G_o @ command <= h_o + tol)

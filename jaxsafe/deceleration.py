@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxsafe.limits import JointLimits
+from jaxsafe.rounding import floor_with_rounding, rounding_residue_to_zero
 
 __all__ = [
     "StopProfile",
@@ -68,26 +69,14 @@ def max_deceleration_command(limits: JointLimits, qdot, dt, alpha=1.0):
                              jnp.zeros_like(qdot)))
 
 
-def _rounding_floor(x):
-  """floor(x), with values within rounding of the next integer rounded up.
-
-  jit and eager may round ``|qdot| / (a dt)`` differently by an ulp; this keeps
-  the step counts they produce identical.
-  """
-  eps = jnp.finfo(jnp.result_type(x)).eps
-  return jnp.floor(x * (1 + 8 * eps))
-
-
 def _full_decel_steps(speed, decel, dt):
   """floor(|qdot| / (a dt)): the number of steps with a nonzero command."""
-  return _rounding_floor(speed / (decel * dt))
+  return floor_with_rounding(speed / (decel * dt))
 
 
 def _remaining_speed(speed, decel, dt, k):
   """|qdot(k)| = max(|qdot| - k a dt, 0), with rounding residue set to 0."""
-  eps = jnp.finfo(jnp.result_type(speed)).eps
-  v = speed - k * decel * dt
-  return jnp.where(v > 8 * eps * speed, v, 0.0)
+  return rounding_residue_to_zero(speed - k * decel * dt, speed)
 
 
 def _stop_steps(speed, decel, dt):

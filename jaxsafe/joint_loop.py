@@ -1,10 +1,11 @@
 """A joint-space closed loop under exact execution (Sect. 2, Experiment 1).
 
 Each period the operator's desired velocity is projected on the per-joint box
-of :func:`jaxsafe.constraints.velocity_bounds`; for joint-only constraints the
-QP (2)-(3) with a diagonal task is exactly this clip. Where the box is empty
-(an incompatibility, (25)) the physical acceleration limits win: the command is
-the maximum deceleration (32), and the step is flagged.
+of :func:`jaxsafe.constraints.joint_command_bounds`; for joint-only constraints
+the QP (2)-(3) with a diagonal task is exactly this clip, and it separates per
+joint. Where a joint's box is empty (an incompatibility, (25)) that joint gets
+the maximum deceleration (32) and the step is flagged: the fallback rule of
+:mod:`jaxsafe.fallback` with ``per_joint=True``.
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxsafe.constraints import is_incompatible, velocity_bounds
-from jaxsafe.deceleration import max_deceleration_command
+from jaxsafe.constraints import joint_command_bounds
+from jaxsafe.fallback import command_or_stop
 from jaxsafe.limits import JointLimits
 
 __all__ = ["JointLoopTrace", "joint_closed_loop", "push_toward_limit"]
@@ -53,7 +54,7 @@ def joint_closed_loop(limits: JointLimits, q0, qdot0, dt, num_steps: int,
     num_steps: static number of periods.
     desired_velocity: ``f(k, q, qdot) -> (n,)`` operator's desired velocity.
     position: ``"compatible"`` (F_P') or ``"naive"`` (F_P).
-    past_limit: see :func:`velocity_bounds`.
+    past_limit: see :func:`jaxsafe.constraints.joint_command_bounds`.
 
   Returns:
     :class:`JointLoopTrace`.
@@ -63,12 +64,12 @@ def joint_closed_loop(limits: JointLimits, q0, qdot0, dt, num_steps: int,
 
   def step(state, k):
     q, qdot = state
-    lb, ub = velocity_bounds(limits, q, qdot, dt, position=position,
-                             past_limit=past_limit)
-    empty = is_incompatible(lb, ub)
+    lb, ub = joint_command_bounds(limits, q, qdot, dt, position=position,
+                                  past_limit=past_limit)
     wanted = jnp.asarray(desired_velocity(k, q, qdot), limits.dtype)
-    command = jnp.where(empty, max_deceleration_command(limits, qdot, dt),
-                        jnp.clip(wanted, lb, ub))
+    # Joint-only box, diagonal task: each joint is its own problem, so only
+    # the joints without an admissible command stop.
+    command, empty = command_or_stop(limits, qdot, dt, wanted, lb, ub, per_joint=True)
     q_next = q + dt * command
     return (q_next, command), (q_next, command, empty)
 

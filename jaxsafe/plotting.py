@@ -1,4 +1,4 @@
-"""Figures a person reads at a glance: IVS maps and closed-loop trajectories."""
+"""Figures a person reads at a glance: 1-joint IVS maps and summaries of ASB verdicts."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import numpy as np
 from matplotlib.colors import ListedColormap
 from matplotlib.patches import Patch
 
-from jaxsafe.sweep import LABEL_NAMES, Boundaries, SweepResult
+from jaxsafe.sweep import LABEL_NAMES, Boundaries, Region, SweepResult
 
 __all__ = ["plot_sweep", "plot_asb_summary", "REGION_COLORS"]
 
-# VS, IVS, viable.
+# Indexed by Region: VS, IVS, viable.
 REGION_COLORS = ("#d9534f", "#f0ad4e", "#5cb85c")
 
 
@@ -39,7 +39,7 @@ def plot_sweep(result: SweepResult, boundaries: Boundaries | None = None,
       "VS: violating now", "IVS: inevitable violation", "viable"))]
   # Where the one-step naive constraints are empty among instant-safe cells
   # (condition (25)): the thin band where naive F_P already fails.
-  naive = result.naive_infeasible & (result.label != 0)
+  naive = result.naive_infeasible & (result.label != Region.VS)
   if show_naive and naive.any():
     ax.contourf(result.q, result.v, naive.T.astype(float), levels=[0.5, 1.5],
                 colors="none", hatches=["xxxx"])
@@ -67,6 +67,7 @@ def plot_sweep(result: SweepResult, boundaries: Boundaries | None = None,
 
 
 def region_counts_text(result: SweepResult) -> str:
+  """One line of region counts, e.g. ``"VS: 120 (3.0 %), IVS: ..."``."""
   counts = result.counts()
   total = result.label.size
   return ", ".join(f"{n}: {counts[n]} ({100 * counts[n] / total:.1f} %)"

@@ -251,3 +251,16 @@ def test_vmap_over_batch_and_jit():
     lb_i, ub_i = velocity_bounds(limits, q[i], qdot[i], 0.002)
     np.testing.assert_allclose(lb[i], lb_i)
     np.testing.assert_allclose(ub[i], ub_i)
+
+
+def test_joint_constraints_is_the_box_as_control_constraints():
+  from jaxsafe.constraints import ControlConstraints, joint_command_bounds, joint_constraints
+  limits = JointLimits.create([-1, -2], [1, 2], 1.5, 2.0)
+  q, qdot = jnp.array([0.9, -1.95]), jnp.array([1.0, -0.5])
+  for past in ("infeasible", "deny"):
+    c = joint_constraints(limits, q, qdot, 0.01, position="naive", past_limit=past)
+    lb, ub = joint_command_bounds(limits, q, qdot, 0.01, position="naive", past_limit=past)
+    assert isinstance(c, ControlConstraints) and c.num_rows == 0 and c.G.shape == (0, 2)
+    np.testing.assert_array_equal(c.lb, lb)
+    np.testing.assert_array_equal(c.ub, ub)
+  assert velocity_bounds is joint_command_bounds      # the old name

@@ -109,6 +109,22 @@ def test_past_limit_and_nan_state_are_not_safe(limits):
   assert res.qp.status != QPStatus.SOLVED
 
 
+def test_rows_as_control_constraints_equal_the_tuple_form(limits):
+  from jaxsafe.constraints import ControlConstraints
+  rng = np.random.default_rng(1)
+  q, qdot, J, xd, G, h = (jnp.asarray(a[0]) for a in _random_states(limits, rng, 1))
+  as_tuple = project_command(limits, q, qdot, DT, J, xd, 0.05, obstacle_rows=(G, h),
+                             smooth_rows=(G[:1], h[:1] + 1.0))
+  as_type = project_command(limits, q, qdot, DT, J, xd, 0.05,
+                            obstacle_rows=ControlConstraints.from_rows(G, h),
+                            smooth_rows=ControlConstraints.from_rows(G[:1], h[:1] + 1.0))
+  np.testing.assert_array_equal(as_type.command, as_tuple.command)
+  assert int(as_type.status) == int(as_tuple.status)
+  with pytest.raises(ValueError, match="rows only"):
+    project_command(limits, q, qdot, DT, J, xd, 0.05,
+                    obstacle_rows=ControlConstraints(-jnp.ones(N), jnp.ones(N), G, h))
+
+
 def test_bad_shapes_raise(limits):
   with pytest.raises(ValueError, match="jacobian"):
     project_command(limits, jnp.zeros(N), jnp.zeros(N), DT, jnp.eye(2, 4), jnp.ones(2), 0.1)

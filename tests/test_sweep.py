@@ -122,8 +122,12 @@ def test_resume_from_checkpoint(tmp_path):
   np.savez(path, **saved)
   resumed = sweep_joint(limits, DT, 40, 30, rows_per_chunk=8, checkpoint=path)
   np.testing.assert_array_equal(resumed.label, full.label)
+  # different limits: no reuse; refused by name, recomputed on request
+  with pytest.raises(ValueError, match="limits.a_max differs"):
+    sweep_joint(limits.replace(a_max=limits.a_max * 2), DT, 40, 30,
+                rows_per_chunk=8, checkpoint=path)
   other = sweep_joint(limits.replace(a_max=limits.a_max * 2), DT, 40, 30,
-                      rows_per_chunk=8, checkpoint=path)   # different limits: no reuse
+                      rows_per_chunk=8, checkpoint=path, resume=False)
   assert not np.array_equal(other.label, full.label)
 
 

@@ -29,6 +29,8 @@ def add_parser(sub):
   p.add_argument("--float32", action="store_true", help="compute in float32 (default float64)")
   p.add_argument("--out", required=True, help="output directory")
   p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+  p.add_argument("--restart", action="store_true",
+                 help="start over even if DIR/sweep.partial.npz was left by a different sweep")
   p.set_defaults(func=run)
 
 
@@ -44,7 +46,7 @@ def run(args) -> int:
 
   from jaxsafe.limits import JointLimits
   from jaxsafe.plotting import plot_sweep, region_counts_text
-  from jaxsafe.sweep import ivs_boundaries, sweep_joint
+  from jaxsafe.sweep import LABEL_NAMES, CheckpointMismatch, Region, ivs_boundaries, sweep_joint
 
   nq, nv = args.grid
   if nq < 2 or nv < 2:
@@ -58,9 +60,12 @@ def run(args) -> int:
   os.makedirs(args.out, exist_ok=True)
   checkpoint = os.path.join(args.out, "sweep.partial.npz")
   big = nq * nv >= 250_000
-  result = sweep_joint(limits, args.dt, nq, nv,
-                       progress=big and not args.no_progress,
-                       checkpoint=checkpoint if big else None)
+  try:
+    result = sweep_joint(limits, args.dt, nq, nv,
+                         progress=big and not args.no_progress,
+                         checkpoint=checkpoint if big else None, resume=not args.restart)
+  except CheckpointMismatch as e:
+    raise ValueError(f"{e} (on the command line: --restart)") from e
   np.savez_compressed(
       os.path.join(args.out, "sweep.npz"), q=result.q, v=result.v,
       label=result.label, naive_infeasible=result.naive_infeasible,
@@ -87,7 +92,7 @@ def run(args) -> int:
           "a_min": float(limits.a_min[0]), "a_max": args.a_max,
           "dt": args.dt, "grid": [nq, nv], "dtype": str(np.dtype(dtype)),
       },
-      "labels": {"0": "VS", "1": "IVS", "2": "viable"},
+      "labels": {str(int(r)): LABEL_NAMES[r] for r in Region},
       "timing": {"compile_s": result.compile_seconds, "run_s": result.seconds},
       "machine": {"platform": platform.platform(), "jax_backend": jax.default_backend(),
                   "devices": [str(d) for d in jax.devices()]},

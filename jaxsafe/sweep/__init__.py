@@ -1,0 +1,22 @@
+"""Grid sweeps: a generic chunked, checkpointed driver and the 1-joint IVS maps.
+
+* :mod:`jaxsafe.sweep.grid`: :func:`sweep_grid` runs any cell kernel over an
+  N-D grid (chunks, progress bar, checkpoint + resume, fingerprint);
+* :mod:`jaxsafe.sweep.joint`: the 1-joint kernel :func:`classify_joint_state`
+  and :func:`sweep_joint` over (q, qdot);
+* :mod:`jaxsafe.sweep.labels`: :class:`Region` (VS / IVS / VIABLE);
+* :mod:`jaxsafe.sweep.boundaries`: continuous and discrete IVS boundaries.
+"""
+
+from jaxsafe.sweep.boundaries import Boundaries, ivs_boundaries
+from jaxsafe.sweep.grid import CheckpointMismatch, GridResult, grid_fingerprint, sweep_grid
+from jaxsafe.sweep.joint import (CellVerdict, SweepResult, classify_joint_state,
+                                 classify_state, sweep_joint)
+from jaxsafe.sweep.labels import IVS, LABEL_NAMES, VIABLE, VS, Region
+
+__all__ = [
+    "Region", "VS", "IVS", "VIABLE", "LABEL_NAMES",
+    "CellVerdict", "SweepResult", "classify_joint_state", "classify_state", "sweep_joint",
+    "Boundaries", "ivs_boundaries",
+    "CheckpointMismatch", "GridResult", "grid_fingerprint", "sweep_grid",
+]

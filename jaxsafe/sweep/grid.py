@@ -1,0 +1,256 @@
+"""A generic grid driver: one cell kernel over an N-D grid, chunked, checkpointed.
+
+A *cell kernel* labels one cell of a grid from its coordinates::
+
+    kernel(context, x_0, x_1, ..., x_{d-1}) -> NamedTuple of per-cell arrays
+
+It is written for one cell (scalars in, fixed-shape fields out) and must be
+jit-able; :func:`sweep_grid` vmaps it over the outer product of the axes and
+compiles it once per chunk size. ``context`` is a pytree of arrays passed as a
+traced argument (limits, dt: new values do not recompile); static context (a
+scene's model, a mode string) is bound by closure.
+
+The grid is cut into chunks of rows of the leading axis (all other axes
+whole). With a checkpoint every finished chunk is written to an ``.npz``
+atomically, and a rerun resumes from it with exactly the result of an
+uninterrupted run: chunks are the same computations in any order. The
+checkpoint carries a fingerprint of everything that decides a cell: the
+kernel's name, the axes, the dtype, the chunking, the output fields and every
+parameter the caller names (limits, dt, a scene file's hash, ...). A checkpoint
+whose fingerprint differs is refused with a ValueError naming what differs;
+``resume=False`` starts over and overwrites it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["CheckpointMismatch", "GridResult", "sweep_grid", "grid_fingerprint"]
+
+# Keys of the checkpoint file besides the kernel's fields.
+_FINGERPRINT, _DONE = "fingerprint", "done"
+# Fingerprint entries the driver writes itself.
+_DRIVER_KEYS = ("kernel", "axes", "dtype", "rows_per_chunk", "fields")
+
+
+class CheckpointMismatch(ValueError):
+  """A checkpoint exists but was written by another sweep (or is not one)."""
+
+
+class GridResult(NamedTuple):
+  """A labelled grid.
+
+  Attributes:
+    values: the kernel's NamedTuple, each field a NumPy array of shape
+      ``(N_0, ..., N_{d-1}) + field shape``.
+    axes: the d axes, NumPy (N_i,) each, as given.
+    seconds: wall time of the chunks computed by this call, compilation
+      excluded [s].
+    compile_seconds: time spent compiling [s].
+  """
+
+  values: Any
+  axes: tuple
+  seconds: float
+  compile_seconds: float
+
+
+def _digest(value) -> str:
+  """A hash of a parameter: strings, numbers, arrays and pytrees of them."""
+  h = hashlib.sha256()
+  if isinstance(value, (str, bytes)):
+    h.update(b"str:" + (value.encode() if isinstance(value, str) else value))
+    return h.hexdigest()
+  leaves, treedef = jax.tree_util.tree_flatten(value)
+  h.update(str(treedef).encode())
+  for leaf in leaves:
+    arr = np.asarray(leaf)
+    h.update(f"{arr.dtype.str}{arr.shape}".encode())
+    h.update(np.ascontiguousarray(arr).tobytes())
+  return h.hexdigest()
+
+
+def grid_fingerprint(name: str, axes, dtype, rows_per_chunk: int, fields,
+                     params: Mapping[str, Any]) -> dict[str, str]:
+  """What decides every cell of a sweep, one digest per named entry.
+
+  Args:
+    name: the kernel's name.
+    axes: the grid axes.
+    dtype: dtype the axes are computed in.
+    rows_per_chunk: the chunking (the checkpoint's ``done`` refers to it).
+    fields: ``{field: (dtype, shape)}`` of the kernel's output.
+    params: the caller's parameters; keys must not be one of the driver's
+      (``kernel``, ``axes``, ``dtype``, ``rows_per_chunk``, ``fields``).
+
+  Returns:
+    ``{entry: sha256 hex digest}``.
+  """
+  clash = sorted(set(params) & set(_DRIVER_KEYS))
+  if clash:
+    raise ValueError(f"sweep_grid: params may not use the driver's keys {clash}")
+  out = {
+      "kernel": _digest(name),
+      "axes": _digest([np.asarray(a) for a in axes]),
+      "dtype": _digest(str(np.dtype(dtype))),
+      "rows_per_chunk": _digest(int(rows_per_chunk)),
+      "fields": _digest(json.dumps({k: [str(d), list(s)] for k, (d, s) in fields.items()})),
+  }
+  out.update({str(k): _digest(v) for k, v in params.items()})
+  return out
+
+
+def _cells(kernel, ndim):
+  """kernel(context, x_0, ..., x_{d-1}) vmapped over the outer product of d axes."""
+  fn = kernel
+  for i in reversed(range(ndim)):
+    fn = jax.vmap(fn, (None,) + tuple(0 if j == i else None for j in range(ndim)))
+  return fn
+
+
+def _load_checkpoint(path, fingerprint, fields):
+  with np.load(path) as saved:
+    if _FINGERPRINT not in saved.files or _DONE not in saved.files:
+      raise CheckpointMismatch(f"sweep_grid: {path} is not a sweep checkpoint (no fingerprint); "
+                       "delete it or pass resume=False to overwrite it")
+    try:
+      old = json.loads(str(saved[_FINGERPRINT]))
+    except json.JSONDecodeError:
+      old = {}
+    if old != fingerprint:
+      differ = sorted(k for k in set(old) | set(fingerprint) if old.get(k) != fingerprint.get(k))
+      raise CheckpointMismatch(
+          f"sweep_grid: checkpoint {path} was written by a different sweep: "
+          f"{', '.join(differ)} differ{'s' if len(differ) == 1 else ''}; delete it or pass "
+          "resume=False to start over")
+    return {f: saved[f].copy() for f in fields}, saved[_DONE].copy()
+
+
+def _save_checkpoint(path, fingerprint, out, done):
+  tmp = str(path) + ".tmp.npz"
+  np.savez(tmp, **{_FINGERPRINT: json.dumps(fingerprint, sort_keys=True), _DONE: done}, **out)
+  os.replace(tmp, path)   # atomic: a reader sees the old or the new file, never half of one
+
+
+def _empty(dtype, shape):
+  dtype = np.dtype(dtype)
+  if dtype == np.bool_:
+    return np.zeros(shape, dtype)
+  if np.issubdtype(dtype, np.integer):
+    return np.full(shape, -1, dtype)
+  return np.full(shape, np.nan, dtype)
+
+
+def sweep_grid(
+    kernel: Callable,
+    axes: Sequence,
+    *,
+    context=None,
+    name: str | None = None,
+    params: Mapping[str, Any] | None = None,
+    dtype=None,
+    rows_per_chunk: int | None = None,
+    progress: bool = False,
+    checkpoint: str | os.PathLike | None = None,
+    resume: bool = True,
+    on_chunk: Callable[[int, int], None] | None = None,
+    desc: str = "sweep",
+) -> GridResult:
+  """Evaluates a cell kernel on every cell of the outer product of ``axes``.
+
+  Args:
+    kernel: ``kernel(context, x_0, ..., x_{d-1})`` for one cell (scalar
+      coordinates) returning a NamedTuple of fixed-shape arrays; jit-able.
+    axes: d >= 1 one-dimensional arrays of coordinates.
+    context: pytree of arrays passed to every call (traced, not baked in).
+    name: the kernel's name in the fingerprint (default: its module and
+      qualified name; name closures explicitly).
+    params: everything else that decides a cell and is not in the axes
+      (e.g. ``{"limits.q_min": ..., "dt": dt, "scene_sha256": ...}``); each
+      entry is hashed into the checkpoint's fingerprint and named when a
+      checkpoint does not match.
+    dtype: dtype of the coordinates on the device (default: JAX's float).
+    rows_per_chunk: rows of the leading axis per compiled call (default: all,
+      or 64 with a progress bar or a checkpoint).
+    progress: show a tqdm progress bar over the chunks.
+    checkpoint: an ``.npz`` path; each finished chunk is saved there
+      atomically, and a call with the same fingerprint resumes from it.
+    resume: with ``False`` an existing checkpoint is ignored and overwritten;
+      with ``True`` (default) one with another fingerprint raises
+      :class:`CheckpointMismatch` (a ValueError) naming what differs.
+    on_chunk: called as ``on_chunk(chunk, num_chunks)`` after each chunk is
+      stored (and checkpointed).
+    desc: label of the progress bar.
+
+  Returns:
+    :class:`GridResult`.
+  """
+  axes = tuple(np.asarray(a) for a in axes)
+  if not axes or any(a.ndim != 1 or a.size < 1 for a in axes):
+    raise ValueError(f"sweep_grid: axes must be non-empty 1-D arrays, got shapes "
+                     f"{[a.shape for a in axes]}")
+  dtype = jnp.dtype(dtype or jnp.result_type(float))
+  name = name or f"{getattr(kernel, '__module__', '?')}.{getattr(kernel, '__qualname__', repr(kernel))}"
+  shape = tuple(a.size for a in axes)
+  n_rows = shape[0]
+  if rows_per_chunk is None:
+    rows_per_chunk = 64 if (progress or checkpoint) else n_rows
+  rows_per_chunk = max(1, min(int(rows_per_chunk), n_rows))
+  chunks = [(s, min(s + rows_per_chunk, n_rows)) for s in range(0, n_rows, rows_per_chunk)]
+
+  one = jax.eval_shape(kernel, context, *(jax.ShapeDtypeStruct((), dtype) for _ in axes))
+  if not hasattr(one, "_fields"):
+    raise ValueError(f"sweep_grid: the kernel must return a NamedTuple, got {type(one).__name__}")
+  fields = {f: (np.dtype(s.dtype), tuple(s.shape)) for f, s in zip(one._fields, one)}
+  reserved = sorted(set(fields) & {_FINGERPRINT, _DONE})
+  if reserved:
+    raise ValueError(f"sweep_grid: kernel fields may not be named {reserved}")
+  fingerprint = grid_fingerprint(name, axes, dtype, rows_per_chunk, fields, params or {})
+
+  out = {f: _empty(d, shape + s) for f, (d, s) in fields.items()}
+  done = np.zeros(len(chunks), bool)
+  if checkpoint is not None and resume and os.path.exists(checkpoint):
+    out, done = _load_checkpoint(checkpoint, fingerprint, fields)
+
+  cells = jax.jit(_cells(kernel, len(axes)))
+  rest = tuple(jnp.asarray(a, dtype) for a in axes[1:])
+  compiled = {}
+
+  def compiled_for(rows):
+    if rows not in compiled:
+      compiled[rows] = cells.lower(context, jax.ShapeDtypeStruct((rows,), dtype), *rest).compile()
+    return compiled[rows]
+
+  t0 = time.perf_counter()
+  for s, e in chunks[:1] + chunks[-1:]:
+    compiled_for(e - s)
+  compile_seconds = time.perf_counter() - t0
+
+  todo = [c for c in range(len(chunks)) if not done[c]]
+  if progress:
+    from tqdm.auto import tqdm
+    todo = tqdm(todo, desc=desc, unit="chunk", initial=len(chunks) - len(todo),
+                total=len(chunks))
+  t1 = time.perf_counter()
+  for c in todo:
+    s, e = chunks[c]
+    values = jax.device_get(compiled_for(e - s)(context, jnp.asarray(axes[0][s:e], dtype), *rest))
+    for f in fields:
+      out[f][s:e] = getattr(values, f)
+    done[c] = True
+    if checkpoint is not None:
+      _save_checkpoint(checkpoint, fingerprint, out, done)
+    if on_chunk is not None:
+      on_chunk(c, len(chunks))
+  seconds = time.perf_counter() - t1
+  return GridResult(values=type(one)(**out), axes=axes, seconds=seconds,
+                    compile_seconds=compile_seconds)
