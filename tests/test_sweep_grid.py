@@ -104,3 +104,19 @@ def test_bad_kernels_and_params_are_named():
     sweep_grid(toy_kernel, (X, Y, Z), context={"w": 1.0}, params={"axes": 1})
   with pytest.raises(ValueError, match="1-D"):
     sweep_grid(toy_kernel, (X, Y, np.zeros((2, 2))), context={"w": 1.0})
+
+
+def test_a_batched_kernel_gets_the_chunk_cells_flat_and_gives_the_same_grid():
+  import jax
+  seen = []
+
+  def batched(context, x, y, z):
+    seen.append(x.shape)
+    return jax.vmap(toy_kernel, (None, 0, 0, 0))(context, x, y, z)
+
+  per_cell = run(rows_per_chunk=4).values
+  res = sweep_grid(batched, (X, Y, Z), context={"w": jnp.asarray(1.5)}, name="toy-batched",
+                   dtype=jnp.float64, rows_per_chunk=4, batched=True).values
+  assert (4 * Y.size * Z.size,) in seen and (3 * Y.size * Z.size,) in seen   # 11 = 4 + 4 + 3
+  for f in Toy._fields:
+    np.testing.assert_array_equal(getattr(res, f), getattr(per_cell, f), err_msg=f)

@@ -6,7 +6,8 @@ A *cell kernel* labels one cell of a grid from its coordinates::
 
 It is written for one cell (scalars in, fixed-shape fields out) and must be
 jit-able; :func:`sweep_grid` vmaps it over the outer product of the axes and
-compiles it once per chunk size. ``context`` is a pytree of arrays passed as a
+compiles it once per chunk size (a kernel that batches itself takes the
+chunk's cells as flat arrays instead, ``batched=True``). ``context`` is a pytree of arrays passed as a
 traced argument (limits, dt: new values do not recompile); static context (a
 scene's model, a mode string) is bound by closure.
 
@@ -109,8 +110,14 @@ def grid_fingerprint(name: str, axes, dtype, rows_per_chunk: int, fields,
   return out
 
 
-def _cells(kernel, ndim):
-  """kernel(context, x_0, ..., x_{d-1}) vmapped over the outer product of d axes."""
+def _cells(kernel, ndim, batched):
+  """The kernel over the outer product of d axes: ``fn(context, rows, *rest)``."""
+  if batched:
+    def fn(context, *axes):
+      grids = jnp.meshgrid(*axes, indexing="ij")
+      out = kernel(context, *(g.reshape(-1) for g in grids))
+      return jax.tree_util.tree_map(lambda x: x.reshape(grids[0].shape + x.shape[1:]), out)
+    return fn
   fn = kernel
   for i in reversed(range(ndim)):
     fn = jax.vmap(fn, (None,) + tuple(0 if j == i else None for j in range(ndim)))
@@ -120,8 +127,9 @@ def _cells(kernel, ndim):
 def _load_checkpoint(path, fingerprint, fields):
   with np.load(path) as saved:
     if _FINGERPRINT not in saved.files or _DONE not in saved.files:
-      raise CheckpointMismatch(f"sweep_grid: {path} is not a sweep checkpoint (no fingerprint); "
-                       "delete it or pass resume=False to overwrite it")
+      raise CheckpointMismatch(
+          f"sweep_grid: {path} is not a sweep checkpoint (no fingerprint); delete it or "
+          "pass resume=False to overwrite it")
     try:
       old = json.loads(str(saved[_FINGERPRINT]))
     except json.JSONDecodeError:
@@ -164,6 +172,7 @@ def sweep_grid(
     resume: bool = True,
     on_chunk: Callable[[int, int], None] | None = None,
     desc: str = "sweep",
+    batched: bool = False,
 ) -> GridResult:
   """Evaluates a cell kernel on every cell of the outer product of ``axes``.
 
@@ -190,6 +199,11 @@ def sweep_grid(
     on_chunk: called as ``on_chunk(chunk, num_chunks)`` after each chunk is
       stored (and checkpointed).
     desc: label of the progress bar.
+    batched: the kernel takes a batch of cells instead of one: it is called
+      once per chunk with d arrays of shape (C,), the coordinates of the
+      chunk's C cells (row-major), and returns fields of shape (C, ...). For
+      kernels that batch themselves (e.g. an ASB check that keeps its lanes
+      busy); C is the same for every chunk but a shorter last one.
 
   Returns:
     :class:`GridResult`.
@@ -198,7 +212,7 @@ def sweep_grid(
   if not axes or any(a.ndim != 1 or a.size < 1 for a in axes):
     raise ValueError(f"sweep_grid: axes must be non-empty 1-D arrays, got shapes "
                      f"{[a.shape for a in axes]}")
-  dtype = jnp.dtype(dtype or jnp.result_type(float))
+  dtype = jnp.dtype(jnp.result_type(float) if dtype is None else dtype)
   name = name or f"{getattr(kernel, '__module__', '?')}.{getattr(kernel, '__qualname__', repr(kernel))}"
   shape = tuple(a.size for a in axes)
   n_rows = shape[0]
@@ -207,10 +221,11 @@ def sweep_grid(
   rows_per_chunk = max(1, min(int(rows_per_chunk), n_rows))
   chunks = [(s, min(s + rows_per_chunk, n_rows)) for s in range(0, n_rows, rows_per_chunk)]
 
-  one = jax.eval_shape(kernel, context, *(jax.ShapeDtypeStruct((), dtype) for _ in axes))
+  cell = (1,) if batched else ()
+  one = jax.eval_shape(kernel, context, *(jax.ShapeDtypeStruct(cell, dtype) for _ in axes))
   if not hasattr(one, "_fields"):
     raise ValueError(f"sweep_grid: the kernel must return a NamedTuple, got {type(one).__name__}")
-  fields = {f: (np.dtype(s.dtype), tuple(s.shape)) for f, s in zip(one._fields, one)}
+  fields = {f: (np.dtype(s.dtype), tuple(s.shape)[len(cell):]) for f, s in zip(one._fields, one)}
   reserved = sorted(set(fields) & {_FINGERPRINT, _DONE})
   if reserved:
     raise ValueError(f"sweep_grid: kernel fields may not be named {reserved}")
@@ -221,7 +236,7 @@ def sweep_grid(
   if checkpoint is not None and resume and os.path.exists(checkpoint):
     out, done = _load_checkpoint(checkpoint, fingerprint, fields)
 
-  cells = jax.jit(_cells(kernel, len(axes)))
+  cells = jax.jit(_cells(kernel, len(axes), batched))
   rest = tuple(jnp.asarray(a, dtype) for a in axes[1:])
   compiled = {}
 
