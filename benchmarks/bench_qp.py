@@ -153,7 +153,7 @@ def prepare(method, solve, pb, dtype, x_ref, g_ref):
              grad_q_rel_err_max=float(np.nanmax(gerr)),
              grad_q_rel_err_median=float(np.nanmedian(gerr)))
   if method == "jaxsafe":
-    from jaxsafe.qp.working_set import batch_schedule
+    from jaxsafe.qp.schedule import batch_schedule
     rec["schedule"] = batch_schedule("auto", args[0].shape[0])
     status = np.asarray(jax.jit(jax.vmap(solve_qp))(*args).status if args[4].shape[1]
                         else jax.jit(jax.vmap(lambda *a: solve_qp(*a[:4])))(*args).status)

@@ -120,7 +120,7 @@ def test_schedules_agree(problem_sets, float64_results):
   (CPU default, the one the quadprog comparison above ran), compacted lanes
   and lockstep give the same working sets, iterations and statuses, and x,
   multipliers and gradients equal to rounding."""
-  from jaxsafe.qp.working_set import batch_schedule
+  from jaxsafe.qp.schedule import batch_schedule
   if jax.default_backend() == "cpu":  # else the comparison would be lockstep vs lockstep
     assert all(batch_schedule("auto", len(pb["q"])) == "native" for pb in problem_sets)
   others = {s: jax.jit(jax.vmap(lambda *a, s=s: _solve_qp(*a, schedule=s)))

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxsafe.qp import QPStatus, native, solve_qp
-from jaxsafe.qp import working_set
+from jaxsafe.qp import schedule as qp_schedule
 from test_qp import random_problems
 
 # numba is a dependency; a machine without it (a GPU box with a minimal
@@ -157,13 +157,13 @@ def test_concurrent_calls_from_threads():
 
 def test_auto_schedule_and_missing_numba(monkeypatch):
   if jax.default_backend() == "cpu":
-    assert working_set.batch_schedule("auto", 4096) == "native"
-    assert working_set.batch_schedule("auto", 64) == "lockstep"
+    assert qp_schedule.batch_schedule("auto", 4096) == "native"
+    assert qp_schedule.batch_schedule("auto", 64) == "lockstep"
   monkeypatch.setattr(native, "available", lambda: False)
   if jax.default_backend() == "cpu":
-    assert working_set.batch_schedule("auto", 4096) == "compact"
+    assert qp_schedule.batch_schedule("auto", 4096) == "compact"
   with pytest.raises(ValueError, match="needs numba"):
-    working_set.batch_schedule("native", 4096)
+    qp_schedule.batch_schedule("native", 4096)
 
 
 def test_fixed_variables_in_a_native_batch():

@@ -31,7 +31,7 @@ is done (typically 2-3 x the mean number of changes). On CPU the batched
 rule can compact lanes instead (:func:`jaxsafe.lanes.compacted_while`): the
 same iterations, lane by lane, at a cost set by their total. The layer's
 default on CPU runs these iterations in a compiled kernel instead
-(:mod:`jaxsafe.qp.native`); see :func:`jaxsafe.qp.working_set.batch_schedule`.
+(:mod:`jaxsafe.qp.native`); see :mod:`jaxsafe.qp.schedule`.
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxsafe import lanes
+from jaxsafe.qp.schedule import COMPACT_SLOTS, xla_schedule
 
 __all__ = ["ActiveSetResult", "dual_active_set"]
 
@@ -83,23 +84,6 @@ class _State(NamedTuple):
   infeasible: jax.Array  # bool
   it: jax.Array          # int32
   v: jax.Array           # (p,) C x of the current iterate, v0 - W u
-
-
-_SLOTS = 256
-
-
-def _xla_schedule(schedule: str, batch: int) -> str:
-  """``"lockstep"`` or ``"compact"`` for ``schedule`` in auto / lockstep / compact.
-
-  ``"auto"`` compacts on CPU, where a step's cost grows with the lanes it
-  touches, for batches of at least 256; on GPU, where a step over a few
-  thousand lanes costs about the same as over a few hundred, lockstep.
-  """
-  if schedule not in ("auto", "lockstep", "compact"):
-    raise ValueError(f"dual_active_set: schedule must be auto, lockstep or compact, got {schedule!r}")
-  if schedule == "auto":
-    return "compact" if jax.default_backend() == "cpu" and batch >= 256 else "lockstep"
-  return schedule
 
 
 def _make_problem(W, v0, lo, up, row_norm, equality, tol) -> _Problem:
@@ -224,7 +208,8 @@ def dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter: int,
     max_iter: static, most working-set changes.
     num_vars: static, n; at most n rows can be held (independent).
     schedule: static, how a ``jax.vmap`` of this function runs its lanes:
-      ``"lockstep"``, ``"compact"`` or ``"auto"`` (:func:`_xla_schedule`);
+      ``"lockstep"``, ``"compact"`` or ``"auto"``
+      (:func:`jaxsafe.qp.schedule.xla_schedule`);
       results are the same either way.
 
   Returns:
@@ -247,11 +232,9 @@ def dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter: int,
     (batched,) = in_batched
     prob = jax.tree_util.tree_map(
         lambda a, b: a if b else jnp.broadcast_to(a, (axis_size,) + a.shape), prob, batched)
-    how = _xla_schedule(schedule, axis_size)
+    how = xla_schedule(schedule, axis_size)
     if how == "compact":
-      # Slots and refill share: the fastest of 256..1024 slots and 1/8..1/2
-      # refill measured for p = 7, batch 4096, on 2 CPU cores.
-      states = lanes.compacted_while(step, done, _initial_state, prob, slots=_SLOTS)
+      states = lanes.compacted_while(step, done, _initial_state, prob, slots=COMPACT_SLOTS)
     else:
       states = lanes.lockstep_while(step, done, _initial_state, prob)
     res = _result(states)

@@ -62,6 +62,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsafe.qp import kkt, working_set
+from jaxsafe.qp.lane import sanitize
+from jaxsafe.qp.schedule import batch_schedule
 from jaxsafe.qp.status import QPSolution, QPStatus, status_message
 
 __all__ = ["solve_qp", "solve_least_squares", "default_tolerances"]
@@ -121,7 +123,7 @@ def _forward(P, q, lb, ub, G, h, options):
   ws = working_set.working_set(P, q, lb, ub, G, h, bad, tol=tol, max_iter=max_iter,
                                schedule=schedule)
   pd = ws.positive_definite
-  q, lb, ub, G, h = working_set.sanitize(bad | ~pd, q, lb, ub, G, h)
+  q, lb, ub, G, h = sanitize(bad | ~pd, q, lb, ub, G, h)
   Pinv = ws.inverse
 
   # (4) Minimizer on the working set, x = x0 - P^{-1} C^T u, recomputed from
@@ -290,7 +292,7 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, *, max_iter: int | None = N
   options = (int(default_max_iter(n, G.shape[0]) if max_iter is None else max_iter),
              float(d_tol if tol is None else tol), float(d_kkt if kkt_tol is None else kkt_tol),
              schedule)
-  working_set.batch_schedule(schedule, 1)  # validates the name before tracing further
+  batch_schedule(schedule, 1)  # validates the name before tracing further
   sol = _solve(P, q, lb, ub, G, h, options)
   if throw:
     jax.debug.callback(_raise_on_failure, sol.status)

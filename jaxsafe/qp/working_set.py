@@ -8,7 +8,7 @@ the rows ``lo <= C x <= up`` (``C = [I; G]``), and the Goldfarb-Idnani
 iterations (:func:`jaxsafe.qp.dual_active_set.dual_active_set`).
 
 Under ``jax.vmap`` the batch runs by one of three schedules
-(:func:`batch_schedule`): in XLA, lockstep or with compacted lanes; or, the
+(:func:`jaxsafe.qp.schedule.batch_schedule`): in XLA, lockstep or with compacted lanes; or, the
 default on CPU, in one compiled kernel that runs each lane's loop to its end
 (:mod:`jaxsafe.qp.native`). The schedules take the same steps and find the
 same working sets; only the speed differs (and, in float32, the kernel's
@@ -18,68 +18,15 @@ float64 arithmetic).
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
 from jaxsafe.qp import linalg, native
 from jaxsafe.qp.dual_active_set import dual_active_set
+from jaxsafe.qp.lane import WorkingSet, sanitize
+from jaxsafe.qp.schedule import SCHEDULES, batch_schedule
 
 __all__ = ["WorkingSet", "working_set", "batch_schedule", "sanitize", "SCHEDULES"]
-
-SCHEDULES = ("auto", "lockstep", "compact", "native")
-# Below this batch the callback into the kernel (~0.2 ms) costs more than
-# the XLA loop it replaces (value and gradient, n = 7, 2-core CPU: lockstep
-# 0.41 vs 0.57 ms at 64 problems, 1.34 vs 0.91 ms at 256).
-_NATIVE_MIN_BATCH = 128
-
-
-class WorkingSet(NamedTuple):
-  """What the layer needs of the final working set A (one problem)."""
-
-  inverse: jax.Array            # (n, n) P^{-1} (the identity on a dummy lane)
-  H: jax.Array                  # (p, p) (C_A P^{-1} C_A^T)^{-1}, zero off A
-  positive_definite: jax.Array  # bool, P passed the definiteness test
-  u: jax.Array                  # (p,) signed multipliers, 0 off A
-  active: jax.Array             # (p,) bool
-  side: jax.Array               # (p,) +1 upper, -1 lower side
-  infeasible: jax.Array         # bool
-  iterations: jax.Array         # int32
-  values: jax.Array             # (p,) C x at the final iterate
-
-
-def batch_schedule(schedule: str, batch: int) -> str:
-  """How a batch of ``batch`` problems runs: ``"lockstep"``, ``"compact"`` or ``"native"``.
-
-  ``"lockstep"``: a ``vmap`` of the loop; every lane steps until the slowest
-  is done. ``"compact"``: finished lanes leave a fixed number of slots and
-  waiting ones take their place (:func:`jaxsafe.lanes.compacted_while`).
-  ``"native"``: each lane runs its own loop in a compiled CPU kernel
-  (:mod:`jaxsafe.qp.native`; needs numba; the program then calls back into
-  the host and cannot be exported). ``"auto"``: ``"native"`` on CPU for
-  batches of 128 or more (``"compact"`` from 256 if numba is missing), else
-  ``"lockstep"``: on GPU a step over a few thousand lanes costs about the
-  same as over a few hundred.
-  """
-  if schedule not in SCHEDULES:
-    raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
-  if schedule == "auto":
-    if jax.default_backend() != "cpu":
-      return "lockstep"
-    if batch >= _NATIVE_MIN_BATCH and native.available():
-      return "native"
-    return "compact" if batch >= 256 else "lockstep"
-  if schedule == "native" and not native.available():
-    raise ValueError('schedule="native" needs numba: pip install numba')
-  return schedule
-
-
-def sanitize(flag, q, lb, ub, G, h):
-  """The harmless problem a flagged lane runs on (P^{-1} = I, feasible at 0)."""
-  return (jnp.where(flag, 0, q), jnp.where(flag, -1, lb), jnp.where(flag, 1, ub),
-          jnp.where(flag, 0, G), jnp.where(flag, 1, h))
-
 
 def _working_set_xla(P, q, lb, ub, G, h, bad, tol, max_iter, schedule):
   n = P.shape[0]
