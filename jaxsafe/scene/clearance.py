@@ -93,8 +93,8 @@ class BodyClearances(NamedTuple):
   def constraints(self, dt, clearance) -> ControlConstraints:
     """F_O (22) with the envelope e_c: ``J_AB qdot(k+1) <= (d - e_c) / dt``, per body.
 
-    Moving the obstacles' surface out by ``e_c`` (the paper's origin offset,
-    Sect. 6) keeps the step's distance at least ``e_c`` to first order.
+    The envelope is an origin offset of the distance (Sect. 5.1.2: a collision
+    is declared below ``e_c``), so the step keeps ``d >= e_c`` to first order.
 
     Args:
       dt: control period [s].
