@@ -5,9 +5,13 @@
   Reach about 2.0 m from the shoulder (upper arm 0.9 m, forearm 0.8 m, wrist + tool 0.5 m),
   link radii 0.06-0.15 m. Collision geometry: capsules and spheres on the moving links, a box pedestal.
 
-  Contact bits: robot geoms contype=1 conaffinity=2, environment geoms (class "env") contype=2 conaffinity=1,
-  so MuJoCo pairs robot-environment only (no robot self pairs, no environment-environment pairs).
+  Contact bits: robot geoms contype=1 conaffinity=3, environment geoms (class "env") contype=2 conaffinity=1,
+  so MuJoCo pairs robot-environment and robot-robot (self), never environment-environment.
   The turret and the upper arm sit on the pedestal: <exclude> removes those two permanent contacts.
+  Self pairs: MuJoCo's parent filter skips adjacent links (they touch at their joints). Over random
+  configurations inside the limits MuJoCo C reports two robot-robot contacts: the tool folding back onto
+  the wrist housing (j5 beyond about 1.5 rad, a real collision, kept) and the wrist sphere on the
+  forearm's end cap, which is excluded below (a permanent contact at distance 0).
 
   jaxsafe reads the joint limits from jnt_range and <custom><numeric name="jaxsafe/...">:
     jaxsafe/v_max [rad/s], jaxsafe/a_max [rad/s^2] (one value per joint, in joint order),
@@ -22,7 +26,7 @@
 
   <default>
     <default class="robot">
-      <geom contype="1" conaffinity="2" rgba="0.95 0.55 0.1 1"/>
+      <geom contype="1" conaffinity="3" rgba="0.95 0.55 0.1 1"/>
       <joint type="hinge" damping="1"/>
     </default>
     <default class="env">
@@ -77,5 +81,11 @@
   <contact>
     <exclude body1="base" body2="link1"/>
     <exclude body1="base" body2="link2"/>
+    <!-- The wrist sphere (centred on the j5 axis, at the link5 origin 0.2 m past the forearm's end)
+         touches the forearm's end cap (0.8 m + 0.11 m) at EVERY configuration: j4 turns about the
+         forearm axis through the sphere centre and j5 about the sphere centre, so the distance is 0 m
+         whatever q. A joint contact, like the adjacent links MuJoCo's parent filter skips, except that
+         link4 sits between them. -->
+    <exclude body1="link3" body2="link5"/>
   </contact>
 </mujoco>

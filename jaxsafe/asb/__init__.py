@@ -5,8 +5,11 @@ joint deceleration (32): ASB1 (Sect. 4.5.1, Algorithm 1 step 3) with the full
 accelerations, ASB2 (Sect. 4.5.2, Algorithm 2 step 3) with accelerations scaled
 by ``alpha``. The stop is safe when, at every time until rest (and so forever,
 the scene being static), the joints stay inside the controller position limits
-(q_min + e_j, q_max - e_j) (10)-(11) and every (robot geom, environment geom)
-pair stays at least ``clearance`` = e_c apart (17), Sect. 5.1.2.
+(q_min + e_j, q_max - e_j) (10)-(11), every (robot geom, environment geom)
+pair stays at least ``clearance`` = e_c apart (17), Sect. 5.1.2, and every
+self pair (two robot geoms, MuJoCo's pair rules) at least
+``scene.self_clearance``. The reason is the first violation in time; a
+joint-limit time is the exact crossing (q is linear between samples).
 
 Time model (Sect. 2): the command ``qdot(k+1)`` is held over ``[k dt, (k+1) dt]``,
 so ``q(t)`` is piecewise linear; under (32) every joint moves monotonically

@@ -1,12 +1,13 @@
 """Certified (continuous-time) distance check of a stop: conservative advancement.
 
-A point of robot geom ``g`` moves at most
-``M_g = sum_j L[g, j] |q_j(t1) - q_j(t0)|`` over ``[t0, t1]``
-(``Scene.motion_bound``), so every pair distance satisfies
-``d(t) >= (d(t0) + d(t1) - M_g) / 2`` on the interval (1-Lipschitz distance,
-joints monotone under (32)). From a certified time ``t0`` with distances
-``d(t0)`` the :class:`Certifier` jumps to the farthest ``t1`` with
-``M_g(t0, t1) <= d_g(t0) - e_c`` (at least to the next control sample),
+The distance of pair ``p`` changes by at most
+``M_p = sum_j Lp[p, j] |q_j(t1) - q_j(t0)|`` over ``[t0, t1]``
+(``Scene.pair_motion_bound``: for an environment pair the motion bound of its
+robot geom, for a self pair the bound of the two geoms' relative motion), so
+``d_p(t) >= (d_p(t0) + d_p(t1) - M_p) / 2`` on the interval (M_p is additive
+along the motion: joints monotone under (32)). From a certified time ``t0``
+with distances ``d(t0)`` the :class:`Certifier` jumps to the farthest ``t1``
+with ``M_p(t0, t1) <= d_p(t0) - e_c`` for every pair (at least to the next control sample),
 evaluates the distances there, accepts ``[t0, t1]`` when the two-endpoint
 bound is ``>= e_c`` for every pair, and otherwise bisects the interval (also
 below ``dt``: between samples ``q`` is linear, Sect. 2). A distance ``< e_c``
@@ -65,17 +66,24 @@ class Certifier:
     dtype = limits.dtype
     self.L = jnp.asarray(scene.motion_bound, dtype)      # (G, n)
     self.pg = jnp.asarray(scene.pair_robot_geom)         # (P,)
+    self.is_self = scene.pair_is_self                    # (P,) static
+    self.Lp = jnp.asarray(scene.pair_motion_bound, dtype)  # (P, n)
 
   def q_at(self, ctx, tau):
     return _interp_q(self.limits, ctx.q, ctx.qdot, ctx.dt, tau, ctx.alpha)
 
   def motion(self, qa, qb):
-    return self.L @ jnp.abs(qb - qa)                     # (G,)
+    """(P,) bound M_p on each pair's distance change from qa to qb (monotone joints)."""
+    dq = jnp.abs(qb - qa)
+    # environment rows of Lp are L[pg]; per geom then gathered (same sums as before)
+    by_geom = (self.L @ dq)[self.pg]
+    if not self.is_self.any():
+      return by_geom
+    return jnp.where(jnp.asarray(self.is_self), self.Lp @ dq, by_geom)
 
   def propose(self, ctx, tau0, q_tau0, d0):
-    """Farthest tau with M_g(tau0, tau) <= advance * slack_g, at least the next sample."""
-    G = self.L.shape[0]
-    slack = (jnp.full((G,), jnp.inf, d0.dtype).at[self.pg].min(d0) - ctx.c_eff) * self.advance
+    """Farthest tau with M_p(tau0, tau) <= advance * slack_p, at least the next sample."""
+    slack = (d0 - ctx.c_eff) * self.advance
     def fits(tau):
       return jnp.all(self.motion(q_tau0, self.q_at(ctx, tau)) <= slack)
     def body(_, ab):
@@ -97,7 +105,8 @@ class Certifier:
     return dict(status=status, started=jnp.asarray(False), tau0=zero, q_tau0=ctx.q,
                 d0=jnp.full((P,), jnp.inf, dtype), tau1=zero,
                 evals=jnp.zeros((), jnp.int32), dmin=jnp.asarray(jnp.inf, dtype),
-                pmin=jnp.int32(-1), vtime=jnp.asarray(jnp.inf, dtype), vpair=jnp.int32(-1))
+                pmin=jnp.int32(-1), vtime=jnp.asarray(jnp.inf, dtype), vpair=jnp.int32(-1),
+                wpair=jnp.int32(-1), wtau=zero)
 
   def done(self, c):
     """Decided, or out of budget."""
@@ -113,7 +122,7 @@ class Certifier:
     e1 = evaluate_pairs(self.scene, q1, ctx.c_eff, self.exact_per_group)
     finite = jnp.all(jnp.isfinite(e1.d))
     hit = e1.hit
-    m = self.motion(c["q_tau0"], q1)[self.pg]            # (P,)
+    m = self.motion(c["q_tau0"], q1)                     # (P,)
     # d(t) >= (d0 + d1 - M) / 2 on [tau0, tau1] (1-Lipschitz, monotone joints)
     lb = jnp.minimum(0.5 * (c["d0"] + e1.d - m), jnp.minimum(c["d0"], e1.d))
     certified = first | jnp.all(lb >= ctx.c_eff)
@@ -139,14 +148,25 @@ class Certifier:
                dmin=jnp.minimum(c["dmin"], e1.dmin),
                pmin=jnp.where(e1.dmin < c["dmin"], e1.pmin, c["pmin"]),
                vtime=jnp.where(hit, tau1 * ctx.dt, c["vtime"]),
-               vpair=jnp.where(hit, e1.pmin, c["vpair"]).astype(jnp.int32))
+               vpair=jnp.where(hit, e1.pmin, c["vpair"]).astype(jnp.int32),
+               # the pair holding the walk back: an undecidable value, else the
+               # pair of the smallest bound over the last interval
+               wpair=jnp.where(e1.unsure, e1.unsure_pair,
+                               jnp.where(first, e1.pmin,
+                                         jnp.argmin(lb))).astype(jnp.int32),
+               # ... and the end of the interval it is waiting on
+               wtau=jnp.where(certified & ~e1.unsure, nxt, tau1))
     return jax.tree_util.tree_map(lambda a, b: jnp.where(running0, a, b), new, c)
 
   def outcome(self, ctx, c) -> PairOutcome:
-    """The :class:`PairOutcome`; still running means UNDECIDED."""
+    """The :class:`PairOutcome`; still running means UNDECIDED.
+
+    Undecided: ``wpair`` could not be certified beyond ``tau0``; the walk was
+    trying to reach ``wtau`` (an undecidable value: at ``wtau`` itself).
+    """
     status = jnp.where(c["status"] < 0, Reason.UNDECIDED, c["status"]).astype(jnp.int32)
     return PairOutcome(status, c["vtime"], c["vpair"], c["tau0"] * ctx.dt, c["dmin"],
-                       c["pmin"], c["evals"])
+                       c["pmin"], c["evals"], c["wpair"], c["wtau"] * ctx.dt)
 
 
 def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget: int,

@@ -83,8 +83,9 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
     qdot: (B, n) joint velocities [rad/s].
     dt: control period [s].
     alpha: acceleration scale in (0, 1] (1: ASB1, < 1: ASB2, Sect. 4.5.2).
-    clearance: e_c [m]: a pair closer than this is a collision (Sect. 5.1.2).
-      Default ``scene.clearance``.
+    clearance: e_c [m]: an environment pair closer than this is a collision
+      (Sect. 5.1.2). Default ``scene.clearance``. Self pairs (two robot
+      geoms, ``scene.pair_is_self``) use ``scene.self_clearance``.
     mode: ``"certified"`` (continuous time, Definition 2) or ``"sampled"``
       (control samples only).
     budget: certified mode: maximum distance evaluations per candidate

@@ -24,7 +24,13 @@ def describe_result(scene: Scene, result: AsbResult, i: int) -> str:
     msg += (f" of joint {scene.joint_names[int(result.violation_joint[i])]!r} at "
             f"t = {float(result.violation_time[i]):.4f} s")
   elif r == Reason.UNDECIDED:
-    msg += f" (certified up to {float(result.certified_until[i]):.4f} s)"
+    msg += f" (certified up to {float(result.certified_until[i]):.4f} s"
+    p = int(result.undecided_pair[i])
+    if p >= 0:
+      a, b = scene.pair_names(p)
+      msg += (f"; waiting on {a!r} with {b!r} up to "
+              f"t = {float(result.undecided_time[i]):.4f} s")
+    msg += ")"
   return msg
 
 

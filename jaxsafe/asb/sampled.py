@@ -28,11 +28,14 @@ def check_samples(scene: Scene, limits: JointLimits, ctx: CandidateContext, num_
   dtype = ctx.q.dtype
 
   def step(carry, k):
-    first_k, first_p, dmin, pmin, nonfinite, unsure = carry
+    first_k, first_p, dmin, pmin, nonfinite, unsure, u_k, u_p = carry
     qk, _ = deceleration.stop_state(limits, ctx.q, ctx.qdot, ctx.dt, k, ctx.alpha)
     e = evaluate_pairs(scene, qk, ctx.c_eff, exact_per_group)
     active = k.astype(dtype) <= ctx.tau_end
-    unsure = unsure | (active & e.unsure & (first_k < 0))
+    new_unsure = active & e.unsure & (first_k < 0) & ~unsure
+    u_k = jnp.where(new_unsure, k, u_k)
+    u_p = jnp.where(new_unsure, e.unsure_pair, u_p)
+    unsure = unsure | new_unsure
     hit = active & e.hit & (first_k < 0)
     first_p = jnp.where(hit, e.pmin, first_p)
     first_k = jnp.where(hit, k, first_k)
@@ -40,11 +43,11 @@ def check_samples(scene: Scene, limits: JointLimits, ctx: CandidateContext, num_
     dmin = jnp.where(better, e.dmin, dmin)
     pmin = jnp.where(better, e.pmin, pmin)
     nonfinite = nonfinite | (active & ~jnp.all(jnp.isfinite(e.d)))
-    return (first_k, first_p, dmin, pmin, nonfinite, unsure), None
+    return (first_k, first_p, dmin, pmin, nonfinite, unsure, u_k, u_p), None
 
   init = (jnp.int32(-1), jnp.int32(-1), jnp.asarray(jnp.inf, dtype), jnp.int32(-1),
-          jnp.asarray(False), jnp.asarray(False))
-  (first_k, first_p, dmin, pmin, nonfinite, unsure), _ = jax.lax.scan(
+          jnp.asarray(False), jnp.asarray(False), jnp.int32(-1), jnp.int32(-1))
+  (first_k, first_p, dmin, pmin, nonfinite, unsure, u_k, u_p), _ = jax.lax.scan(
       step, init, jnp.arange(num_steps + 1, dtype=jnp.int32))
   hit = first_k >= 0
   status = jnp.where(nonfinite, Reason.NON_FINITE_DISTANCE,
@@ -56,4 +59,5 @@ def check_samples(scene: Scene, limits: JointLimits, ctx: CandidateContext, num_
   # samples only: nothing is certified between samples
   cert_until = jnp.zeros((), dtype)
   evals = jnp.full((), num_steps + 1, jnp.int32)
-  return PairOutcome(status, vtime, first_p, cert_until, dmin, pmin, evals)
+  u_time = jnp.where(u_k >= 0, u_k.astype(dtype) * ctx.dt, jnp.inf)
+  return PairOutcome(status, vtime, first_p, cert_until, dmin, pmin, evals, u_p, u_time)

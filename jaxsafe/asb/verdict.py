@@ -74,6 +74,11 @@ class AsbResult(NamedTuple):
     min_distance_pair: (B,) int32 pair index of ``min_distance``.
     stop_time: (B,) duration of the stop until rest [s].
     evaluations: (B,) int32 distance evaluations used (FK + all pairs each).
+    undecided_pair: (B,) int32, for UNDECIDED: the pair that could not be
+      certified (its bound below the clearance, or undecidable value), -1
+      otherwise (or when not known).
+    undecided_time: (B,) for UNDECIDED: the time [s] the walk was trying to
+      certify up to from ``certified_until`` (inf otherwise).
   """
 
   safe: jax.Array
@@ -86,6 +91,8 @@ class AsbResult(NamedTuple):
   min_distance_pair: jax.Array
   stop_time: jax.Array
   evaluations: jax.Array
+  undecided_pair: jax.Array
+  undecided_time: jax.Array
 
 
 # ------------------------------------------------------------ pair distances
@@ -97,6 +104,7 @@ class PairEvaluation(NamedTuple):
   pmin: jax.Array       # its pair
   hit: jax.Array        # an exact distance < clearance: a real violation
   unsure: jax.Array     # a lower bound < clearance (cannot decide this time)
+  unsure_pair: jax.Array  # int32, the closest such pair (-1: none)
 
 
 def evaluate_pairs(scene: Scene, q, c_eff, exact_per_group) -> PairEvaluation:
@@ -113,8 +121,11 @@ def evaluate_pairs(scene: Scene, q, c_eff, exact_per_group) -> PairEvaluation:
   d_exact = jnp.where(exact, d, jnp.inf)
   p = jnp.argmin(d_exact)
   below = d < c_eff
-  unsure = jnp.any(below & ~exact) | jnp.any(exact & ~below & (d < 0))
-  return PairEvaluation(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact), unsure)
+  unsure_mask = (below & ~exact) | (exact & ~below & (d < 0))
+  unsure = jnp.any(unsure_mask)
+  up = jnp.where(unsure, jnp.argmin(jnp.where(unsure_mask, d, jnp.inf)), -1)
+  return PairEvaluation(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact), unsure,
+                        up.astype(jnp.int32))
 
 
 class PairOutcome(NamedTuple):
@@ -127,13 +138,20 @@ class PairOutcome(NamedTuple):
   min_distance: jax.Array      # [m], smallest exact distance evaluated
   min_distance_pair: jax.Array  # int32
   evaluations: jax.Array       # int32
+  undecided_pair: jax.Array    # int32, -1 if none / unknown
+  undecided_time: jax.Array    # [s], the time being certified when undecided (inf if none)
 
 
 # --------------------------------------------------------- start and joints
 def _joint_limit_violation(limits, q0, qdot0, dt, alpha, k_end, lo, hi):
-  """First step at which a joint leaves [lo, hi] during the stop (monotone q).
+  """When a joint first leaves [lo, hi] during the stop (monotone q).
 
-  Returns (violated bool, first step int, joint int).
+  The first step k already outside is found per joint; q is linear on
+  [k - 1, k] (Sect. 2), so the exact crossing is ``k - 1 + (bound - q(k-1)) /
+  (q(k) - q(k-1))`` (q(k-1) is inside: k is the first step outside, and the
+  start is inside).
+
+  Returns (violated bool, crossing time in steps (float), joint int).
   """
   prof = deceleration.stop_profile(limits, q0, qdot0, dt, alpha)
   q_end = prof.stop_position
@@ -153,7 +171,13 @@ def _joint_limit_violation(limits, q0, qdot0, dt, alpha, k_end, lo, hi):
     o = out(mid)
     return jnp.where(o, a, mid), jnp.where(o, mid, b)
   lo_k, hi_k = jax.lax.fori_loop(0, 32, body, (lo_k, hi_k))
-  first = jnp.where(bad_end, hi_k, jnp.inf)
+  qa, _ = deceleration.stop_state(limits, q0, qdot0, dt, hi_k - 1, alpha)
+  qb, _ = deceleration.stop_state(limits, q0, qdot0, dt, hi_k, alpha)
+  bound = jnp.where(qb > hi, hi, lo)
+  step = qb - qa
+  frac = jnp.clip((bound - qa) / jnp.where(step == 0, 1.0, step), 0.0, 1.0)
+  crossing = (hi_k - 1) + frac
+  first = jnp.where(bad_end, crossing, jnp.inf)
   joint = jnp.argmin(first)
   return bad_end.any(), first[joint], joint.astype(jnp.int32)
 
@@ -180,13 +204,13 @@ class CandidateContext(NamedTuple):
   qdot: jax.Array       # (n,) [rad/s]
   dt: jax.Array         # [s]
   alpha: jax.Array
-  c_eff: jax.Array      # clearance + tolerance [m]
+  c_eff: jax.Array      # clearance + tolerance [m]; (P,) per pair with self pairs
   ok0: jax.Array        # start state passes the input / limit checks
   reason0: jax.Array
   k_end: jax.Array      # steps until rest (float)
-  tau_end: jax.Array    # steps to check collisions (up to a joint-limit violation)
+  tau_end: jax.Array    # steps to check collisions (up to a joint-limit crossing)
   jl_bad: jax.Array
-  jl_time: jax.Array    # [s]
+  jl_time: jax.Array    # [s], the exact crossing
   jl_joint: jax.Array
 
 
@@ -202,7 +226,8 @@ def prepare_candidate(scene: Scene, limits: JointLimits, q, qdot, dt, alpha, cle
     qdot: (n,) start velocity [rad/s].
     dt: control period [s].
     alpha: deceleration scale in (0, 1] (ASB2, Sect. 4.5.2).
-    clearance: e_c [m] or None.
+    clearance: e_c [m] or None, for the environment pairs (self pairs:
+      ``scene.self_clearance``).
     tolerance: extra distance margin [m] or None (0 in float64, 1e-5 m in float32).
 
   Returns:
@@ -231,8 +256,11 @@ def prepare_candidate(scene: Scene, limits: JointLimits, q, qdot, dt, alpha, cle
                                                      k_end, lo, hi)
   jl_step = jl_step.astype(dtype)
   tau_end = jnp.where(jl_bad, jl_step, k_end)
-  return CandidateContext(q_s, qdot_s, dt_s, alpha_s,
-                          jnp.where(ok0, clearance + tolerance, 0.0),
+  c_eff = clearance + tolerance
+  if scene.pair_is_self.any():  # self pairs keep scene.self_clearance
+    c_eff = jnp.where(jnp.asarray(scene.pair_is_self),
+                      jnp.asarray(scene.self_clearance, dtype) + tolerance, c_eff)
+  return CandidateContext(q_s, qdot_s, dt_s, alpha_s, jnp.where(ok0, c_eff, 0.0),
                           ok0, reason0, k_end, tau_end, jl_bad,
                           jnp.where(jl_bad, jl_step * dt_s, jnp.inf), jl_joint)
 
@@ -242,13 +270,17 @@ def finalize_result(ctx: CandidateContext, pairs: PairOutcome, mode: str,
                     num_steps: int | None) -> AsbResult:
   """The verdict of ONE candidate: start checks, joint limits and pair outcome merged.
 
-  The earlier of a joint-limit and a definite collision violation is reported;
-  in sampled mode a stop longer than ``num_steps`` samples is not safe.
+  The first violation in time is reported. The pairs are only walked up to
+  the joint-limit crossing (``ctx.tau_end``), so a collision found is never
+  later than it; the joint limit is the reason only when the pairs are
+  certified (sampled: clear at every sample) up to the crossing. A walk that
+  stops short of it (UNDECIDED, non-finite distance) stays that: the stop may
+  collide before reaching the limit. In sampled mode a stop longer than
+  ``num_steps`` samples is not safe.
   """
   c_reason, c_time, c_pair = pairs.reason, pairs.violation_time, pairs.violation_pair
   stop_time = ctx.k_end * ctx.dt
-  col_definite = (c_reason == Reason.COLLISION) | (c_reason == Reason.INITIAL_COLLISION)
-  use_jl = ctx.jl_bad & ~(col_definite & (c_time <= ctx.jl_time))
+  use_jl = ctx.jl_bad & (c_reason == Reason.SAFE)
   reason = jnp.where(use_jl, Reason.POSITION_LIMIT, c_reason)
   if mode == "sampled":
     reason = jnp.where((reason == Reason.SAFE) & (ctx.k_end > num_steps),
@@ -273,4 +305,7 @@ def finalize_result(ctx: CandidateContext, pairs: PairOutcome, mode: str,
       min_distance=jnp.where(ctx.ok0, pairs.min_distance, jnp.nan),
       min_distance_pair=jnp.where(ctx.ok0, pairs.min_distance_pair, -1).astype(jnp.int32),
       stop_time=jnp.where(ctx.ok0, stop_time, jnp.nan),
-      evaluations=jnp.where(ctx.ok0, pairs.evaluations, 0).astype(jnp.int32))
+      evaluations=jnp.where(ctx.ok0, pairs.evaluations, 0).astype(jnp.int32),
+      undecided_pair=jnp.where(reason == Reason.UNDECIDED, pairs.undecided_pair,
+                               -1).astype(jnp.int32),
+      undecided_time=jnp.where(reason == Reason.UNDECIDED, pairs.undecided_time, jnp.inf))

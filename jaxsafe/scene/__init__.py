@@ -5,6 +5,7 @@ Modules (one pipeline stage each):
   pairs: robot/environment split and MuJoCo's collision-pair rules.
   kinematics: fast forward kinematics of the robot geoms, point Jacobians,
     the motion bound of the ASB, the ``mjx.kinematics`` wrapper.
+  custom: the ``jaxsafe/*`` MJCF numerics (limits, clearances, self-collision switch).
   clearance: the batched pair loop (exact distances, screened distances,
     clearance values), the closest pair per body, and the F_O rows.
 """

@@ -15,7 +15,11 @@ the one batched loop over the pair type groups, with one of two kernels:
 
 Screening (:func:`is_screened`, the one place of the policy): pairs that would
 need the iterative convex solver may get a box lower bound instead, exact
-values only for the few closest of their type group.
+values only for the few closest of their type group (environment pairs only;
+self pairs are always evaluated).
+
+Self pairs (two robot geoms) get their own F_O rows after the per-body rows:
+``normal^T (J_A - J_B) qdot <= d / dt`` (both witness points move).
 """
 
 from __future__ import annotations
@@ -46,15 +50,16 @@ _SCREEN_ROBOT = {int(mujoco.mjtGeom.mjGEOM_CAPSULE), _BOX}
 
 
 class SceneDistances(NamedTuple):
-  """Distances of all pairs at one configuration.
+  """Distances of all pairs (environment, then self) at one configuration.
 
   Attributes:
     distance: (P,) signed distance of each pair [m] (negative: penetration).
-    point_a: (P, 3) witness point on the robot geom [m].
-    point_b: (P, 3) witness point on the environment geom [m].
-    normal: (P, 3) unit normal from the robot geom to the environment geom.
-    body_distance: (nbody,) smallest pair distance of each robot body [m]
-      (+inf for a body without pairs).
+    point_a: (P, 3) witness point on the (first) robot geom [m].
+    point_b: (P, 3) witness point on the environment geom (self pair: the
+      second robot geom) [m].
+    normal: (P, 3) unit normal from geom a to geom b.
+    body_distance: (nbody,) smallest environment-pair distance of each robot
+      body [m] (+inf for a body without pairs).
     body_pair: (nbody,) int32 index into ``scene.pairs`` of that closest pair
       (-1 for a body without pairs).
   """
@@ -82,6 +87,8 @@ class BodyClearances(NamedTuple):
       witness point A of that pair along A -> B (``= -d distance / d q``).
     pair_distance: (P,) the value of every pair [m].
     pair_evaluated: (P,) bool, False where ``pair_distance`` is a box bound.
+    self_jacobian: (S, n) row ``normal^T (J_A - J_B)`` of each self pair
+      (``scene.pairs[scene.pair_is_self]``), its value in ``pair_distance``.
   """
 
   distance: jax.Array
@@ -89,8 +96,9 @@ class BodyClearances(NamedTuple):
   jacobian: jax.Array
   pair_distance: jax.Array
   pair_evaluated: jax.Array
+  self_jacobian: jax.Array
 
-  def constraints(self, dt, clearance) -> ControlConstraints:
+  def constraints(self, dt, clearance, self_clearance=0.0) -> ControlConstraints:
     """F_O (22) with the envelope e_c: ``J_AB qdot(k+1) <= (d - e_c) / dt``, per body.
 
     The envelope is an origin offset of the distance (Sect. 5.1.2: a collision
@@ -99,12 +107,18 @@ class BodyClearances(NamedTuple):
     Args:
       dt: control period [s].
       clearance: envelope e_c around the environment [m].
+      self_clearance: the same for the self-pair rows [m] (``scene.self_clearance``).
 
     Returns:
-      ``ControlConstraints`` with rows only (nbody, n); a body without pairs
-      has ``h = +inf`` (no constraint).
+      ``ControlConstraints`` with rows only: (nbody + S, n), the body rows then
+      one per self pair; a body without pairs has ``h = +inf`` (no constraint).
     """
-    return ControlConstraints.from_rows(self.jacobian, (self.distance - clearance) / dt)
+    S = self.self_jacobian.shape[0]
+    if S == 0:
+      return ControlConstraints.from_rows(self.jacobian, (self.distance - clearance) / dt)
+    G = jnp.concatenate([self.jacobian, self.self_jacobian])
+    h = jnp.concatenate([self.distance - clearance, self.pair_distance[-S:] - self_clearance])
+    return ControlConstraints.from_rows(G, h / dt)
 
 
 def is_screened(type_a: int, type_b: int, clearance: bool) -> bool:
@@ -193,6 +207,13 @@ def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
       sel = jnp.asarray(idx)[top]
     out = jax.tree.map(lambda o, v: o.at[sel].set(v), out, res)
     evaluated = evaluated.at[sel].set(True)
+  for ta, tb, idx in scene.self_pair_groups:  # both geoms move: poses from gpos
+    ra, rb = scene.pair_robot_geom[idx], scene.pair_robot_geom_b[idx]
+    sa = jnp.asarray(m.geom_size[scene.pairs[idx, 0]], dtype)
+    sb = jnp.asarray(m.geom_size[scene.pairs[idx, 1]], dtype)
+    res = _vmapped(kernel, ta, tb)(sa, gpos[ra], gmat[ra], sb, gpos[rb], gmat[rb])
+    out = jax.tree.map(lambda o, v: o.at[idx].set(v), out, res)
+    evaluated = evaluated.at[idx].set(True)
   return out, evaluated
 
 
@@ -211,10 +232,23 @@ def closest_pair_per_body(scene: Scene, distance):
 
 def _line_jacobians(scene: Scene, res: GeomDistance, body_pair, anchors, axes):
   """(nbody, n) rows ``normal^T J_A(point_a)`` of each body's pair (22)."""
+  if len(scene.robot_bodies) == 0:  # only self pairs
+    return jnp.zeros((0, scene.n), res.distance.dtype)
   p = jnp.maximum(body_pair, 0)
   jac = jax.vmap(lambda pt, b: kinematics.point_jacobian(scene, anchors, axes, pt, b))(
       res.point_a[p], jnp.arange(len(scene.robot_bodies)))
   return jnp.einsum("bi,bij->bj", res.normal[p], jac)
+
+
+def _self_jacobians(scene: Scene, res: GeomDistance, anchors, axes):
+  """(S, n) rows ``normal^T (J_A(point_a) - J_B(point_b))`` of the self pairs."""
+  idx = np.flatnonzero(scene.pair_is_self)
+  if idx.size == 0:
+    return jnp.zeros((0, scene.n), res.distance.dtype)
+  jac = lambda pt, g: kinematics.point_jacobian_of_geom(scene, anchors, axes, pt, g)
+  ja = jax.vmap(jac)(res.point_a[idx], jnp.asarray(scene.pair_robot_geom[idx]))
+  jb = jax.vmap(jac)(res.point_b[idx], jnp.asarray(scene.pair_robot_geom_b[idx]))
+  return jnp.einsum("pi,pij->pj", res.normal[idx], ja - jb)
 
 
 def distances(scene: Scene, q) -> SceneDistances:
@@ -246,11 +280,19 @@ def clearance_values(scene: Scene, q, exact_per_group: int = 2):
 
 
 def obstacle_rows(scene: Scene, q):
-  """F_O rows (22) on exact distances, no envelope: ``(J_AB (nbody, n), d (nbody,))``."""
+  """F_O rows (22) on exact distances, no envelope: ``(J_AB (R, n), d (R,))``.
+
+  R = nbody + S: one row per robot body (its closest environment pair), then
+  one per self pair.
+  """
   gpos, gmat, anchors, axes = kinematics.robot_kinematics(scene, q)
   res, _ = pair_values(scene, gpos, gmat)
   body_d, body_p = closest_pair_per_body(scene, res.distance)
-  return _line_jacobians(scene, res, body_p, anchors, axes), body_d
+  J = _line_jacobians(scene, res, body_p, anchors, axes)
+  if not scene.pair_is_self.any():
+    return J, body_d
+  return (jnp.concatenate([J, _self_jacobians(scene, res, anchors, axes)]),
+          jnp.concatenate([body_d, res.distance[scene.pair_is_self]]))
 
 
 def body_clearances(scene: Scene, q, exact_per_group: int = 2) -> BodyClearances:
@@ -259,7 +301,7 @@ def body_clearances(scene: Scene, q, exact_per_group: int = 2) -> BodyClearances
   res, evaluated = pair_values(scene, gpos, gmat, True, exact_per_group)
   body_d, body_p = closest_pair_per_body(scene, res.distance)
   return BodyClearances(body_d, body_p, _line_jacobians(scene, res, body_p, anchors, axes),
-                        res.distance, evaluated)
+                        res.distance, evaluated, _self_jacobians(scene, res, anchors, axes))
 
 
 def obstacle_constraints(scene: Scene, q, dt, clearance=None,
@@ -269,4 +311,4 @@ def obstacle_constraints(scene: Scene, q, dt, clearance=None,
   ``d`` is the ``geom_clearance`` value (see :meth:`jaxsafe.scene.Scene.obstacle_constraints`).
   """
   e_c = scene.clearance if clearance is None else clearance
-  return body_clearances(scene, q, exact_per_group).constraints(dt, e_c)
+  return body_clearances(scene, q, exact_per_group).constraints(dt, e_c, scene.self_clearance)

@@ -31,7 +31,8 @@ if TYPE_CHECKING:
   from jaxsafe.scene.model import Scene
 
 __all__ = ["KinematicsPlan", "kinematics_plan", "robot_kinematics", "mjx_kinematics",
-           "put_mjx_model", "point_jacobian", "motion_bound"]
+           "put_mjx_model", "point_jacobian", "point_jacobian_of_geom", "motion_bound",
+           "pair_motion_bound"]
 
 
 class KinematicsPlan(NamedTuple):
@@ -213,6 +214,13 @@ def mjx_kinematics(scene: Scene, q):
   return mjx.kinematics(_mjx_model_as(scene, q.dtype), d)
 
 
+def _masked_point_jacobian(scene: Scene, anchors, axes, point, moves):
+  types = scene.mj_model.jnt_type[scene.joint_ids]
+  hinge = jnp.cross(axes, point[None, :] - anchors)
+  cols = jnp.where(jnp.asarray(types == HINGE)[:, None], hinge, axes)
+  return jnp.where(moves[:, None], cols, 0.0).T
+
+
 def point_jacobian(scene: Scene, anchors, axes, point, body_index):
   """(3, n) Jacobian of a world point rigidly attached to robot body ``body_index``.
 
@@ -220,11 +228,15 @@ def point_jacobian(scene: Scene, anchors, axes, point, body_index):
   slides, 0 for joints that do not move the body (world anchors and axes
   from :func:`robot_kinematics`).
   """
-  types = scene.mj_model.jnt_type[scene.joint_ids]
-  hinge = jnp.cross(axes, point[None, :] - anchors)
-  cols = jnp.where(jnp.asarray(types == HINGE)[:, None], hinge, axes)
   moves = jnp.asarray(scene.joint_ancestor)[body_index]  # (n,)
-  return jnp.where(moves[:, None], cols, 0.0).T
+  return _masked_point_jacobian(scene, anchors, axes, point, moves)
+
+
+def point_jacobian_of_geom(scene: Scene, anchors, axes, point, geom_index):
+  """(3, n) Jacobian of a world point rigidly attached to robot geom ``geom_index``
+  (an index into ``scene.robot_geoms``), as :func:`point_jacobian`."""
+  moves = jnp.asarray(scene.geom_joint_ancestor)[geom_index]  # (n,)
+  return _masked_point_jacobian(scene, anchors, axes, point, moves)
 
 
 def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndarray:
@@ -293,3 +305,38 @@ def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndar
     raise ValueError("a joint without finite range lies between a robot joint and a robot geom:"
                      " the motion bound is infinite")
   return L
+
+
+def pair_motion_bound(L: np.ndarray, geom_a: np.ndarray, geom_b: np.ndarray,
+                      geom_ancestor: np.ndarray) -> np.ndarray:
+  """(P, n) bound on how fast each pair's distance can change per unit |dq_j|.
+
+  Environment pair (geom_b = -1): the environment is static and the distance
+  is 1-Lipschitz in the motion of geom A, so row p is ``L[A]``.
+
+  Self pair (A on body a, B on body b). Claim: over a monotone joint motion
+  from q to q', ``|d(q') - d(q)| <= sum_j (L[A, j] [j moves a, not b]
+  + L[B, j] [j moves b, not a]) |q'_j - q_j|``. Proof: a joint that moves both
+  bodies sits on a common ancestor of a and b and moves both subtrees by the
+  same rigid transform; the distance is invariant under a rigid motion of both
+  geoms, so d(q') = d(q''), where q'' equals q' on the joints exclusive to a
+  or b and q on the common ones. Going from q to q'', joints exclusive to b
+  do not move A and joints exclusive to a do not move B, so A's points move
+  at most ``sum_{j excl. a} L[A, j] |dq_j|`` and B's at most
+  ``sum_{j excl. b} L[B, j] |dq_j|`` (``L`` bounds a point's speed over ALL
+  configurations, :func:`motion_bound`, so it holds at q'' too). The
+  distance of two sets changes by at most the sum of the largest
+  displacements of their points (1-Lipschitz in each set). The bound is
+  additive along a monotone motion, which the two-endpoint certificate needs.
+
+  Args:
+    L: (G, n) per-geom motion bound; geom_a, geom_b: (P,) indices into the
+      robot geoms (geom_b -1 for environment pairs); geom_ancestor: (G, n)
+      bool, joint j moves geom g.
+  """
+  geom_b = np.asarray(geom_b)
+  is_self = geom_b >= 0
+  b = np.where(is_self, geom_b, 0)
+  moves_a, moves_b = geom_ancestor[geom_a], geom_ancestor[b]
+  self_rows = L[geom_a] * (moves_a & ~moves_b) + L[b] * (moves_b & ~moves_a)
+  return np.where(is_self[:, None], self_rows, L[geom_a])

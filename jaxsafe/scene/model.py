@@ -2,7 +2,8 @@
 
 A :class:`Scene` is built once from an MJCF model (``Scene.from_mjcf``). It
 decides which bodies are the robot and finds the (robot geom, environment geom)
-pairs MuJoCo itself would collide (rules: ``jaxsafe.scene.pairs``); joint
+pairs and, unless switched off, the (robot geom, robot geom) self pairs MuJoCo
+itself would collide (rules: ``jaxsafe.scene.pairs``); joint
 limits and the clearance e_c come from the MJCF's
 ``<custom><numeric name="jaxsafe/...">``. For one joint configuration ``q``
 (vmap for batches) its methods evaluate:
@@ -30,8 +31,9 @@ import numpy as np
 
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import clearance as scene_clearance
+from jaxsafe.scene.custom import limits_from_model, self_clearance, self_collision_switch
 from jaxsafe.scene import kinematics as scene_kinematics
-from jaxsafe.scene.pairs import (HINGE, SLIDE, find_pairs, joint_moves_body, object_name,
+from jaxsafe.scene.pairs import (find_pairs, find_self_pairs, joint_moves_body, object_name,
                                  pair_type_groups, robot_joint_ids)
 
 __all__ = ["Scene", "load_bundled_scene", "BUNDLED_SCENES", "models_dir"]
@@ -64,52 +66,6 @@ def load_bundled_scene(name: str = "cutterhead", **kwargs) -> "Scene":
   return Scene.from_mjcf(os.path.join(models_dir(), f"scene_{name}.xml"), **kwargs)
 
 
-def _limits_from_model(m, joint_ids, names):
-  """(JointLimits or None, why not, clearance) from jnt_range and the jaxsafe numerics."""
-  def numeric(key):
-    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, key)
-    if i < 0:
-      return None
-    adr, size = m.numeric_adr[i], m.numeric_size[i]
-    return np.asarray(m.numeric_data[adr:adr + size], float)
-
-  n = len(joint_ids)
-  all_ids = [j for j in range(m.njnt) if m.jnt_type[j] in (HINGE, SLIDE)]
-
-  def per_joint(key, value):
-    if value.size == 1:
-      return np.full(n, value[0])
-    if value.size == n:
-      return value
-    if value.size == len(all_ids):
-      return value[[all_ids.index(j) for j in joint_ids]]
-    raise ValueError(f"<numeric name={key!r}> has {value.size} values; expected 1, {n} "
-                     f"(robot joints) or {len(all_ids)} (hinge/slide joints of the model)")
-
-  clearance = numeric("jaxsafe/clearance")
-  if clearance is not None and (clearance.size != 1 or not clearance[0] >= 0):
-    raise ValueError(f"<numeric name='jaxsafe/clearance'> must be one value >= 0 [m], got {clearance}")
-  clearance = float(clearance[0]) if clearance is not None else 0.0
-
-  v_max, a_max = numeric("jaxsafe/v_max"), numeric("jaxsafe/a_max")
-  missing = [k for k, v in (("jaxsafe/v_max", v_max), ("jaxsafe/a_max", a_max)) if v is None]
-  unlimited = [names[k] for k, j in enumerate(joint_ids) if not m.jnt_limited[j]]
-  if missing or unlimited:
-    why = []
-    if missing:
-      why.append("the model has no " + " and no ".join(f"<numeric name={k!r}>" for k in missing))
-    if unlimited:
-      why.append(f"joints {unlimited} have no range")
-    return None, "scene.limits unavailable: " + "; ".join(why) + \
-        " (build jaxsafe.limits.JointLimits.create(...) yourself)", clearance
-  env = numeric("jaxsafe/envelope")
-  limits = JointLimits.create(
-      q_min=m.jnt_range[joint_ids, 0], q_max=m.jnt_range[joint_ids, 1],
-      v_max=per_joint("jaxsafe/v_max", v_max), a_max=per_joint("jaxsafe/a_max", a_max),
-      envelope=0.0 if env is None else per_joint("jaxsafe/envelope", env), names=names)
-  return limits, None, clearance
-
-
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
 class Scene:
   """A robot in a static environment (build with :meth:`from_mjcf`).
@@ -122,17 +78,30 @@ class Scene:
     mjx_model: the MJX model (device arrays in the default float dtype).
     joint_names: names of the n robot joints, in model order.
     joint_ids: (n,) MuJoCo joint ids; qpos_adr: (n,) their qpos addresses.
-    pairs: (P, 2) int MuJoCo geom ids (robot geom, environment geom).
-    robot_bodies: (nbody,) MuJoCo body ids of the robot bodies with pairs.
-    pair_body: (P,) index into ``robot_bodies`` of each pair's robot body.
+    pairs: (P, 2) int MuJoCo geom ids: first the environment pairs (robot
+      geom, environment geom), then the self pairs (robot geom, robot geom).
+    pair_is_self: (P,) bool, a self pair.
+    self_collision: whether self pairs were looked for.
+    robot_bodies: (nbody,) MuJoCo body ids of the robot bodies with environment pairs.
+    pair_body: (P,) index into ``robot_bodies`` of each environment pair's robot
+      body (-1 for a self pair).
     robot_geoms: (G,) MuJoCo geom ids of the robot geoms in pairs.
-    pair_robot_geom: (P,) index into ``robot_geoms`` of each pair's robot geom.
+    pair_robot_geom: (P,) index into ``robot_geoms`` of each pair's first geom.
+    pair_robot_geom_b: (P,) index into ``robot_geoms`` of a self pair's second
+      geom (-1 for an environment pair).
     motion_bound: (G, n) coefficients L [m/rad for hinges, 1 for slides]: over
       any joint motion, a point of robot geom g moves at most
       ``sum_j L[g, j] |dq_j|`` when every joint moves monotonically.
+    pair_motion_bound: (P, n): a pair's distance changes by at most
+      ``sum_j pair_motion_bound[p, j] |dq_j|`` (``kinematics.pair_motion_bound``).
     joint_ancestor: (nbody, n) bool, joint j moves robot body b.
+    geom_joint_ancestor: (G, n) bool, joint j moves robot geom g.
     clearance: default clearance e_c [m] (``<numeric name="jaxsafe/clearance">``, else 0).
-    pair_groups: ``((type_a, type_b, pair indices), ...)``, pairs by geom types.
+    self_clearance: clearance of the self pairs [m] (``<numeric
+      name="jaxsafe/self_clearance">``, else 0): e_c is an envelope around the
+      environment (Sect. 5.1.2); links of one arm may pass closer.
+    pair_groups: ``((type_a, type_b, pair indices), ...)``, environment pairs by geom types.
+    self_pair_groups: the same for the self pairs (indices into ``pairs``).
     kinematics_plan: static data of the fast forward kinematics.
     source: the MJCF file, or None when loaded from a string or an MjModel.
   """
@@ -151,6 +120,13 @@ class Scene:
   joint_ancestor: np.ndarray
   clearance: float
   pair_groups: tuple
+  pair_is_self: np.ndarray
+  self_collision: bool
+  pair_robot_geom_b: np.ndarray
+  pair_motion_bound: np.ndarray
+  geom_joint_ancestor: np.ndarray
+  self_pair_groups: tuple
+  self_clearance: float
   kinematics_plan: scene_kinematics.KinematicsPlan
   source: str | None
   _limits: JointLimits | None
@@ -159,7 +135,7 @@ class Scene:
   # ------------------------------------------------------------------ loading
   @classmethod
   def from_mjcf(cls, path_or_xml, *, joints: Sequence[str] | None = None,
-                assets: dict | None = None) -> "Scene":
+                assets: dict | None = None, self_collision: bool | None = None) -> "Scene":
     """Loads a scene from an MJCF file path, an XML string or an ``MjModel``.
 
     Args:
@@ -168,6 +144,9 @@ class Scene:
       joints: names of the robot joints (hinge or slide). Default: all hinge
         and slide joints of the model.
       assets: optional assets dict for ``MjModel.from_xml_string``.
+      self_collision: check robot-robot pairs (MuJoCo's rules,
+        ``jaxsafe.scene.pairs``). Default: ``<custom><numeric
+        name="jaxsafe/self_collision" data="0"/>`` switches them off, else on.
 
     Raises:
       ValueError: unknown or unsupported joint, no robot joint, a collision
@@ -184,31 +163,46 @@ class Scene:
       if not os.path.exists(source):
         raise ValueError(f"MJCF file {source!r} does not exist")
       m = mujoco.MjModel.from_xml_path(source)
-    return cls._from_model(m, joints, source)
+    return cls._from_model(m, joints, source, self_collision)
 
   @classmethod
-  def _from_model(cls, m: mujoco.MjModel, joints, source=None) -> "Scene":
+  def _from_model(cls, m: mujoco.MjModel, joints, source=None, self_collision=None) -> "Scene":
     joint_ids = robot_joint_ids(m, joints)
     names = tuple(object_name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joint_ids)
     ancestor = joint_moves_body(m, joint_ids)
     is_robot = ancestor.any(axis=1)
-    pairs = find_pairs(m, is_robot)
-    if len(pairs) == 0:
-      raise ValueError("no (robot geom, environment geom) collision pair in the model:"
+    env_pairs = find_pairs(m, is_robot)
+    self_collision = self_collision_switch(m, self_collision)
+    self_pairs = find_self_pairs(m, ancestor) if self_collision else np.zeros((0, 2), int)
+    if len(env_pairs) + len(self_pairs) == 0:
+      raise ValueError("no collision pair in the model:"
                        " check contype/conaffinity, <exclude> and the robot joints")
-    groups = pair_type_groups(m, pairs)
-    robot_bodies = np.unique(m.geom_bodyid[pairs[:, 0]])
-    robot_geoms = np.unique(pairs[:, 0])
-    limits, limits_error, clearance = _limits_from_model(m, joint_ids, names)
+    groups = pair_type_groups(m, env_pairs)
+    P_env = len(env_pairs)
+    self_groups = tuple((ta, tb, idx + P_env) for ta, tb, idx in
+                        pair_type_groups(m, self_pairs, self_pairs=True))
+    pairs = np.concatenate([env_pairs, self_pairs]).astype(int)
+    is_self = np.arange(len(pairs)) >= P_env
+    robot_bodies = np.unique(m.geom_bodyid[env_pairs[:, 0]])
+    robot_geoms = np.unique(np.concatenate([env_pairs[:, 0], self_pairs.ravel()]))
+    geom_a = np.searchsorted(robot_geoms, pairs[:, 0])
+    geom_b = np.where(is_self, np.searchsorted(robot_geoms, pairs[:, 1]), -1)
+    geom_ancestor = ancestor[m.geom_bodyid[robot_geoms]]
+    L = scene_kinematics.motion_bound(m, joint_ids, robot_geoms, ancestor)
+    limits, limits_error, clearance = limits_from_model(m, joint_ids, names)
     return cls(mj_model=m, mjx_model=scene_kinematics.put_mjx_model(m), joint_names=names,
                joint_ids=joint_ids, qpos_adr=m.jnt_qposadr[joint_ids].copy(),
                pairs=pairs, robot_bodies=robot_bodies,
-               pair_body=np.searchsorted(robot_bodies, m.geom_bodyid[pairs[:, 0]]),
-               robot_geoms=robot_geoms,
-               pair_robot_geom=np.searchsorted(robot_geoms, pairs[:, 0]),
-               motion_bound=scene_kinematics.motion_bound(m, joint_ids, robot_geoms, ancestor),
-               joint_ancestor=ancestor[robot_bodies], clearance=clearance,
-               pair_groups=groups,
+               pair_body=np.where(is_self, -1, np.searchsorted(
+                   robot_bodies, m.geom_bodyid[pairs[:, 0]])),
+               robot_geoms=robot_geoms, pair_robot_geom=geom_a,
+               motion_bound=L, joint_ancestor=ancestor[robot_bodies], clearance=clearance,
+               pair_groups=groups, pair_is_self=is_self, self_collision=self_collision,
+               pair_robot_geom_b=geom_b,
+               pair_motion_bound=scene_kinematics.pair_motion_bound(L, geom_a, geom_b,
+                                                                    geom_ancestor),
+               geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
+               self_clearance=self_clearance(m),
                kinematics_plan=scene_kinematics.kinematics_plan(m, joint_ids, is_robot,
                                                                robot_geoms),
                source=source, _limits=limits, _limits_error=limits_error)
@@ -216,7 +210,8 @@ class Scene:
   def __repr__(self) -> str:
     name = (os.path.basename(self.source) if self.source
             else self.mj_model.names.split(b"\0", 1)[0].decode())
-    return (f"Scene({name!r}, joints={self.joint_names}, pairs={self.num_pairs}, "
+    return (f"Scene({name!r}, joints={self.joint_names}, pairs={self.num_pairs} "
+            f"({self.num_self_pairs} self), "
             f"bodies={self.body_names()})")
 
   # --------------------------------------------------------------- properties
@@ -240,8 +235,12 @@ class Scene:
       raise ValueError(self._limits_error)
     return self._limits
 
+  @property
+  def num_self_pairs(self) -> int:
+    return int(self.pair_is_self.sum())
+
   def pair_names(self, p: int) -> tuple[str, str]:
-    """(robot geom name, environment geom name) of pair ``p``."""
+    """(robot geom name, environment or second robot geom name) of pair ``p``."""
     G = mujoco.mjtObj.mjOBJ_GEOM
     ga, gb = self.pairs[int(p)]
     return object_name(self.mj_model, G, ga), object_name(self.mj_model, G, gb)
@@ -352,8 +351,12 @@ class Scene:
     Args:
       q: (n,) robot joint positions.
 
+    Self pairs (A, B both on the robot) add one row each after the body
+    rows: ``normal^T (J_A - J_B)``, again ``-d distance / d q``.
+
     Returns:
-      (J_AB (nbody, n), d (nbody,) [m]); bodies are ``scene.robot_bodies``.
+      (J_AB (nbody + S, n), d (nbody + S,) [m]); bodies are
+      ``scene.robot_bodies``, then the S self pairs in ``scene.pairs`` order.
     """
     return scene_clearance.obstacle_rows(self, q)
 
@@ -395,7 +398,8 @@ class Scene:
       exact_per_group: as in :meth:`clearance_values` (static).
 
     Returns:
-      ``jaxsafe.constraints.ControlConstraints`` with one row per robot body
+      ``jaxsafe.constraints.ControlConstraints`` with one row per robot body,
+      then one per self pair with ``scene.self_clearance`` as its envelope
       (``ControlConstraints.from_rows``: no box).
     """
     return scene_clearance.obstacle_constraints(self, q, dt, clearance, exact_per_group)

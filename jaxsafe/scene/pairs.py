@@ -1,4 +1,4 @@
-"""Which bodies are the robot, and which (robot geom, environment geom) pairs to check.
+"""Which bodies are the robot, and which geom pairs to check (environment and self).
 
 Robot vs environment. The robot joints are the hinge/slide joints named in
 ``joints`` (default: all of them). Robot bodies are the bodies in the kinematic
@@ -14,8 +14,15 @@ world; disabled by ``<flag filterparent="disable"/>``) is applied too -- for
 robot-environment pairs it can only matter for the robot's root link mounted on
 a moving environment body. Explicit ``<pair>`` elements are always kept (their
 geoms need no matching bits). Visual geoms (``contype = conaffinity = 0``) are
-ignored unless named in a ``<pair>``. Robot-robot and environment-environment
-pairs are never returned.
+ignored unless named in a ``<pair>``. Environment-environment pairs are never
+returned.
+
+Self pairs (robot geom, robot geom) follow the same rules (:func:`find_self_pairs`):
+matching bits, no ``<exclude>``, not welded together, the parent filter --
+here it matters: a link and its parent touch at the joint and MuJoCo skips
+them -- and every explicit ``<pair>``. A robot-robot pair on two bodies that no
+robot joint moves relative to each other (same set of moving joints) is a
+constant distance and skipped too (held joints are fixed).
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ import numpy as np
 from jaxsafe.geometry import geom_distance
 
 __all__ = ["HINGE", "SLIDE", "object_name", "robot_joint_ids", "joint_moves_body",
-           "find_pairs", "pair_type_groups"]
+           "find_pairs", "find_self_pairs", "pair_type_groups"]
 
 HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
 SLIDE = int(mujoco.mjtJoint.mjJNT_SLIDE)
@@ -93,6 +100,39 @@ def joint_moves_body(m: mujoco.MjModel, joint_ids: np.ndarray) -> np.ndarray:
   return ancestor
 
 
+def _mujoco_filter(m: mujoco.MjModel):
+  """``collides(ga, gb)``: MuJoCo's broad-phase rules for a geom pair (``mj_collision``).
+
+  Bits (``contype``/``conaffinity``), ``<exclude>``, welded bodies
+  (``body_weldid``) and the parent-child filter (``filterparent``, on unless
+  disabled): MuJoCo skips two bodies when one's weld root is the other's
+  parent's weld root, unless one is welded to the world.
+  """
+  body = m.geom_bodyid
+  exclude = set(int(s) for s in m.exclude_signature)
+  filterparent = not (m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT))
+  weld = m.body_weldid
+  parent = m.body_parentid
+
+  def collides(ga, gb):
+    ba, bb = int(body[ga]), int(body[gb])
+    if not ((m.geom_contype[ga] & m.geom_conaffinity[gb]) or
+            (m.geom_contype[gb] & m.geom_conaffinity[ga])):
+      return False
+    b1, b2 = min(ba, bb), max(ba, bb)
+    if ((b1 << 16) + b2) in exclude:
+      return False
+    w1, w2 = weld[ba], weld[bb]
+    if w1 == w2:
+      return False
+    if filterparent and w1 != 0 and w2 != 0 and (
+        w1 == weld[parent[w2]] or w2 == weld[parent[w1]]):
+      return False
+    return True
+
+  return collides
+
+
 def find_pairs(m: mujoco.MjModel, is_robot: np.ndarray) -> np.ndarray:
   """(P, 2) sorted (robot geom, env geom) pairs by MuJoCo's rules (module docstring)."""
   found = []
@@ -113,35 +153,46 @@ def find_pairs(m: mujoco.MjModel, is_robot: np.ndarray) -> np.ndarray:
       add(g1, g2)
     elif r2 and not r1:
       add(g2, g1)
-  exclude = set(int(s) for s in m.exclude_signature)
-  filterparent = not (m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT))
-  weld = m.body_weldid
-  parent = m.body_parentid
+  collides = _mujoco_filter(m)
   robot_geoms = [g for g in range(m.ngeom) if is_robot[body[g]]]
   env_geoms = [g for g in range(m.ngeom) if not is_robot[body[g]]]
   for ga in robot_geoms:
     for gb in env_geoms:
-      ba, bb = int(body[ga]), int(body[gb])
-      if not ((m.geom_contype[ga] & m.geom_conaffinity[gb]) or
-              (m.geom_contype[gb] & m.geom_conaffinity[ga])):
-        continue
-      b1, b2 = min(ba, bb), max(ba, bb)
-      if ((b1 << 16) + b2) in exclude:
-        continue
-      w1, w2 = weld[ba], weld[bb]
-      if w1 == w2:
-        continue
-      if filterparent and w1 != 0 and w2 != 0 and (
-          w1 == weld[parent[w2]] or w2 == weld[parent[w1]]):
-        continue
-      add(ga, gb)
+      if collides(ga, gb):
+        add(ga, gb)
   return np.asarray(sorted(found), dtype=int).reshape(-1, 2)
 
 
-def pair_type_groups(m: mujoco.MjModel, pairs: np.ndarray) -> tuple:
-  """Pairs grouped by (robot geom type, env geom type): ``((ta, tb, indices), ...)``.
+def find_self_pairs(m: mujoco.MjModel, ancestor: np.ndarray) -> np.ndarray:
+  """(S, 2) sorted (robot geom, robot geom) pairs, lower geom id first (module docstring).
+
+  Args:
+    m: the model.
+    ancestor: (nbody, n) bool, robot joint k moves body b (:func:`joint_moves_body`).
+  """
+  body = m.geom_bodyid
+  is_robot = ancestor.any(axis=1)
+  # bodies moved by the same robot joints never move relative to each other
+  movable = lambda ga, gb: bool(np.any(ancestor[body[ga]] != ancestor[body[gb]]))
+  found = set()
+  for i in range(m.npair):  # explicit <pair>: always kept
+    g1, g2 = sorted((int(m.pair_geom1[i]), int(m.pair_geom2[i])))
+    if is_robot[body[g1]] and is_robot[body[g2]] and movable(g1, g2):
+      found.add((g1, g2))
+  collides = _mujoco_filter(m)
+  robot_geoms = [g for g in range(m.ngeom) if is_robot[body[g]]]
+  for i, ga in enumerate(robot_geoms):
+    for gb in robot_geoms[i + 1:]:
+      if body[ga] != body[gb] and collides(ga, gb) and movable(ga, gb):
+        found.add((ga, gb))
+  return np.asarray(sorted(found), dtype=int).reshape(-1, 2)
+
+
+def pair_type_groups(m: mujoco.MjModel, pairs: np.ndarray, self_pairs: bool = False) -> tuple:
+  """Pairs grouped by (geom type a, geom type b): ``((ta, tb, indices), ...)``.
 
   Each group is evaluated by one vmapped kernel (``jaxsafe.scene.clearance``).
+  ``self_pairs``: both geoms are robot geoms (self pairs), else (robot, env).
 
   Raises:
     ValueError: naming the geom, for a mesh/hfield/sdf collision geom, a plane
@@ -155,7 +206,7 @@ def pair_type_groups(m: mujoco.MjModel, pairs: np.ndarray) -> tuple:
           f"{mujoco.mjtGeom(m.geom_type[g]).name[7:].lower()}, which jaxsafe scenes do not "
           "support (use sphere, capsule, box, cylinder, ellipsoid or plane primitives, or "
           "make it visual with contype=conaffinity=0)")
-  for ga in np.unique(pairs[:, 0]):
+  for ga in np.unique(pairs if self_pairs else pairs[:, 0]):
     if m.geom_type[ga] == _PLANE:
       raise ValueError(f"geom {object_name(m, G, ga)!r}: a plane cannot be a robot geom")
   groups = {}
@@ -170,7 +221,7 @@ def pair_type_groups(m: mujoco.MjModel, pairs: np.ndarray) -> tuple:
       tn = lambda t: mujoco.mjtGeom(t).name[7:].lower()
       raise ValueError(
           f"unsupported collision geoms: robot geom {object_name(m, G, ga)!r} ({tn(ta)}) and "
-          f"environment geom {object_name(m, G, gb)!r} ({tn(tb)}) form a collision pair "
+          f"{'robot' if self_pairs else 'environment'} geom {object_name(m, G, gb)!r} ({tn(tb)}) form a collision pair "
           f"({len(idx)} pair(s) of these types) that jaxsafe distances cannot evaluate: {e}"
       ) from e
   return tuple((ta, tb, np.asarray(idx)) for (ta, tb), idx in sorted(groups.items()))
