@@ -60,7 +60,7 @@ def _mj_reference(scene, limits, q, qdot, dt, clearance, alpha=1.0):
   """Slow reference: stop at every control step, MuJoCo C distances.
 
   Returns per candidate (safe, reason in {"pos", "col", None}, first step).
-  A bounding-sphere lower bound skips pairs that are certainly far (exact maths:
+  Self pairs (two robot geoms) use ``scene.self_clearance``. A bounding-sphere lower bound skips pairs that are certainly far (exact maths:
   distance >= |c_a - c_b| - r_a - r_b; for planes n.(c_a - p) - r_a).
   """
   m = scene.mj_model
@@ -73,6 +73,7 @@ def _mj_reference(scene, limits, q, qdot, dt, clearance, alpha=1.0):
   ga, gb = scene.pairs[:, 0], scene.pairs[:, 1]
   rb = m.geom_rbound
   plane = m.geom_type[gb] == mujoco.mjtGeom.mjGEOM_PLANE
+  c_pair = _pair_clearances(scene, clearance)
   out = []
   for i in range(len(q)):
     traj = _np_stop(limits, q[i], qdot[i], dt, alpha)
@@ -88,8 +89,8 @@ def _mj_reference(scene, limits, q, qdot, dt, clearance, alpha=1.0):
       nz = d.geom_xmat[gb][:, 6:9]
       lb = np.where(plane, np.einsum("ij,ij->i", nz, ca - cb) - rb[ga], lb)
       hit = False
-      for p in np.flatnonzero(lb < clearance + 1e-9):
-        if mujoco.mj_geomDistance(m, d, ga[p], gb[p], 10.0, ft) < clearance:
+      for p in np.flatnonzero(lb < c_pair + 1e-9):
+        if mujoco.mj_geomDistance(m, d, ga[p], gb[p], 10.0, ft) < c_pair[p]:
           hit = True
           break
       if hit:
@@ -97,6 +98,11 @@ def _mj_reference(scene, limits, q, qdot, dt, clearance, alpha=1.0):
         break
     out.append(verdict)
   return out
+
+
+def _pair_clearances(scene, clearance):
+  """(P,) clearance of each pair: ``clearance``, or ``scene.self_clearance`` for self pairs."""
+  return np.where(scene.pair_is_self, scene.self_clearance, clearance)
 
 
 def _mj_pair_distance(scene, q, p):
@@ -201,7 +207,35 @@ def test_joint_limit_during_stop(sweep_cases):
     assert int(r.reason[0]) == Reason.POSITION_LIMIT
     assert int(r.violation_joint[0]) == 0
     k = int(np.argmax(Q_SAMPLES > 0.25))  # first sample beyond q_max - envelope
-    assert float(r.violation_time[0]) == pytest.approx(k * DT)
+    # the exact crossing inside step k (q linear between samples, Sect. 2)
+    frac = (0.25 - Q_SAMPLES[k - 1]) / (Q_SAMPLES[k] - Q_SAMPLES[k - 1])
+    assert float(r.violation_time[0]) == pytest.approx((k - 1 + frac) * DT, abs=1e-9)
+
+
+def _crossing_time(limit):
+  k = int(np.argmax(Q_SAMPLES > limit))
+  return (k - 1 + (limit - Q_SAMPLES[k - 1]) / (Q_SAMPLES[k] - Q_SAMPLES[k - 1])) * DT
+
+
+def test_first_violation_in_time_and_undecided_before_the_limit(sweep_cases):
+  """Collision before the joint limit -> COLLISION; limit first -> POSITION_LIMIT at
+  its crossing; a walk out of budget before the limit -> UNDECIDED (waiting on the pair)."""
+  scene, cert, samp = sweep_cases["hit"]
+  late = JointLimits.create(q_min=[-3.0], q_max=[0.5], v_max=[2.0], a_max=[1.0],
+                            envelope=0.05, names=["swing"])   # crossing at 0.45 rad: after the hit
+  early = late.replace(q_max=late.q_max * 0 + 0.25)          # crossing at 0.2 rad: before it
+  for checker in (cert, samp):
+    r = _run(checker, late, [[0.0]], [[1.0]])
+    assert int(r.reason[0]) == Reason.COLLISION, asb.describe_result(scene, r, 0)
+    r = _run(checker, early, [[0.0]], [[1.0]])
+    assert int(r.reason[0]) == Reason.POSITION_LIMIT, asb.describe_result(scene, r, 0)
+    assert float(r.violation_time[0]) == pytest.approx(_crossing_time(0.2), abs=1e-9)
+  tiny = _jit_check(scene, budget=2)
+  r = _run(tiny, late, [[0.0]], [[1.0]])
+  assert int(r.reason[0]) == Reason.UNDECIDED, asb.describe_result(scene, r, 0)
+  assert int(r.undecided_pair[0]) == 0
+  assert float(r.certified_until[0]) < float(r.undecided_time[0]) <= _crossing_time(0.45) + 1e-12
+  assert "waiting on 'rod' with 'post'" in asb.describe_result(scene, r, 0)
 
 
 def test_invalid_and_violating_inputs_are_not_safe(sweep_cases):
@@ -267,11 +301,12 @@ def _candidates(scene, lim, count, seed):
   m = scene.mj_model
   d = mujoco.MjData(m)
   keep = []
+  c_pair = _pair_clearances(scene, scene.clearance)
   for i in range(len(q)):
     d.qpos[scene.qpos_adr] = q[i]
     mujoco.mj_kinematics(m, d)
-    if all(mujoco.mj_geomDistance(m, d, a, b, 10.0, None) > scene.clearance
-           for a, b in scene.pairs):
+    if all(mujoco.mj_geomDistance(m, d, a, b, 10.0, None) > c
+           for (a, b), c in zip(scene.pairs, c_pair)):
       keep.append(i)
     if len(keep) == count:
       break
@@ -298,7 +333,11 @@ def test_verdicts_agree_with_mujoco_c_reference_loop(cutterhead):
   for i in np.flatnonzero(~ref_safe):  # same kind and step as the reference
     kind = Reason.POSITION_LIMIT if ref[i][1] == "pos" else Reason.COLLISION
     assert int(rs.reason[i]) == kind
-    assert float(rs.violation_time[i]) == pytest.approx(ref[i][2] * dt)
+    t, k = float(rs.violation_time[i]), ref[i][2]
+    if kind == Reason.POSITION_LIMIT:  # the exact crossing, inside step k
+      assert (k - 1) * dt - 1e-12 <= t <= k * dt + 1e-12, (t, k)
+    else:
+      assert t == pytest.approx(k * dt)
   assert not np.any(c_safe & ~ref_safe)
   for i in np.flatnonzero(~c_safe & ref_safe):
     reason = int(rc.reason[i])
@@ -308,7 +347,8 @@ def test_verdicts_agree_with_mujoco_c_reference_loop(cutterhead):
       traj = _np_stop(lim, q[i], qdot[i], dt)
       k = int(np.floor(t / dt))
       q_t = traj[k] + (t / dt - k) * (traj[min(k + 1, len(traj) - 1)] - traj[k])
-      assert _mj_pair_distance(scene, q_t, int(rc.violation_pair[i])) < scene.clearance
+      p = int(rc.violation_pair[i])
+      assert _mj_pair_distance(scene, q_t, p) < _pair_clearances(scene, scene.clearance)[p]
   assert np.mean(np.asarray(rc.reason) == Reason.UNDECIDED) < 0.05
   # far fewer distance evaluations than sampling every dt
   assert np.asarray(rc.evaluations).mean() < 0.5 * (num_steps + 1)

@@ -348,17 +348,25 @@ def test_distance_gradients_match_fd_and_obstacle_rows(which, scenes, other_arm)
   rows_fn = jax.jit(scene.obstacle_rows)
   dist_fn = jax.jit(scene.distances)
   jac_fn = jax.jit(jax.jacobian(lambda q: scene.distances(q).body_distance))
+  self_jac_fn = jax.jit(jax.jacobian(scene.pair_distance_values))
   pair_d = jax.jit(scene.pair_distance_values)
   checked = 0
   for q in _random_q(scene, 8, RNG_SEED):
     q = jnp.asarray(q)
     res = dist_fn(q)
     rows, dd = rows_fn(q)
-    np.testing.assert_allclose(dd, res.body_distance)
+    nb = len(scene.robot_bodies)
+    np.testing.assert_allclose(dd[:nb], res.body_distance)
     grad = np.asarray(jac_fn(q))  # (nbody, n)
     # J_AB = -d distance / dq (the environment is static)
     ok = np.asarray(res.body_distance) > 1e-3
-    np.testing.assert_allclose(rows[ok], -grad[ok], atol=1e-9)
+    np.testing.assert_allclose(rows[:nb][ok], -grad[ok], atol=1e-9)
+    # self rows (after the body rows): -d distance / dq of each self pair
+    self_idx = np.flatnonzero(scene.pair_is_self)
+    np.testing.assert_allclose(dd[nb:], res.distance[self_idx])
+    sgrad = np.asarray(self_jac_fn(q))[self_idx]
+    sok = np.asarray(res.distance[self_idx]) > 1e-3
+    np.testing.assert_allclose(rows[nb:][sok], -sgrad[sok], atol=1e-9)
     # central finite differences of the closest pair's distance (pair fixed)
     checked += _check_rows_by_fd(scene, pair_d, q, rows, res.body_pair, ok)
   assert checked > 20
@@ -459,9 +467,14 @@ def test_obstacle_constraints_rows_envelope_and_fd(which, scenes, other_arm):
       assert int(bc.pair[b]) == p and float(bc.distance[b]) == d_pairs[p]
     np.testing.assert_array_equal(bc.pair_distance, d_pairs)
     # h = (d - e_c) / dt; no box
-    np.testing.assert_allclose(cons.h, (np.asarray(bc.distance) - e_c) / DT, rtol=1e-14)
-    np.testing.assert_array_equal(cons.G, bc.jacobian)
-    assert cons.G.shape == (len(scene.robot_bodies), scene.n)
+    nb = len(scene.robot_bodies)
+    np.testing.assert_allclose(cons.h[:nb], (np.asarray(bc.distance) - e_c) / DT, rtol=1e-14)
+    np.testing.assert_array_equal(cons.G[:nb], bc.jacobian)
+    assert cons.G.shape == (nb + scene.num_self_pairs, scene.n)
+    # then one row per self pair, with the scene's self clearance
+    np.testing.assert_array_equal(cons.G[nb:], bc.self_jacobian)
+    np.testing.assert_allclose(cons.h[nb:], (d_pairs[scene.pair_is_self] - scene.self_clearance)
+                               / DT, rtol=1e-14)
     assert np.all(np.isneginf(cons.lb)) and np.all(np.isposinf(cons.ub))
     # central finite differences of the closest pair's clearance value (pair fixed)
     ok = np.asarray(bc.distance) > 1e-3
@@ -483,8 +496,10 @@ def test_obstacle_constraints_use_the_envelope(scenes):
   bc = scene.body_clearances(q)
   cons = jax.jit(lambda q: scene.obstacle_constraints(q, DT))(q)
   no_envelope = scene.obstacle_constraints(q, DT, 0.0)
-  np.testing.assert_allclose(no_envelope.h, np.asarray(bc.distance) / DT, rtol=1e-14)
-  np.testing.assert_allclose(no_envelope.h - cons.h, scene.clearance / DT, rtol=1e-9)
+  nb = len(scene.robot_bodies)
+  np.testing.assert_allclose(no_envelope.h[:nb], np.asarray(bc.distance) / DT, rtol=1e-14)
+  np.testing.assert_allclose((no_envelope.h - cons.h)[:nb], scene.clearance / DT, rtol=1e-9)
+  np.testing.assert_array_equal(no_envelope.h[nb:], cons.h[nb:])  # self rows: self_clearance
   # the command saturating the envelope-free row of the closest body
   b = int(np.argmin(bc.distance))
   J = np.asarray(bc.jacobian[b])
@@ -508,5 +523,5 @@ def test_obstacle_constraints_run_the_kinematics_once(scenes, monkeypatch):
 
 def test_scene_repr_is_short(scenes):
   text = repr(scenes["cutterhead"])
-  assert "scene_cutterhead.xml" in text and "j1_azimuth" in text and "pairs=182" in text
+  assert "scene_cutterhead.xml" in text and "j1_azimuth" in text and "pairs=198 (16 self)" in text
   assert len(text) < 400

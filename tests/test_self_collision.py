@@ -53,7 +53,7 @@ CLEAR_END = f"{0.4 * np.cos(-0.2)} {0.4 * np.sin(-0.2)}"
 def _limits(scene, dtype=jnp.float64):
   n = scene.n
   return JointLimits.create(q_min=[-3.0] * n, q_max=[3.0] * n, v_max=[1.0] * n,
-                            a_max=[2.0] * n, names=scene.joint_names, dtype=dtype)
+                            a_max=[0.5] * n, names=scene.joint_names, dtype=dtype)
 
 
 @pytest.fixture(scope="module")
@@ -257,18 +257,7 @@ def test_no_false_safe_on_random_states_against_mujoco_c(clear_arm):
   every control step, and certified is never safe where the dense C loop is not."""
   scene, lim, cert, samp = clear_arm
   dt = 0.02
-  rng = np.random.default_rng(11)
-  q = rng.uniform(-1.5, 1.5, size=(800, 3))
-  qdot = rng.uniform(-1.0, 1.0, size=(800, 3))
-  m = scene.mj_model
-  d = mujoco.MjData(m)
-  keep = []
-  for i in range(len(q)):
-    d.qpos[scene.qpos_adr] = q[i]
-    mujoco.mj_kinematics(m, d)
-    if mujoco.mj_geomDistance(m, d, 0, 2, 10.0, None) > 0:
-      keep.append(i)
-  q, qdot = q[keep][:200], qdot[keep][:200]
+  q, qdot = asb_reference._candidates(scene, lim, 200, seed=11)  # clear by MuJoCo C
   ref = asb_reference._mj_reference(scene, lim, q, qdot, dt, 0.0)
   ref_safe = np.array([v[0] for v in ref])
   assert 0.1 < ref_safe.mean() < 0.95, ref_safe.mean()
@@ -280,3 +269,48 @@ def test_no_false_safe_on_random_states_against_mujoco_c(clear_arm):
     assert dist.min() >= 0, (i, dist.min())
   assert not np.any(np.asarray(rc.safe) & ~ref_safe)
   assert np.mean(np.asarray(rc.reason) == Reason.UNDECIDED) < 0.05
+
+
+def test_plane_pair_bound_against_mujoco_c():
+  """Plane pairs: the azimuth joint (axis along the plane normal) gets 0, and the
+  tightened rows still bound MuJoCo C's distance change along straight paths."""
+  scene = load_bundled_scene("plane")
+  m = scene.mj_model
+  d = mujoco.MjData(m)
+  plane = np.flatnonzero(m.geom_type[scene.pairs[:, 1]] == mujoco.mjtGeom.mjGEOM_PLANE)
+  assert plane.size and np.all(scene.pair_motion_bound[plane, 0] == 0)
+  lim = scene.limits
+  rng = np.random.default_rng(4)
+  ft = np.zeros(6)
+  for _ in range(60):
+    q0 = rng.uniform(np.asarray(lim.q_min), np.asarray(lim.q_max))
+    q1 = np.clip(q0 + rng.uniform(-0.5, 0.5, size=scene.n), np.asarray(lim.q_min),
+                 np.asarray(lim.q_max))
+    dist = []
+    for q in (q0, q1):
+      d.qpos[scene.qpos_adr] = q
+      mujoco.mj_kinematics(m, d)
+      dist.append([mujoco.mj_geomDistance(m, d, scene.pairs[p, 0], scene.pairs[p, 1], 10.0, ft)
+                   for p in plane])
+    bound = scene.pair_motion_bound[plane] @ np.abs(q1 - q0)
+    assert np.all(np.abs(np.subtract(*dist)) <= bound + 1e-9)
+
+
+def test_self_pairs_equal_mujocos_candidate_pairs():
+  """Self pairs == MuJoCo's own candidate pairs between robot geoms (mjx
+  geom_pairs: mj_collision's rules without the bounding-volume broadphase)."""
+  from mujoco.mjx._src.collision_driver import geom_pairs
+  rng = np.random.default_rng(5)
+  for scene in (load_bundled_scene("cutterhead"), Scene.from_mjcf(_random_arm(rng)),
+                Scene.from_mjcf(_planar_arm())):
+    m = scene.mj_model
+    robot = set(int(g) for g in np.flatnonzero(
+        np.isin(m.geom_bodyid, np.flatnonzero(scene_moving_bodies(scene)))))
+    ref = {tuple(sorted((int(a), int(b)))) for a, b, _ in geom_pairs(m)
+           if int(a) in robot and int(b) in robot}
+    assert {tuple(p) for p in scene.pairs[scene.pair_is_self]} == ref
+
+
+def scene_moving_bodies(scene):
+  from jaxsafe.scene.pairs import joint_moves_body
+  return joint_moves_body(scene.mj_model, scene.joint_ids).any(axis=1)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxsafe import deceleration, lanes
 from jaxsafe.asb.verdict import CandidateContext, PairOutcome, Reason, evaluate_pairs
@@ -66,8 +67,10 @@ class Certifier:
     dtype = limits.dtype
     self.L = jnp.asarray(scene.motion_bound, dtype)      # (G, n)
     self.pg = jnp.asarray(scene.pair_robot_geom)         # (P,)
-    self.is_self = scene.pair_is_self                    # (P,) static
     self.Lp = jnp.asarray(scene.pair_motion_bound, dtype)  # (P, n)
+    # pairs whose row is not L[pg] (self pairs, tightened plane pairs): static
+    self.own_row = np.any(scene.pair_motion_bound != scene.motion_bound[scene.pair_robot_geom],
+                          axis=1)
 
   def q_at(self, ctx, tau):
     return _interp_q(self.limits, ctx.q, ctx.qdot, ctx.dt, tau, ctx.alpha)
@@ -75,11 +78,11 @@ class Certifier:
   def motion(self, qa, qb):
     """(P,) bound M_p on each pair's distance change from qa to qb (monotone joints)."""
     dq = jnp.abs(qb - qa)
-    # environment rows of Lp are L[pg]; per geom then gathered (same sums as before)
+    # where Lp's row is L[pg]: per geom then gathered (the sums of the plain bound)
     by_geom = (self.L @ dq)[self.pg]
-    if not self.is_self.any():
+    if not self.own_row.any():
       return by_geom
-    return jnp.where(jnp.asarray(self.is_self), self.Lp @ dq, by_geom)
+    return jnp.where(jnp.asarray(self.own_row), self.Lp @ dq, by_geom)
 
   def propose(self, ctx, tau0, q_tau0, d0):
     """Farthest tau with M_p(tau0, tau) <= advance * slack_p, at least the next sample."""

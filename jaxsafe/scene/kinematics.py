@@ -32,7 +32,7 @@ if TYPE_CHECKING:
 
 __all__ = ["KinematicsPlan", "kinematics_plan", "robot_kinematics", "mjx_kinematics",
            "put_mjx_model", "point_jacobian", "point_jacobian_of_geom", "motion_bound",
-           "pair_motion_bound"]
+           "pair_motion_bound", "plane_pair_factors"]
 
 
 class KinematicsPlan(NamedTuple):
@@ -340,3 +340,49 @@ def pair_motion_bound(L: np.ndarray, geom_a: np.ndarray, geom_b: np.ndarray,
   moves_a, moves_b = geom_ancestor[geom_a], geom_ancestor[b]
   self_rows = L[geom_a] * (moves_a & ~moves_b) + L[b] * (moves_b & ~moves_a)
   return np.where(is_self[:, None], self_rows, L[geom_a])
+
+
+def plane_pair_factors(m: mujoco.MjModel, joint_ids, ancestor, pairs, is_self) -> np.ndarray:
+  """(P, n) factors in [0, 1] tightening ``pair_motion_bound`` for robot-plane pairs.
+
+  Claim: for a robot geom A and an environment plane with unit normal nz
+  (a half-space: d = min over points P of A of nz.(P - p0)), a hinge j whose
+  world axis u is constant (no robot joint moves its body's parent, and it is
+  the first robot joint of its body) changes d at most by
+  ``|nz x u| L[A, j] |dq_j|``, a slide with constant axis by ``|nz . u| |dq_j|``.
+  Proof: d is 1-Lipschitz in the normal displacement of A's points
+  (|min f - min g| <= max |f - g|). A point P moves under hinge j with
+  velocity u x (P - a_j) qdot_j, whose normal component is
+  ``nz . (u x r) = r . (nz x u)``, at most ``|nz x u| |r|`` with
+  ``|r| <= L[A, j]`` (:func:`motion_bound`); under a slide, ``(nz . u) qdot_j``.
+  Summing over joints bounds the normal speed of every point, so the bound
+  holds over any monotone motion (additive like L). E.g. an azimuth joint
+  about the floor normal does not change a floor distance at all.
+
+  Returns:
+    ones, except those factors for (robot geom, plane) pairs.
+  """
+  n = len(joint_ids)
+  out = np.ones((len(pairs), n))
+  d = mujoco.MjData(m)
+  mujoco.mj_kinematics(m, d)
+  plane = int(mujoco.mjtGeom.mjGEOM_PLANE)
+  robot_set = set(int(j) for j in joint_ids)
+  fixed_axis = np.zeros(n, bool)
+  for k, jj in enumerate(joint_ids):
+    jb = m.jnt_bodyid[jj]
+    earlier = [j for j in range(m.body_jntadr[jb], jj) if j in robot_set]
+    fixed_axis[k] = not ancestor[m.body_parentid[jb]].any() and not earlier
+  for p, (ga, gb) in enumerate(pairs):
+    if is_self[p] or m.geom_type[gb] != plane:
+      continue
+    nz = d.geom_xmat[gb].reshape(3, 3)[:, 2]
+    for k, jj in enumerate(joint_ids):
+      if not fixed_axis[k]:
+        continue
+      u = d.xaxis[jj]  # constant: equal to its value at qpos0
+      if m.jnt_type[jj] == HINGE:
+        out[p, k] = min(1.0, float(np.linalg.norm(np.cross(nz, u))))
+      elif m.jnt_type[jj] == SLIDE:
+        out[p, k] = min(1.0, abs(float(nz @ u)))
+  return out

@@ -93,7 +93,8 @@ class Scene:
       any joint motion, a point of robot geom g moves at most
       ``sum_j L[g, j] |dq_j|`` when every joint moves monotonically.
     pair_motion_bound: (P, n): a pair's distance changes by at most
-      ``sum_j pair_motion_bound[p, j] |dq_j|`` (``kinematics.pair_motion_bound``).
+      ``sum_j pair_motion_bound[p, j] |dq_j|`` (``kinematics.pair_motion_bound``,
+      tightened for plane pairs by ``kinematics.plane_pair_factors``).
     joint_ancestor: (nbody, n) bool, joint j moves robot body b.
     geom_joint_ancestor: (G, n) bool, joint j moves robot geom g.
     clearance: default clearance e_c [m] (``<numeric name="jaxsafe/clearance">``, else 0).
@@ -200,7 +201,8 @@ class Scene:
                pair_groups=groups, pair_is_self=is_self, self_collision=self_collision,
                pair_robot_geom_b=geom_b,
                pair_motion_bound=scene_kinematics.pair_motion_bound(L, geom_a, geom_b,
-                                                                    geom_ancestor),
+                                                                    geom_ancestor) *
+               scene_kinematics.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self),
                geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
                self_clearance=self_clearance(m),
                kinematics_plan=scene_kinematics.kinematics_plan(m, joint_ids, is_robot,
