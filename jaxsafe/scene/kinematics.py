@@ -31,7 +31,8 @@ if TYPE_CHECKING:
   from jaxsafe.scene.model import Scene
 
 __all__ = ["KinematicsPlan", "kinematics_plan", "robot_kinematics", "mjx_kinematics",
-           "put_mjx_model", "point_jacobian", "motion_bound"]
+           "put_mjx_model", "point_jacobian", "point_jacobian_of_geom", "motion_bound",
+           "pair_motion_bound", "plane_pair_factors"]
 
 
 class KinematicsPlan(NamedTuple):
@@ -213,6 +214,13 @@ def mjx_kinematics(scene: Scene, q):
   return mjx.kinematics(_mjx_model_as(scene, q.dtype), d)
 
 
+def _masked_point_jacobian(scene: Scene, anchors, axes, point, moves):
+  types = scene.mj_model.jnt_type[scene.joint_ids]
+  hinge = jnp.cross(axes, point[None, :] - anchors)
+  cols = jnp.where(jnp.asarray(types == HINGE)[:, None], hinge, axes)
+  return jnp.where(moves[:, None], cols, 0.0).T
+
+
 def point_jacobian(scene: Scene, anchors, axes, point, body_index):
   """(3, n) Jacobian of a world point rigidly attached to robot body ``body_index``.
 
@@ -220,11 +228,15 @@ def point_jacobian(scene: Scene, anchors, axes, point, body_index):
   slides, 0 for joints that do not move the body (world anchors and axes
   from :func:`robot_kinematics`).
   """
-  types = scene.mj_model.jnt_type[scene.joint_ids]
-  hinge = jnp.cross(axes, point[None, :] - anchors)
-  cols = jnp.where(jnp.asarray(types == HINGE)[:, None], hinge, axes)
   moves = jnp.asarray(scene.joint_ancestor)[body_index]  # (n,)
-  return jnp.where(moves[:, None], cols, 0.0).T
+  return _masked_point_jacobian(scene, anchors, axes, point, moves)
+
+
+def point_jacobian_of_geom(scene: Scene, anchors, axes, point, geom_index):
+  """(3, n) Jacobian of a world point rigidly attached to robot geom ``geom_index``
+  (an index into ``scene.robot_geoms``), as :func:`point_jacobian`."""
+  moves = jnp.asarray(scene.geom_joint_ancestor)[geom_index]  # (n,)
+  return _masked_point_jacobian(scene, anchors, axes, point, moves)
 
 
 def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndarray:
@@ -293,3 +305,84 @@ def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndar
     raise ValueError("a joint without finite range lies between a robot joint and a robot geom:"
                      " the motion bound is infinite")
   return L
+
+
+def pair_motion_bound(L: np.ndarray, geom_a: np.ndarray, geom_b: np.ndarray,
+                      geom_ancestor: np.ndarray) -> np.ndarray:
+  """(P, n) bound on how fast each pair's distance can change per unit |dq_j|.
+
+  Environment pair (geom_b = -1): the environment is static and the distance
+  is 1-Lipschitz in the motion of geom A, so row p is ``L[A]``.
+
+  Self pair (A on body a, B on body b). Claim: over a monotone joint motion
+  from q to q', ``|d(q') - d(q)| <= sum_j (L[A, j] [j moves a, not b]
+  + L[B, j] [j moves b, not a]) |q'_j - q_j|``. Proof: a joint that moves both
+  bodies sits on a common ancestor of a and b and moves both subtrees by the
+  same rigid transform; the distance is invariant under a rigid motion of both
+  geoms, so d(q') = d(q''), where q'' equals q' on the joints exclusive to a
+  or b and q on the common ones. Going from q to q'', joints exclusive to b
+  do not move A and joints exclusive to a do not move B, so A's points move
+  at most ``sum_{j excl. a} L[A, j] |dq_j|`` and B's at most
+  ``sum_{j excl. b} L[B, j] |dq_j|`` (``L`` bounds a point's speed over ALL
+  configurations, :func:`motion_bound`, so it holds at q'' too). The
+  distance of two sets changes by at most the sum of the largest
+  displacements of their points (1-Lipschitz in each set). The bound is
+  additive along a monotone motion, which the two-endpoint certificate needs.
+
+  Args:
+    L: (G, n) per-geom motion bound; geom_a, geom_b: (P,) indices into the
+      robot geoms (geom_b -1 for environment pairs); geom_ancestor: (G, n)
+      bool, joint j moves geom g.
+  """
+  geom_b = np.asarray(geom_b)
+  is_self = geom_b >= 0
+  b = np.where(is_self, geom_b, 0)
+  moves_a, moves_b = geom_ancestor[geom_a], geom_ancestor[b]
+  self_rows = L[geom_a] * (moves_a & ~moves_b) + L[b] * (moves_b & ~moves_a)
+  return np.where(is_self[:, None], self_rows, L[geom_a])
+
+
+def plane_pair_factors(m: mujoco.MjModel, joint_ids, ancestor, pairs, is_self) -> np.ndarray:
+  """(P, n) factors in [0, 1] tightening ``pair_motion_bound`` for robot-plane pairs.
+
+  Claim: for a robot geom A and an environment plane with unit normal nz
+  (a half-space: d = min over points P of A of nz.(P - p0)), a hinge j whose
+  world axis u is constant (no robot joint moves its body's parent, and it is
+  the first robot joint of its body) changes d at most by
+  ``|nz x u| L[A, j] |dq_j|``, a slide with constant axis by ``|nz . u| |dq_j|``.
+  Proof: d is 1-Lipschitz in the normal displacement of A's points
+  (|min f - min g| <= max |f - g|). A point P moves under hinge j with
+  velocity u x (P - a_j) qdot_j, whose normal component is
+  ``nz . (u x r) = r . (nz x u)``, at most ``|nz x u| |r|`` with
+  ``|r| <= L[A, j]`` (:func:`motion_bound`); under a slide, ``(nz . u) qdot_j``.
+  Summing over joints bounds the normal speed of every point, so the bound
+  holds over any monotone motion (additive like L). E.g. an azimuth joint
+  about the floor normal does not change a floor distance at all.
+
+  Returns:
+    ones, except those factors for (robot geom, plane) pairs.
+  """
+  n = len(joint_ids)
+  out = np.ones((len(pairs), n))
+  d = mujoco.MjData(m)
+  mujoco.mj_kinematics(m, d)
+  plane = int(mujoco.mjtGeom.mjGEOM_PLANE)
+  robot_set = set(int(j) for j in joint_ids)
+  fixed_axis = np.zeros(n, bool)
+  for k, jj in enumerate(joint_ids):
+    jb = m.jnt_bodyid[jj]
+    earlier = [j for j in range(m.body_jntadr[jb], jj) if j in robot_set]
+    fixed_axis[k] = not ancestor[m.body_parentid[jb]].any() and not earlier
+  for p, (ga, gb) in enumerate(pairs):
+    if is_self[p] or m.geom_type[gb] != plane:
+      continue
+    nz = d.geom_xmat[gb].reshape(3, 3)[:, 2]
+    for k, jj in enumerate(joint_ids):
+      if not fixed_axis[k]:
+        continue
+      u = d.xaxis[jj]  # constant: equal to its value at qpos0
+      if m.jnt_type[jj] == HINGE:
+        out[p, k] = min(1.0, float(np.linalg.norm(np.cross(nz, u))))
+      elif m.jnt_type[jj] == SLIDE:
+        out[p, k] = min(1.0, abs(float(nz @ u)))
+  return out
