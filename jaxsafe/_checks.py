@@ -1,20 +1,115 @@
-"""Input checks shared by the public functions: clear errors before long work."""
+"""Input checks shared by the public functions: clear errors before long work.
+
+Rules (issue 12): shapes and dtypes are known at trace time and always checked;
+values are checked only where they are concrete. A traced value (under
+``jit`` / ``vmap`` / ``grad``) passes through unchanged, and the in-graph
+checks turn a bad one into a status or reason (e.g. ``NON_FINITE_INPUT``),
+never into a silent broadcast. Integer and boolean arrays are accepted (they
+are cast to the float dtype downstream); complex, object and string arrays
+are refused. Every error names the function, the argument, what was expected
+and what was received.
+"""
 
 from __future__ import annotations
+
+import numbers
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 
+def is_traced(x) -> bool:
+  """True where ``x`` (or a leaf of the pytree ``x``) is a JAX tracer."""
+  return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(x))
+
+
 def is_concrete(x) -> bool:
   """True where ``x`` has a value now (not a tracer under jit / vmap)."""
+  if is_traced(x):
+    return False
   try:
     np.asarray(x)
   except (jax.errors.TracerArrayConversionError,
           jax.errors.ConcretizationTypeError):
     return False
   return True
+
+
+def _prefix(who):
+  return f"{who}: " if who else ""
+
+
+def _dtype_of(x):
+  dtype = getattr(x, "dtype", None)
+  if dtype is None:
+    try:
+      dtype = np.asarray(x).dtype
+    except Exception:  # ragged lists and the like
+      return np.dtype(object)
+  return np.dtype(dtype)
+
+
+def _shape_text(shape):
+  return "(" + ", ".join("B" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def real_array(name: str, value, shape, who: str | None = None, what: str = "") -> None:
+  """Raises ValueError unless ``value`` is a real array of ``shape``.
+
+  Args:
+    name: the argument's name in the message.
+    value: array-like (concrete or traced).
+    shape: the expected shape; ``None`` entries match any size.
+    who: the public function, named in the message.
+    what: optional explanation of the axes, e.g. ``"joints ('a', 'b')"``.
+  """
+  dtype = _dtype_of(value)
+  if dtype.kind not in "biuf":
+    raise ValueError(f"{_prefix(who)}{name} must be a real (float or integer) array, "
+                     f"got dtype {dtype}")
+  got = tuple(np.shape(value))
+  if len(got) != len(shape) or any(s is not None and s != g for s, g in zip(shape, got)):
+    extra = f" ({what})" if what else ""
+    raise ValueError(f"{_prefix(who)}{name} must have shape {_shape_text(shape)}{extra}, "
+                     f"got {got}")
+
+
+def real_scalar(name: str, value, who: str | None = None, *, low=None, high=None,
+                low_open: bool = False, high_open: bool = False) -> None:
+  """Raises ValueError unless ``value`` is a real scalar, finite and in range (if concrete).
+
+  A traced scalar is checked for shape and dtype only.
+  """
+  real_array(name, value, (), who)
+  if not is_concrete(value):
+    return
+  v = float(np.asarray(value))
+  lo = "" if low is None else ("(" if low_open else "[") + f"{low:g}"
+  hi = "" if high is None else f"{high:g}" + (")" if high_open else "]")
+  expected = (f"in {lo}, {hi}" if low is not None and high is not None
+              else f"{'>' if low_open else '>='} {low:g}" if low is not None
+              else f"{'<' if high_open else '<='} {high:g}" if high is not None else "")
+  bad = not np.isfinite(v)
+  if low is not None:
+    bad |= v <= low if low_open else v < low
+  if high is not None:
+    bad |= v >= high if high_open else v > high
+  if bad:
+    raise ValueError(f"{_prefix(who)}{name} must be a finite number {expected}".rstrip()
+                     + f", got {v!r}")
+
+
+def integer(name: str, value, who: str | None = None, *, low: int | None = None,
+            optional: bool = False) -> None:
+  """Raises ValueError unless ``value`` is a Python/NumPy integer (>= ``low``); None if optional."""
+  if value is None and optional:
+    return
+  if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+    raise ValueError(f"{_prefix(who)}{name} must be an integer{' or None' if optional else ''}, "
+                     f"got {value!r}")
+  if low is not None and value < low:
+    raise ValueError(f"{_prefix(who)}{name} must be an integer >= {low}, got {value}")
 
 
 def positive_scalar(name: str, value):
@@ -25,7 +120,10 @@ def positive_scalar(name: str, value):
   on them is "not safe".
   """
   if is_concrete(value):
-    arr = np.asarray(value, dtype=np.float64)
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "biuf":
+      raise ValueError(f"{name} must be a real number, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64)
     if arr.ndim != 0:
       raise ValueError(f"{name} must be a scalar, got shape {arr.shape}")
     if not (np.isfinite(arr) and arr > 0):
@@ -36,13 +134,22 @@ def positive_scalar(name: str, value):
 
 
 def joint_vector(name: str, value, n: int, dtype, batched: bool = False):
-  """Converts to an array of ``n`` joints (last axis); raises on a wrong shape."""
+  """Converts to an array of ``n`` joints (last axis); raises on a wrong shape or dtype."""
+  kind = _dtype_of(value).kind
+  if kind not in "biuf":
+    raise ValueError(f"{name} must be a real (float or integer) array, got dtype {_dtype_of(value)}")
   arr = jnp.asarray(value, dtype)
   if arr.ndim == 0 or arr.shape[-1] != n or (not batched and arr.ndim != 1):
     expected = f"(B, {n})" if batched else f"({n},)"
     raise ValueError(
         f"{name} must have shape {expected} (one entry per joint), got {arr.shape}")
   return arr
+
+
+def joint_positions(scene, name: str, value, who: str, batched: bool = False) -> None:
+  """Raises ValueError unless ``value`` is a real (n,) (or (B, n)) array for ``scene``'s joints."""
+  shape = (None, scene.n) if batched else (scene.n,)
+  real_array(name, value, shape, who, what=f"one entry per joint {tuple(scene.joint_names)}")
 
 
 def single_joint(who: str, limits):
@@ -52,3 +159,31 @@ def single_joint(who: str, limits):
         f"{who} maps one joint; got limits for {limits.n} joints ({limits.names}). "
         "Select one, e.g. with jax.tree_util.tree_map(lambda x: x[i:i+1], limits)")
   return limits
+
+
+def scene_method_args(scene, who: str, q, *, exact_per_group=0, dt=1.0, clearance=None) -> None:
+  """The argument checks of the ``Scene`` methods (q of shape (n,), dt > 0, e_c >= 0)."""
+  joint_positions(scene, "q", q, who)
+  integer("exact_per_group", exact_per_group, who, low=0)
+  real_scalar("dt", dt, who, low=0.0, low_open=True)
+  if clearance is not None:
+    real_scalar("clearance", clearance, who, low=0.0)
+
+
+def qp_arguments(who: str, arrays: dict, *, max_iter=None, tol=None, kkt_tol=None,
+                 damping=None) -> None:
+  """The argument checks of ``solve_qp`` / ``solve_least_squares`` (shapes are checked there).
+
+  Arrays (None: absent) must be real; ``max_iter`` an integer >= 1; ``tol``,
+  ``kkt_tol`` > 0 and ``damping`` >= 0 where given and concrete.
+  """
+  for name, value in arrays.items():
+    if value is not None and _dtype_of(value).kind not in "biuf":
+      raise ValueError(f"{who}: {name} must be a real (float or integer) array, "
+                       f"got dtype {_dtype_of(value)}")
+  integer("max_iter", max_iter, who, low=1, optional=True)
+  for name, value in (("tol", tol), ("kkt_tol", kkt_tol)):
+    if value is not None:
+      real_scalar(name, value, who, low=0.0, low_open=True)
+  if damping is not None:
+    real_scalar("damping", damping, who, low=0.0)

@@ -1,10 +1,44 @@
-"""The asb-check command: files written, verdicts consistent, bad input named."""
+"""The asb-check command: files written, verdicts consistent, bad input named in one line."""
 
 import json
+import pathlib
+import signal
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
+import pytest
 
 from jaxsafe import cli
+from jaxsafe.cli import asb_check as asb_check_cli
+from jaxsafe.scene import BUNDLED_SCENES
+
+# One hinge with a range, a capsule link and a sphere obstacle; no jaxsafe tags.
+UNTAGGED_XML = textwrap.dedent("""\
+  <mujoco>
+    <worldbody>
+      <geom name="post" type="sphere" size="0.05" pos="0 0.8 0"/>
+      <body name="link">
+        <joint name="swing" axis="0 0 1" range="-3 3"/>
+        <geom name="rod" type="capsule" size="0.01" fromto="0.1 0 0 1 0 0"/>
+      </body>
+    </worldbody>
+  </mujoco>""")
+
+
+def _refused(capsys, argv, *words):
+  """Runs the CLI; asserts exit code 2 and ONE stderr line naming the problem."""
+  rc = cli.main(argv)
+  err = capsys.readouterr().err
+  assert rc == 2, err
+  assert "Traceback" not in err
+  lines = [line for line in err.splitlines() if line.strip()]
+  assert len(lines) == 1, err
+  assert lines[0].startswith("jaxsafe asb-check: error: ")
+  for word in words:
+    assert word in lines[0], (word, lines[0])
+  return lines[0]
 
 
 def test_asb_check_writes_npz_png_summary(tmp_path):
@@ -18,6 +52,7 @@ def test_asb_check_writes_npz_png_summary(tmp_path):
   # safe only with reason 0 and a clearance above e_c along the evaluated stop
   assert np.all(data["reason"][data["safe"]] == 0)
   assert np.all(data["min_distance"][data["safe"]] >= summary["clearance"])
+  assert summary["clearance_source"].startswith("model")
   assert (out / "asb.png").stat().st_size > 10_000
 
 
@@ -25,3 +60,128 @@ def test_asb_check_rejects_bad_dt(tmp_path, capsys):
   rc = cli.main(["asb-check", "--scene", "plane", "--dt", "-1", "--out", str(tmp_path)])
   assert rc == 2
   assert "--dt must be a finite number > 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("option, value", [
+    ("--dt", "0"), ("--dt", "nan"), ("--alpha", "0"), ("--alpha", "1.5"),
+    ("--clearance", "-0.01"), ("--budget", "0"), ("--batch", "0"), ("--v-max", "-1"),
+    ("--envelope", "-0.1"),
+])
+def test_bad_options_are_refused_before_any_work(tmp_path, capsys, option, value):
+  _refused(capsys, ["asb-check", "--scene", "plane", option, value, "--out", str(tmp_path)],
+           option, value)
+
+
+def test_unknown_scene_lists_the_bundled_ones(tmp_path, capsys):
+  line = _refused(capsys, ["asb-check", "--scene", "cutterhed", "--out", str(tmp_path)],
+                  "cutterhed")
+  assert all(name in line for name in BUNDLED_SCENES)
+  assert asb_check_cli.BUNDLED == BUNDLED_SCENES
+
+
+def test_out_pointing_at_a_file_is_refused(tmp_path, capsys):
+  f = tmp_path / "taken"
+  f.write_text("x")
+  _refused(capsys, ["asb-check", "--scene", "plane", "--out", str(f)], "--out", "taken",
+           "not a directory")
+
+
+def _states_case(tmp_path, kind):
+  path = tmp_path / "states.npz"
+  if kind == "missing":
+    return tmp_path / "nowhere.npz", ("--states", "nowhere.npz", "no such file")
+  if kind == "keys":
+    np.savez(path, pos=np.zeros((2, 1)), vel=np.zeros((2, 1)))
+    return path, ("--states", "no array q", "qdot", "pos")
+  if kind == "empty":
+    np.savez(path, q=np.zeros((0, 1)), qdot=np.zeros((0, 1)))
+    return path, ("--states", "0 states")
+  if kind == "text":
+    path.write_text("q = 1, 2, 3\n")
+    return path, ("--states", "states.npz", "not a NumPy .npz file")
+  if kind == "corrupt":
+    path.write_bytes(b"PK\x03\x04 not really a zip")
+    return path, ("--states", "states.npz", "not a NumPy .npz file")
+  if kind == "columns":
+    np.savez(path, q=np.zeros((2, 3)), qdot=np.zeros((2, 3)))
+    return path, ("--states", "q must have shape (B, 1)", "got (2, 3)")
+  if kind == "complex":
+    np.savez(path, q=np.zeros((2, 1), complex), qdot=np.zeros((2, 1)))
+    return path, ("--states", "q must be a real", "complex")
+  raise AssertionError(kind)
+
+
+@pytest.mark.parametrize("kind", ["missing", "keys", "empty", "text", "corrupt", "columns",
+                                  "complex"])
+def test_bad_states_file_is_named_in_one_line(tmp_path, capsys, kind):
+  path, words = _states_case(tmp_path, kind)
+  _refused(capsys, ["asb-check", "--scene", "plane", "--joints", "j1_azimuth",
+                    "--states", str(path), "--out", str(tmp_path / "out")], *words)
+
+
+def test_untagged_model_needs_limits_options_and_notes_the_clearance(tmp_path, capsys):
+  model = tmp_path / "untagged.xml"
+  model.write_text(UNTAGGED_XML)
+  base = ["asb-check", "--scene", str(model), "--batch", "8", "--mode", "sampled",
+          "--out", str(tmp_path / "out")]
+  _refused(capsys, base, "--v-max", "--a-max")
+  _refused(capsys, base + ["--v-max", "1.0"], "--a-max")
+  _refused(capsys, base + ["--v-max", "1", "2", "--a-max", "1"], "--v-max takes one value", "got 2")
+  rc = cli.main(base + ["--v-max", "1.0", "--a-max", "2.0"])
+  captured = capsys.readouterr()
+  assert rc == 0, captured.err
+  assert "clearance e_c = 0 m" in captured.err
+  summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+  assert summary["clearance"] == 0.0 and summary["clearance_source"].startswith("default 0")
+  assert summary["candidates"] == 8
+
+
+def test_ctrl_c_exits_130_without_traceback(tmp_path, capsys, monkeypatch):
+  def interrupt(args):
+    raise KeyboardInterrupt
+  monkeypatch.setattr(asb_check_cli, "_load_scene", interrupt)
+  rc = cli.main(["asb-check", "--scene", "plane", "--out", str(tmp_path)])
+  err = capsys.readouterr().err
+  assert rc == 130 and "interrupted" in err and "Traceback" not in err
+
+
+def test_a_swallowed_ctrl_c_never_exits_0(tmp_path, capsys, monkeypatch):
+  # JAX's gc callback swallows a KeyboardInterrupt raised inside it; main remembers the signal
+  def swallowed(args):
+    try:
+      signal.raise_signal(signal.SIGINT)
+    except KeyboardInterrupt:
+      pass
+    return 0
+  monkeypatch.setattr(asb_check_cli, "run", swallowed)
+  rc = cli.main(["asb-check", "--out", str(tmp_path)])
+  assert rc == 130 and "interrupted" in capsys.readouterr().err
+  assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_help_shows_defaults_and_out_is_required(capsys):
+  with pytest.raises(SystemExit) as e:
+    cli.main(["asb-check", "--help"])
+  assert e.value.code == 0
+  text = capsys.readouterr().out
+  assert "(default: 48)" in text and "(default: certified)" in text
+  assert "random seed" in text and "(default: None)" not in text
+  with pytest.raises(SystemExit) as e:
+    cli.main(["asb-check"])
+  assert e.value.code == 2 and "--out" in capsys.readouterr().err
+
+
+def test_quiet_drops_only_the_warp_import_lines():
+  code = textwrap.dedent("""\
+    import importlib.util, sys
+    spec = importlib.util.spec_from_file_location("quiet", "jaxsafe/_quiet.py")
+    quiet = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(quiet)
+    assert "jax" not in sys.modules and "mujoco" not in sys.modules
+    import mujoco.mjx
+    print("still printed")
+    """)
+  out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120, check=True, cwd=pathlib.Path(__file__).parents[1])
+  assert "Failed to import" not in out.stdout + out.stderr
+  assert "still printed" in out.stdout

@@ -15,6 +15,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+from jaxsafe import _checks
 from jaxsafe.asb.certified import certify_batch, certify_one, default_slots
 from jaxsafe.asb.sampled import check_samples
 from jaxsafe.asb.verdict import AsbResult, finalize_result, prepare_candidate
@@ -39,6 +40,34 @@ def _check_mode(mode):
     raise ValueError(f"mode must be 'certified' or 'sampled', got {mode!r}")
 
 
+def _check_arguments(who, scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
+                     num_steps, advance, tolerance, slots, exact_per_group, batched):
+  """Issue 12: every argument checked before tracing; each error names it."""
+  if not isinstance(scene, Scene):
+    raise ValueError(f"{who}: scene must be a jaxsafe Scene, got {type(scene).__name__}")
+  if not isinstance(limits, JointLimits):
+    raise ValueError(f"{who}: limits must be a JointLimits, got {type(limits).__name__}")
+  if limits.n != scene.n:
+    raise ValueError(f"{who}: limits have {limits.n} joints, the scene has {scene.n} "
+                     f"({scene.joint_names})")
+  for name, x in (("q", q), ("qdot", qdot)):
+    _checks.joint_positions(scene, name, x, who, batched=batched)
+  if np.shape(q) != np.shape(qdot):
+    raise ValueError(f"{who}: q and qdot shapes differ: {np.shape(q)} vs {np.shape(qdot)}")
+  _checks.real_scalar("dt", dt, who, low=0.0, low_open=True)
+  _checks.real_scalar("alpha", alpha, who, low=0.0, high=1.0, low_open=True)
+  if clearance is not None:
+    _checks.real_scalar("clearance", clearance, who, low=0.0)
+  if tolerance is not None:
+    _checks.real_scalar("tolerance", tolerance, who, low=0.0)
+  _check_mode(mode)
+  _checks.integer("budget", budget, who, low=1)
+  _checks.integer("num_steps", num_steps, who, low=1, optional=True)
+  _checks.integer("slots", slots, who, low=1, optional=True)
+  _checks.integer("exact_per_group", exact_per_group, who, low=0)
+  _checks.real_scalar("advance", advance, who, low=0.0, high=2.0, low_open=True, high_open=True)
+
+
 def stop_horizon_steps(limits: JointLimits, dt: float, alpha: float = 1.0) -> int:
   """Static number of steps that covers every stop from ``|qdot| <= v``-limits.
 
@@ -57,7 +86,8 @@ def asb_check_one(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
 
   In certified mode the candidate gets the whole ``budget`` of evaluations.
   """
-  _check_mode(mode)
+  _check_arguments("asb_check_one", scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
+                   num_steps, advance, tolerance, None, exact_per_group, batched=False)
   ctx = prepare_candidate(scene, limits, q, qdot, dt, alpha, clearance, tolerance)
   if mode == "certified":
     pairs = certify_one(scene, limits, ctx, budget, advance, exact_per_group)
@@ -113,18 +143,14 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
     :class:`~jaxsafe.asb.verdict.AsbResult` with leading axis B.
 
   Raises:
-    ValueError: if q or qdot do not have shape (B, n), or ``mode`` is unknown.
+    ValueError: naming the argument, for a q or qdot not of shape (B, n) or not
+      real, an unknown ``mode``, and (where concrete) dt <= 0, alpha outside
+      (0, 1], clearance < 0, budget < 1, advance outside (0, 2) or a
+      non-finite scalar. Traced scalars are checked in the graph instead
+      (reason NON_FINITE_INPUT).
   """
-  n = scene.n
-  if limits.n != n:
-    raise ValueError(f"limits have {limits.n} joints, the scene has {n} ({scene.joint_names})")
-  for name, x in (("q", q), ("qdot", qdot)):
-    shape = np.shape(x)
-    if len(shape) != 2 or shape[1] != n:
-      raise ValueError(f"{name} must have shape (B, {n}) (joints {scene.joint_names}), got {shape}")
-  if np.shape(q) != np.shape(qdot):
-    raise ValueError(f"q and qdot shapes differ: {np.shape(q)} vs {np.shape(qdot)}")
-  _check_mode(mode)
+  _check_arguments("asb_check", scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
+                   num_steps, advance, tolerance, slots, exact_per_group, batched=True)
   if mode == "sampled" and num_steps is None:
     num_steps = stop_horizon_steps(limits, dt, alpha)
   # the per-candidate kernels, vmapped here over the batch
@@ -161,6 +187,7 @@ def asb1_and_asb2_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha,
   Returns:
     :class:`BothStopsResult` ``(asb1, asb2, safe)``.
   """
+  _checks.real_scalar("alpha", alpha, "asb1_and_asb2_check", low=0.0, high=1.0, low_open=True)
   r1 = asb_check(scene, limits, q, qdot, dt, 1.0, clearance, **kwargs)
   r2 = asb_check(scene, limits, q, qdot, dt, alpha, clearance, **kwargs)
   return BothStopsResult(r1, r2, r1.safe & r2.safe)

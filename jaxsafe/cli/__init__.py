@@ -6,35 +6,81 @@ Commands:
   asb-check     check maximum-deceleration stops (ASB, Sect. 4.5) of a batch of
                 robot e-states in an MJCF scene; write asb.npz, asb.png and
                 summary.json.
+
+Bad input never gives a traceback: one line ``jaxsafe <command>: error: ...``
+on stderr and exit code 2. Ctrl-C gives exit code 130 (sweep-joint saves its
+checkpoint first and prints the command that resumes). The command modules
+import JAX and MuJoCo only inside ``run``, so ``--help`` stays fast.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import zipfile
 
-from jaxsafe.cli import asb_check, sweep_joint
+from jaxsafe.cli import asb_check, common, sweep_joint
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser"]
+
+# Errors that mean "bad input or environment", reported in one line (exit 2).
+_INPUT_ERRORS = (ValueError, OSError, zipfile.BadZipFile, EOFError, common.InputError)
 
 
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(
-      prog="jaxsafe", description="Motion safety for multibody robots (Rubrecht et al. 2012).")
-  sub = parser.add_subparsers(dest="command", required=True)
+      prog="jaxsafe", description="Motion safety for multibody robots (Rubrecht et al. 2012).",
+      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+  sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
   sweep_joint.add_parser(sub)
   asb_check.add_parser(sub)
   return parser
 
 
+def _one_line(error: BaseException) -> str:
+  text = str(error) or type(error).__name__
+  if isinstance(error, KeyError) and error.args:
+    text = str(error.args[0])
+  return " ".join(text.split())
+
+
 def main(argv=None) -> int:
+  """Runs one command; returns the exit code (0 done, 2 bad input, 130 interrupted)."""
+  argv = list(sys.argv[1:] if argv is None else argv)
   parser = build_parser()
   args = parser.parse_args(argv)
+  args.argv = argv
+  # Ctrl-C raised inside a garbage-collector callback (JAX's) is swallowed by
+  # Python ("Exception ignored in ..."): remember every SIGINT so the run can
+  # never end with exit code 0 after one.
+  interrupted = []
+
+  def on_sigint(signum, frame):
+    interrupted.append(signum)
+    raise KeyboardInterrupt
+
+  previous = None
   try:
-    return args.func(args)
-  except ValueError as e:
-    print(f"jaxsafe {args.command}: error: {e}", file=sys.stderr)
+    previous = signal.signal(signal.SIGINT, on_sigint)
+  except ValueError:   # not the main thread: keep the default handler
+    pass
+  try:
+    code = args.func(args)
+  except KeyboardInterrupt:
+    print(f"jaxsafe {args.command}: interrupted (Ctrl-C)", file=sys.stderr)
+    return 130
+  except _INPUT_ERRORS as e:
+    print(f"jaxsafe {args.command}: error: {_one_line(e)}", file=sys.stderr)
     return 2
+  finally:
+    if previous is not None:
+      signal.signal(signal.SIGINT, previous)
+  if interrupted and code == 0:
+    print(f"jaxsafe {args.command}: interrupted (Ctrl-C); the outputs may be incomplete, "
+          "run the command again", file=sys.stderr)
+    return 130
+  return code
 
 
 if __name__ == "__main__":

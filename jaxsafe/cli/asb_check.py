@@ -5,78 +5,200 @@ from __future__ import annotations
 import json
 import os
 import platform
+import sys
 import time
 
-__all__ = ["add_parser"]
+from jaxsafe.cli.common import HelpFormatter, InputError, check_option, output_directory
+
+__all__ = ["add_parser", "run", "BUNDLED"]
+
+# The bundled scene names (jaxsafe.scene.BUNDLED_SCENES, repeated here so that
+# --help does not import MuJoCo; test_cli checks that they agree).
+BUNDLED = ("cutterhead", "plane", "empty")
 
 
 def add_parser(sub):
   p = sub.add_parser(
-      "asb-check",
+      "asb-check", formatter_class=HelpFormatter,
       help="check maximum-deceleration stops of robot states in a scene",
       description="For each candidate e-state (q, qdot) of the robot, decide whether its "
       "maximum-deceleration stop (ASB1; ASB2 with --alpha < 1) stays inside the joint "
-      "limits and clear of the environment until rest. Random candidates unless --states.")
+      "limits and clear of the environment until rest. Random candidates unless --states. "
+      "Joint limits and the clearance come from the model's <numeric name=\"jaxsafe/...\"> "
+      "tags; --v-max, --a-max, --envelope and --clearance give or override them (the "
+      "position limits are the joints' range).")
+  p.add_argument("--out", required=True, metavar="DIR",
+                 help="output directory (created): asb.npz (per candidate), asb.png, summary.json")
   p.add_argument("--scene", default="cutterhead",
-                 help="bundled scene name (cutterhead, plane, empty) or MJCF path")
-  p.add_argument("--joints", nargs="*", default=None, help="robot joint names")
-  p.add_argument("--batch", type=int, default=1000, help="random candidates")
-  p.add_argument("--states", default=None,
+                 help=f"bundled scene name ({', '.join(BUNDLED)}) or MJCF path")
+  p.add_argument("--joints", nargs="*", default=None,
+                 help="robot joint names (default: every hinge and slide joint)")
+  p.add_argument("--batch", type=int, default=1000,
+                 help="number of random candidates (ignored with --states)")
+  p.add_argument("--states", default=None, metavar="NPZ",
                  help=".npz with arrays q (B, n) and qdot (B, n) instead of random ones")
   p.add_argument("--dt", type=float, default=0.002, help="control period [s]")
-  p.add_argument("--alpha", type=float, default=1.0, help="ASB2 acceleration scale")
-  p.add_argument("--clearance", type=float, default=None, help="e_c [m]")
-  p.add_argument("--mode", choices=("certified", "sampled"), default="certified")
-  p.add_argument("--budget", type=int, default=48)
-  p.add_argument("--seed", type=int, default=0)
-  p.add_argument("--out", default=None,
-                 help="output directory: asb.npz (per candidate), asb.png, summary.json")
+  p.add_argument("--alpha", type=float, default=1.0,
+                 help="acceleration scale in (0, 1] (1: ASB1, < 1: ASB2)")
+  p.add_argument("--clearance", type=float, default=None,
+                 help="clearance e_c [m] (default: the model's jaxsafe/clearance; 0 if it "
+                 "has none, noted in the summary)")
+  p.add_argument("--v-max", type=float, nargs="+", default=None, metavar="V",
+                 help="velocity limit [rad/s or m/s], one value or one per joint "
+                 "(default: the model's jaxsafe/v_max)")
+  p.add_argument("--a-max", type=float, nargs="+", default=None, metavar="A",
+                 help="acceleration limit [rad/s^2 or m/s^2], one value or one per joint "
+                 "(default: the model's jaxsafe/a_max)")
+  p.add_argument("--envelope", type=float, nargs="+", default=None, metavar="E",
+                 help="position envelope e_j [rad or m], one value or one per joint "
+                 "(default: the model's jaxsafe/envelope, else 0)")
+  p.add_argument("--mode", choices=("certified", "sampled"), default="certified",
+                 help="certified: continuous-time stop (Definition 2); sampled: control "
+                 "samples only")
+  p.add_argument("--budget", type=int, default=48,
+                 help="certified mode: distance evaluations per candidate; a candidate not "
+                 "decided within them is undecided (not safe)")
+  p.add_argument("--seed", type=int, default=0, help="random seed of the candidates")
   p.add_argument("--float32", action="store_true",
-                 help="compute in float32 (default float64)")
+                 help="compute in float32 (default: float64)")
   p.set_defaults(func=run)
 
 
+def _check_options(args):
+  check_option("--dt", args.dt, low=0.0, low_open=True)
+  check_option("--alpha", args.alpha, low=0.0, high=1.0, low_open=True)
+  if args.clearance is not None:
+    check_option("--clearance", args.clearance, low=0.0)
+  for option, values, low_open in (("--v-max", args.v_max, True), ("--a-max", args.a_max, True),
+                                   ("--envelope", args.envelope, False)):
+    for v in values or ():
+      check_option(option, v, low=0.0, low_open=low_open)
+  if args.batch < 1:
+    raise InputError(f"--batch must be >= 1, got {args.batch}")
+  if args.budget < 1:
+    raise InputError(f"--budget must be >= 1, got {args.budget}")
+  if args.states is not None and not os.path.isfile(args.states):
+    raise InputError(f"--states {args.states!r}: no such file")
+  if args.scene not in BUNDLED and not os.path.isfile(args.scene):
+    raise InputError(f"--scene {args.scene!r} is neither a bundled scene "
+                     f"({', '.join(BUNDLED)}) nor an MJCF file")
+
+
 def _load_scene(args):
-  from jaxsafe.scene import BUNDLED_SCENES, Scene, load_bundled_scene
-  if args.scene in BUNDLED_SCENES:
+  from jaxsafe.scene import Scene, load_bundled_scene
+  if args.scene in BUNDLED:
     return load_bundled_scene(args.scene, joints=args.joints)
   return Scene.from_mjcf(args.scene, joints=args.joints)
 
 
+def _has_numeric(scene, key):
+  import mujoco
+  return mujoco.mj_name2id(scene.mj_model, mujoco.mjtObj.mjOBJ_NUMERIC, key) >= 0
+
+
+def _limits(scene, args):
+  """The model's limits, with --v-max / --a-max / --envelope given or overriding them."""
+  import numpy as np
+
+  from jaxsafe.limits import JointLimits
+  if args.v_max is None and args.a_max is None and args.envelope is None:
+    try:
+      return scene.limits
+    except ValueError as e:
+      raise InputError(f"{e}; or pass --v-max and --a-max") from e
+  try:
+    base = scene.limits
+  except ValueError:
+    base = None
+  m, ids = scene.mj_model, scene.joint_ids
+  unlimited = [name for name, j in zip(scene.joint_names, ids) if not m.jnt_limited[j]]
+  if unlimited:
+    raise InputError(f"joints {unlimited} have no range in the model: asb-check needs "
+                     "position limits (set range= on the joints)")
+
+  def per_joint(option, values, fallback):
+    if values is None:
+      if fallback is None:
+        raise InputError(f"the model has no <numeric name='jaxsafe/{option[2:].replace('-', '_')}'>: "
+                         f"pass {option}")
+      return fallback
+    if len(values) not in (1, scene.n):
+      counts = "one value" + ("" if scene.n == 1 else f" or {scene.n} (one per joint)")
+      raise InputError(f"{option} takes {counts} for joints {scene.joint_names}, "
+                       f"got {len(values)}")
+    return np.broadcast_to(np.asarray(values, float), (scene.n,))
+
+  v_max = per_joint("--v-max", args.v_max, None if base is None else np.asarray(base.v_max))
+  a_max = per_joint("--a-max", args.a_max, None if base is None else np.asarray(base.a_max))
+  envelope = per_joint("--envelope", args.envelope,
+                       np.asarray(base.envelope) if base is not None else np.zeros(scene.n))
+  return JointLimits.create(q_min=m.jnt_range[ids, 0], q_max=m.jnt_range[ids, 1],
+                            v_max=v_max, a_max=a_max, envelope=envelope,
+                            names=scene.joint_names)
+
+
+def _load_states(path, scene):
+  """(q, qdot) from an .npz, every problem named in one line."""
+  import zipfile
+
+  import numpy as np
+
+  from jaxsafe import _checks
+  try:
+    data = np.load(path, allow_pickle=False)
+  except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+    raise InputError(f"--states {path!r} is not a NumPy .npz file ({' '.join(str(e).split())})") from e
+  if not isinstance(data, np.lib.npyio.NpzFile):
+    raise InputError(f"--states {path!r} is a single .npy array; it must be an .npz with "
+                     "arrays q and qdot (np.savez(path, q=q, qdot=qdot))")
+  with data:
+    missing = [k for k in ("q", "qdot") if k not in data.files]
+    if missing:
+      raise InputError(f"--states {path!r} has no array {' and no '.join(missing)} "
+                       f"(it has {data.files}); it must hold q (B, n) and qdot (B, n)")
+    try:
+      q, qdot = data["q"], data["qdot"]
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+      raise InputError(f"--states {path!r}: cannot read its arrays ({e})") from e
+  who = f"--states {path!r}"
+  for name, x in (("q", q), ("qdot", qdot)):
+    _checks.joint_positions(scene, name, x, who, batched=True)
+  if q.shape != qdot.shape:
+    raise InputError(f"{who}: q and qdot shapes differ: {q.shape} vs {qdot.shape}")
+  if q.shape[0] == 0:
+    raise InputError(f"{who} has 0 states (q has shape {q.shape}); give at least one")
+  return q, qdot
+
+
 def run(args) -> int:
+  _check_options(args)
+  out_dir = output_directory(args.out)
   import functools
 
   import jax
   if not args.float32:
     jax.config.update("jax_enable_x64", True)
   import jax.numpy as jnp
-  import matplotlib
-  matplotlib.use("Agg")
-  import matplotlib.pyplot as plt
   import numpy as np
 
   from jaxsafe import asb
-  from jaxsafe.plotting import plot_asb_summary
-
-  if args.out is None:
-    raise ValueError("--out DIR is required")
-  if not (args.dt > 0 and np.isfinite(args.dt)):
-    raise ValueError(f"--dt must be a finite number > 0, got {args.dt}")
-  if args.batch < 1:
-    raise ValueError(f"--batch must be >= 1, got {args.batch}")
-  out_dir = args.out
-  os.makedirs(out_dir, exist_ok=True)
 
   scene = _load_scene(args)
-  limits = scene.limits
+  limits = _limits(scene, args)
   if args.states:
-    data = np.load(args.states)
-    q, qdot = data["q"], data["qdot"]
+    q, qdot = _load_states(args.states, scene)
   else:
     q, qdot = asb.random_candidates(scene, limits, args.batch, args.seed)
   q = jnp.asarray(q, limits.dtype)
   qdot = jnp.asarray(qdot, limits.dtype)
-  clearance = scene.clearance if args.clearance is None else args.clearance
+  if args.clearance is not None:
+    clearance, clearance_source = args.clearance, "--clearance"
+  elif _has_numeric(scene, "jaxsafe/clearance"):
+    clearance, clearance_source = scene.clearance, "model (jaxsafe/clearance)"
+  else:
+    clearance = scene.clearance
+    clearance_source = "default 0: the model has no jaxsafe/clearance and no --clearance was given"
+    print(f"jaxsafe asb-check: note: clearance e_c = 0 m ({clearance_source})", file=sys.stderr)
   num_steps = (asb.stop_horizon_steps(limits, args.dt, args.alpha)
                if args.mode == "sampled" else None)
   # jitted here, at the edge; limits, dt, alpha and clearance stay traced
@@ -85,10 +207,24 @@ def run(args) -> int:
   t0 = time.perf_counter()
   res = jax.block_until_ready(check(limits, q, qdot, args.dt, args.alpha, clearance))
   elapsed = time.perf_counter() - t0
+  _write_outputs(args, out_dir, q, qdot, res, clearance, clearance_source, elapsed)
+  return 0
+
+
+def _write_outputs(args, out_dir, q, qdot, res, clearance, clearance_source, elapsed):
+  import jax
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  import numpy as np
+
+  from jaxsafe import asb
+  from jaxsafe.plotting import plot_asb_summary
 
   summary = asb.summarize_results(res)
   summary.update(scene=args.scene, mode=args.mode, dt=args.dt, alpha=args.alpha,
-                 clearance=clearance, seconds_including_compile=elapsed)
+                 clearance=clearance, clearance_source=clearance_source,
+                 seconds_including_compile=elapsed)
   print(json.dumps(summary, indent=2))
   np.savez(os.path.join(out_dir, "asb.npz"), q=np.asarray(q), qdot=np.asarray(qdot),
            **{f: np.asarray(v) for f, v in res._asdict().items()})
@@ -100,4 +236,3 @@ def run(args) -> int:
   summary["machine"] = {"platform": platform.platform(), "jax_backend": jax.default_backend()}
   with open(os.path.join(out_dir, "summary.json"), "w") as f:
     json.dump(summary, f, indent=2, default=float)
-  return 0

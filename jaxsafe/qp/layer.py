@@ -61,6 +61,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsafe import _checks
 from jaxsafe.qp import kkt, working_set
 from jaxsafe.qp.lane import sanitize
 from jaxsafe.qp.schedule import batch_schedule
@@ -273,6 +274,10 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, *, max_iter: int | None = N
   Raises:
     ValueError: on inconsistent shapes (at trace time).
   """
+  # --- argument checks (issue 12; jaxsafe._checks): dtypes and options before tracing ---
+  _checks.qp_arguments("solve_qp", dict(P=P, q=q, lb=lb, ub=ub, G=G, h=h), max_iter=max_iter,
+                       tol=tol, kkt_tol=kkt_tol)
+  # --- end of argument checks ---
   P = jnp.asarray(P)
   q = jnp.asarray(q)
   dtype = jnp.result_type(P, q, jnp.float32)
@@ -318,6 +323,10 @@ def solve_least_squares(A, b, lb=None, ub=None, damping=0.0, G=None, h=None, **k
     :class:`QPSolution`, differentiable with respect to A, b, damping, lb,
     ub, G and h.
   """
+  # --- argument checks (issue 12; jaxsafe._checks): dtypes and damping before tracing ---
+  _checks.qp_arguments("solve_least_squares", dict(A=A, b=b, lb=lb, ub=ub, G=G, h=h),
+                       damping=damping)
+  # --- end of argument checks ---
   A = jnp.asarray(A)
   b = jnp.asarray(b)
   dtype = jnp.result_type(A, b, jnp.float32)

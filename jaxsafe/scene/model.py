@@ -28,6 +28,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
+from jaxsafe import _checks
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import clearance as scene_clearance
 from jaxsafe.scene import kinematics as scene_kinematics
@@ -253,6 +254,7 @@ class Scene:
   # ---------------------------------------------------------------- kinematics
   def kinematics(self, q):
     """MJX forward kinematics at ``q`` (:func:`jaxsafe.scene.kinematics.mjx_kinematics`)."""
+    _checks.scene_method_args(self, "Scene.kinematics", q)
     return scene_kinematics.mjx_kinematics(self, q)
 
   def robot_kinematics(self, q):
@@ -269,6 +271,7 @@ class Scene:
       (geom_xpos (G, 3), geom_xmat (G, 3, 3), joint_anchor (n, 3), joint_axis (n, 3))
       for ``robot_geoms`` and the robot joints, in the dtype of ``q``.
     """
+    _checks.scene_method_args(self, "Scene.robot_kinematics", q)
     return scene_kinematics.robot_kinematics(self, q)
 
   def point_jacobian(self, anchors, axes, point, body_index):
@@ -289,10 +292,12 @@ class Scene:
     Returns:
       :class:`SceneDistances` (arrays in the dtype of ``q``).
     """
+    _checks.scene_method_args(self, "Scene.distances", q)
     return scene_clearance.distances(self, q)
 
   def pair_distance_values(self, q):
     """(P,) exact signed pair distances [m] at ``q`` (the cheapest exact query)."""
+    _checks.scene_method_args(self, "Scene.pair_distance_values", q)
     return scene_clearance.pair_distance_values(self, q)
 
   def screened_distance_values(self, q, exact_per_group: int = 2):
@@ -314,6 +319,7 @@ class Scene:
       (d (P,), exact (P,) bool): ``d <= true distance`` everywhere, equal where
       ``exact``.
     """
+    _checks.scene_method_args(self, "Scene.screened_distance_values", q, exact_per_group=exact_per_group)
     return scene_clearance.screened_distance_values(self, q, exact_per_group)
 
   def clearance_values(self, q, exact_per_group: int = 2):
@@ -337,6 +343,7 @@ class Scene:
       ``geom_clearance`` value (a lower bound within rounding when ``d > 0``);
       elsewhere a box lower bound of the distance.
     """
+    _checks.scene_method_args(self, "Scene.clearance_values", q, exact_per_group=exact_per_group)
     return scene_clearance.clearance_values(self, q, exact_per_group)
 
   # ----------------------------------------------------------------- F_O (22)
@@ -355,6 +362,7 @@ class Scene:
     Returns:
       (J_AB (nbody, n), d (nbody,) [m]); bodies are ``scene.robot_bodies``.
     """
+    _checks.scene_method_args(self, "Scene.obstacle_rows", q)
     return scene_clearance.obstacle_rows(self, q)
 
   def body_clearances(self, q, exact_per_group: int = 2) -> scene_clearance.BodyClearances:
@@ -372,6 +380,7 @@ class Scene:
     Returns:
       :class:`jaxsafe.scene.BodyClearances`.
     """
+    _checks.scene_method_args(self, "Scene.body_clearances", q, exact_per_group=exact_per_group)
     return scene_clearance.body_clearances(self, q, exact_per_group)
 
   def obstacle_constraints(self, q, dt, clearance=None, exact_per_group: int = 2):
@@ -398,4 +407,5 @@ class Scene:
       ``jaxsafe.constraints.ControlConstraints`` with one row per robot body
       (``ControlConstraints.from_rows``: no box).
     """
+    _checks.scene_method_args(self, "Scene.obstacle_constraints", q, exact_per_group=exact_per_group, dt=dt, clearance=clearance)
     return scene_clearance.obstacle_constraints(self, q, dt, clearance, exact_per_group)

@@ -28,6 +28,8 @@ import hashlib
 import json
 import os
 import time
+import zipfile
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
 
@@ -35,7 +37,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["CheckpointMismatch", "GridResult", "sweep_grid", "grid_fingerprint"]
+from jaxsafe import _checks
+
+__all__ = ["CheckpointMismatch", "GridResult", "sweep_grid", "grid_fingerprint",
+           "grid_output_bytes"]
 
 # Keys of the checkpoint file besides the kernel's fields.
 _FINGERPRINT, _DONE = "fingerprint", "done"
@@ -110,6 +115,22 @@ def grid_fingerprint(name: str, axes, dtype, rows_per_chunk: int, fields,
   return out
 
 
+def grid_output_bytes(kernel: Callable, shape: Sequence[int], *, context=None, dtype=None,
+                      batched: bool = False) -> int:
+  """Bytes of the host arrays :func:`sweep_grid` allocates for a grid of ``shape``.
+
+  Traces the kernel's output shapes only (``jax.eval_shape``: no compilation,
+  no work), so a caller can refuse a grid beyond memory before it starts.
+  """
+  dtype = jnp.dtype(jnp.result_type(float) if dtype is None else dtype)
+  cell = (1,) if batched else ()
+  one = jax.eval_shape(kernel, context, *(jax.ShapeDtypeStruct(cell, dtype) for _ in shape))
+  cells = int(np.prod([int(s) for s in shape], dtype=object))
+  per_cell = sum(np.dtype(s.dtype).itemsize * int(np.prod(s.shape[len(cell):], dtype=object))
+                 for s in jax.tree_util.tree_leaves(one))
+  return cells * per_cell
+
+
 def _cells(kernel, ndim, batched):
   """The kernel over the outer product of d axes: ``fn(context, rows, *rest)``."""
   if batched:
@@ -125,7 +146,22 @@ def _cells(kernel, ndim, batched):
 
 
 def _load_checkpoint(path, fingerprint, fields):
-  with np.load(path) as saved:
+  try:
+    return _read_checkpoint(path, fingerprint, fields)
+  except CheckpointMismatch:
+    raise
+  except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
+    raise CheckpointMismatch(
+        f"sweep_grid: checkpoint {path} is not a readable sweep checkpoint "
+        f"({type(e).__name__}: {e}); delete it or pass resume=False to start over") from e
+
+
+def _read_checkpoint(path, fingerprint, fields):
+  saved = np.load(path, allow_pickle=False)
+  if not isinstance(saved, np.lib.npyio.NpzFile):
+    raise CheckpointMismatch(f"sweep_grid: {path} is a single .npy array, not a sweep "
+                             "checkpoint; delete it or pass resume=False to overwrite it")
+  with saved:
     if _FINGERPRINT not in saved.files or _DONE not in saved.files:
       raise CheckpointMismatch(
           f"sweep_grid: {path} is not a sweep checkpoint (no fingerprint); delete it or "
@@ -208,6 +244,9 @@ def sweep_grid(
   Returns:
     :class:`GridResult`.
   """
+  _checks.integer("rows_per_chunk", rows_per_chunk, "sweep_grid", low=1, optional=True)
+  if not callable(kernel):
+    raise ValueError(f"sweep_grid: kernel must be callable, got {type(kernel).__name__}")
   axes = tuple(np.asarray(a) for a in axes)
   if not axes or any(a.ndim != 1 or a.size < 1 for a in axes):
     raise ValueError(f"sweep_grid: axes must be non-empty 1-D arrays, got shapes "

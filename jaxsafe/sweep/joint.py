@@ -30,11 +30,11 @@ from jaxsafe.constraints import (compatible_position_bounds, estate_check,
 from jaxsafe.deceleration import discrete_stop_distance
 from jaxsafe.limits import JointLimits
 from jaxsafe.rounding import sum_rounding_bound
-from jaxsafe.sweep.grid import sweep_grid
+from jaxsafe.sweep.grid import grid_output_bytes, sweep_grid
 from jaxsafe.sweep.labels import LABEL_NAMES, Region
 
 __all__ = ["CellVerdict", "SweepResult", "classify_joint_state", "classify_state",
-           "sweep_joint"]
+           "sweep_joint", "sweep_joint_output_bytes"]
 
 
 class CellVerdict(NamedTuple):
@@ -156,6 +156,7 @@ def sweep_joint(
   """
   limits = _checks.single_joint("sweep_joint", limits)
   dt = _checks.positive_scalar("dt", dt)
+  _checks.integer("rows_per_chunk", rows_per_chunk, "sweep_joint", low=1, optional=True)
   q_axis = _grid_axis("q_grid", q_grid, float(limits.q_min[0]), float(limits.q_max[0]))
   v_axis = _grid_axis("v_grid", v_grid, float(limits.v_min[0]), float(limits.v_max[0]))
   params = {f"limits.{f.name}": getattr(limits, f.name) for f in dataclasses.fields(limits)}
@@ -166,6 +167,16 @@ def sweep_joint(
                     checkpoint=checkpoint, resume=resume, desc="sweep_joint")
   return SweepResult(q=q_axis, v=v_axis, seconds=grid.seconds,
                      compile_seconds=grid.compile_seconds, **grid.values._asdict())
+
+
+def sweep_joint_output_bytes(limits: JointLimits, num_q: int, num_v: int) -> int:
+  """Host bytes of the arrays :func:`sweep_joint` returns for an ``num_q x num_v`` grid.
+
+  No compilation and no work (:func:`jaxsafe.sweep.grid.grid_output_bytes`).
+  """
+  limits = _checks.single_joint("sweep_joint_output_bytes", limits)
+  return grid_output_bytes(_joint_cell, (num_q, num_v), context=(limits, 1.0),
+                           dtype=limits.dtype)
 
 
 def _grid_axis(name, grid, lo, hi):
