@@ -1,10 +1,26 @@
-"""sweep-joint: a checkpoint left by another sweep is refused by name; --restart starts over."""
+"""sweep-joint: bad input in one line, memory refused up front, Ctrl-C saves and resumes."""
 
 import json
 
 import numpy as np
+import pytest
 
 from jaxsafe import cli
+from jaxsafe.sweep import grid as grid_module
+
+FIELDS = ("label", "stop_margin", "naive_infeasible", "compatible_admissible", "q", "v")
+
+
+def _refused(capsys, argv, *words):
+  rc = cli.main(argv)
+  err = capsys.readouterr().err
+  assert rc == 2, err
+  assert "Traceback" not in err
+  lines = [line for line in err.splitlines() if line.strip()]
+  assert len(lines) == 1 and lines[0].startswith("jaxsafe sweep-joint: error: "), err
+  for word in words:
+    assert word in lines[0], (word, lines[0])
+  return lines[0]
 
 
 def test_cli_refuses_a_foreign_checkpoint_and_restarts_on_request(tmp_path, capsys):
@@ -20,3 +36,72 @@ def test_cli_refuses_a_foreign_checkpoint_and_restarts_on_request(tmp_path, caps
   assert cli.main(args + ["--restart"]) == 0
   assert not partial.exists()                       # the CLI removes its own partial file
   assert np.load(out / "sweep.npz")["label"].shape == (500, 500)
+
+
+@pytest.mark.parametrize("content", [b"PK\x03\x04 truncated zip", b"plain text, not npz\n"])
+def test_unreadable_checkpoint_is_named_with_the_restart_hint(tmp_path, capsys, content):
+  out = tmp_path / "sweep"
+  out.mkdir()
+  (out / "sweep.partial.npz").write_bytes(content)
+  _refused(capsys, ["sweep-joint", "--grid", "500", "500", "--no-progress", "--out", str(out)],
+           "sweep.partial.npz", "not a readable sweep checkpoint", "--restart")
+
+
+def test_grid_beyond_memory_is_refused_with_the_estimate(tmp_path, capsys):
+  line = _refused(capsys, ["sweep-joint", "--grid", "100000", "100000", "--out", str(tmp_path)],
+                  "--grid 100000 100000", "GiB", "--max-memory")
+  gib = float(line.split("needs about ")[1].split()[0])
+  assert gib > 100   # 1e10 cells x (11 bytes of results + the plot's copies)
+  _refused(capsys, ["sweep-joint", "--grid", "401", "401", "--max-memory", "0.0001",
+                    "--out", str(tmp_path)], "--max-memory 0.0001")
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--grid", "1", "50"], ("--grid", "1 x 50")),
+    (["--dt", "0"], ("--dt", "> 0")),
+    (["--v-max", "inf"], ("--v-max",)),
+    (["--q-min", "2"], ("q_min",)),
+])
+def test_bad_options_are_one_line(tmp_path, capsys, argv, words):
+  _refused(capsys, ["sweep-joint", *argv, "--out", str(tmp_path)], *words)
+
+
+def test_out_pointing_at_a_file_is_refused(tmp_path, capsys):
+  f = tmp_path / "file"
+  f.write_text("")
+  _refused(capsys, ["sweep-joint", "--out", str(f)], "--out", "not a directory")
+
+
+def test_ctrl_c_saves_the_checkpoint_prints_the_resume_command_and_resumes(
+    tmp_path, capsys, monkeypatch):
+  args = ["sweep-joint", "--grid", "500", "500", "--no-progress"]
+  save = grid_module._save_checkpoint
+  saved = []
+
+  def save_then_interrupt(*a, **k):
+    save(*a, **k)
+    saved.append(1)
+    if len(saved) == 3:
+      raise KeyboardInterrupt     # Ctrl-C inside the sweep loop, after chunk 3 is saved
+  monkeypatch.setattr(grid_module, "_save_checkpoint", save_then_interrupt)
+  out = tmp_path / "resumed"
+  rc = cli.main(args + ["--out", str(out)])
+  err = capsys.readouterr().err
+  assert rc == 130 and "Traceback" not in err
+  assert "3 of 8 chunks saved" in err and "resume with: jaxsafe sweep-joint" in err
+  assert str(out) in err
+  with np.load(out / "sweep.partial.npz") as partial:
+    assert int(partial["done"].sum()) == 3
+  monkeypatch.setattr(grid_module, "_save_checkpoint", save)
+  assert cli.main(args + ["--out", str(out)]) == 0
+  assert cli.main(args + ["--out", str(tmp_path / "whole")]) == 0
+  resumed, whole = np.load(out / "sweep.npz"), np.load(tmp_path / "whole" / "sweep.npz")
+  for f in FIELDS:
+    np.testing.assert_array_equal(resumed[f], whole[f])
+
+
+def test_help_is_complete(capsys):
+  with pytest.raises(SystemExit):
+    cli.main(["sweep-joint", "--help"])
+  text = capsys.readouterr().out
+  assert "(default: 0.002)" in text and "--max-memory" in text and "resumes" in text
