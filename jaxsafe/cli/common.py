@@ -43,7 +43,8 @@ def check_option(option: str, value, *, low=None, high=None, low_open=False,
       parts.append(f"{'>' if low_open else '>='} {low:g}")
     if high is not None:
       parts.append(f"{'<' if high_open else '<='} {high:g}")
-    raise InputError(f"{option} must be a finite number {' and '.join(parts)}, got {value}")
+    expected = " ".join(["a finite number"] + [" and ".join(parts)] * bool(parts))
+    raise InputError(f"{option} must be {expected}, got {value}")
 
 
 def output_directory(path: str) -> str:

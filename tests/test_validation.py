@@ -1,0 +1,204 @@
+"""Issue 12: every public entry point checks its arguments before any work.
+
+Each bad argument raises a ValueError naming it, the expected and the received
+value, BEFORE tracing: the kernels behind the checks are replaced by functions
+that fail when reached, so a test passes only if the check comes first.
+Integer arrays are accepted (cast to float downstream); complex, object and
+string arrays are refused. Traced values pass the checks (only their shapes
+and dtypes are known) and become in-graph reasons (tests/test_asb.py).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxsafe import _checks, asb, qp
+from jaxsafe.asb import check as asb_check_module
+from jaxsafe.limits import JointLimits
+from jaxsafe.qp import layer as qp_layer
+from jaxsafe.scene import Scene
+from jaxsafe.scene import clearance as scene_clearance
+from jaxsafe.scene import kinematics as scene_kinematics
+from jaxsafe.sweep import grid as grid_module
+from jaxsafe.sweep import sweep_grid, sweep_joint
+
+XML = """
+<mujoco>
+  <worldbody>
+    <geom name="post" type="sphere" size="0.05" pos="0 0.8 0"/>
+    <body name="link">
+      <joint name="swing" axis="0 0 1" range="-3 3"/>
+      <geom name="rod" type="capsule" size="0.01" fromto="0.1 0 0 1 0 0"/>
+      <body name="tip" pos="1 0 0">
+        <joint name="bend" axis="0 0 1" range="-2 2"/>
+        <geom name="tip_rod" type="capsule" size="0.01" fromto="0.05 0 0 0.5 0 0"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>"""
+
+
+def _unreachable(*args, **kwargs):
+  raise AssertionError("the work started before the arguments were checked")
+
+
+@pytest.fixture(scope="module")
+def scene():
+  return Scene.from_mjcf(XML)
+
+
+@pytest.fixture(scope="module")
+def limits():
+  return JointLimits.create(q_min=[-3.0, -2.0], q_max=[3.0, 2.0], v_max=1.0, a_max=2.0,
+                            names=["swing", "bend"], dtype=jnp.float64)
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+  for module, names in (
+      (scene_clearance, ("distances", "pair_distance_values", "screened_distance_values",
+                         "clearance_values", "obstacle_rows", "body_clearances",
+                         "obstacle_constraints")),
+      (scene_kinematics, ("mjx_kinematics", "robot_kinematics")),
+      (asb_check_module, ("prepare_candidate",)),
+      (qp_layer, ("_solve",)),
+      (grid_module, ("_cells",)),
+  ):
+    for name in names:
+      monkeypatch.setattr(module, name, _unreachable)
+
+
+SCENE_METHODS = ("kinematics", "robot_kinematics", "distances", "pair_distance_values",
+                 "screened_distance_values", "clearance_values", "obstacle_rows",
+                 "body_clearances")
+
+
+@pytest.mark.parametrize("method", SCENE_METHODS + ("obstacle_constraints",))
+@pytest.mark.parametrize("q, words", [
+    (np.full(1, 0.7), ("q must have shape (2,)", "got (1,)", "swing")),   # no broadcast
+    (np.zeros(3), ("got (3,)",)),
+    (np.zeros((4, 2)), ("got (4, 2)",)),
+    (np.zeros(2, complex), ("q must be a real", "complex")),
+    (np.array(["a", "b"]), ("q must be a real",)),
+])
+def test_scene_methods_refuse_wrong_q(scene, no_work, method, q, words):
+  args = (q, 0.01) if method == "obstacle_constraints" else (q,)
+  with pytest.raises(ValueError) as e:
+    getattr(scene, method)(*args)
+  for word in words:
+    assert word in str(e.value)
+  assert f"Scene.{method}" in str(e.value)
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    (dict(dt=0.0), ("dt", "> 0", "0.0")),
+    (dict(dt=np.nan), ("dt",)),
+    (dict(dt=0.01, clearance=-0.1), ("clearance", ">= 0", "-0.1")),
+    (dict(dt=0.01, exact_per_group=-1), ("exact_per_group",)),
+])
+def test_obstacle_constraints_refuse_bad_scalars(scene, no_work, kwargs, words):
+  with pytest.raises(ValueError) as e:
+    scene.obstacle_constraints(np.zeros(2), **kwargs)
+  assert all(w in str(e.value) for w in words), str(e.value)
+
+
+GOOD = dict(dt=0.002, alpha=1.0, clearance=0.0)
+
+
+@pytest.mark.parametrize("change, words", [
+    (dict(q=np.zeros((3, 1))), ("q must have shape (B, 2)", "got (3, 1)")),
+    (dict(q=np.zeros(2)), ("q must have shape (B, 2)", "got (2,)")),
+    (dict(qdot=np.zeros((4, 2))), ("shapes differ",)),
+    (dict(qdot=np.zeros((3, 2), complex)), ("qdot must be a real",)),
+    (dict(dt=0.0), ("dt must be a finite number > 0", "0.0")),
+    (dict(dt=-1.0), ("dt",)),
+    (dict(dt=np.inf), ("dt",)),
+    (dict(dt=np.zeros(2)), ("dt must have shape ()",)),
+    (dict(alpha=0.0), ("alpha must be a finite number in (0, 1]", "0.0")),
+    (dict(alpha=1.5), ("alpha", "1.5")),
+    (dict(clearance=-0.01), ("clearance must be a finite number >= 0",)),
+    (dict(budget=0), ("budget must be an integer >= 1", "0")),
+    (dict(budget=2.5), ("budget must be an integer",)),
+    (dict(num_steps=0), ("num_steps",)),
+    (dict(slots=0), ("slots",)),
+    (dict(advance=2.0), ("advance",)),
+    (dict(tolerance=-1e-3), ("tolerance",)),
+    (dict(exact_per_group=-1), ("exact_per_group",)),
+    (dict(mode="bogus"), ("mode",)),
+])
+def test_asb_check_refuses_bad_arguments_before_tracing(scene, limits, no_work, change, words):
+  args = dict(q=np.zeros((3, 2)), qdot=np.zeros((3, 2)), **GOOD)
+  args.update(change)
+  pos = [args.pop(k) for k in ("q", "qdot", "dt", "alpha", "clearance")]
+  with pytest.raises(ValueError) as e:
+    asb.asb_check(scene, limits, *pos, **args)
+  assert all(w in str(e.value) for w in words), str(e.value)
+  assert "asb_check" in str(e.value) or "mode" in str(e.value)
+
+
+def test_asb_check_one_and_both_stops_refuse_bad_arguments(scene, limits, no_work):
+  with pytest.raises(ValueError, match=r"asb_check_one: q must have shape \(2,\)"):
+    asb.asb_check_one(scene, limits, np.zeros(1), np.zeros(1), 0.002)
+  with pytest.raises(ValueError, match="asb_check_one: alpha"):
+    asb.asb_check_one(scene, limits, np.zeros(2), np.zeros(2), 0.002, alpha=-1.0)
+  with pytest.raises(ValueError, match="asb1_and_asb2_check: alpha"):
+    asb.asb1_and_asb2_check(scene, limits, np.zeros((1, 2)), np.zeros((1, 2)), 0.002, 0.0)
+  one = JointLimits.create(q_min=[-1.0], q_max=[1.0], v_max=1.0, a_max=1.0)
+  with pytest.raises(ValueError, match="limits have 1 joints, the scene has 2"):
+    asb.asb_check(scene, one, np.zeros((1, 2)), np.zeros((1, 2)), 0.002)
+
+
+@pytest.mark.parametrize("call, words", [
+    (lambda: qp.solve_qp(np.eye(2, dtype=complex), np.zeros(2)), ("solve_qp: P must be a real",)),
+    (lambda: qp.solve_qp(np.eye(2), np.zeros(2), max_iter=0), ("max_iter must be an integer >= 1",)),
+    (lambda: qp.solve_qp(np.eye(2), np.zeros(2), tol=-1.0), ("tol",)),
+    (lambda: qp.solve_qp(np.eye(2), np.zeros(2), kkt_tol=np.nan), ("kkt_tol",)),
+    (lambda: qp.solve_qp(np.eye(2), np.zeros(2), G=np.zeros((1, 2), object), h=np.zeros(1)),
+     ("G must be a real",)),
+    (lambda: qp.solve_least_squares(np.eye(2), np.zeros(2), damping=-1.0),
+     ("solve_least_squares: damping must be a finite number >= 0",)),
+    (lambda: qp.solve_least_squares(np.eye(2), np.zeros(2, complex)),
+     ("solve_least_squares: b must be a real",)),
+])
+def test_qp_refuses_bad_arguments_before_tracing(no_work, call, words):
+  with pytest.raises(ValueError) as e:
+    call()
+  assert all(w in str(e.value) for w in words), str(e.value)
+
+
+def test_sweeps_refuse_bad_arguments_before_compiling(no_work):
+  one = JointLimits.create(q_min=[-1.0], q_max=[1.0], v_max=1.0, a_max=1.0)
+  with pytest.raises(ValueError, match="dt must be a finite number > 0"):
+    sweep_joint(one, 0.0, 10, 10)
+  with pytest.raises(ValueError, match="rows_per_chunk must be an integer >= 1"):
+    sweep_joint(one, 0.01, 10, 10, rows_per_chunk=0)
+  with pytest.raises(ValueError, match="q_grid must have at least 2 points"):
+    sweep_joint(one, 0.01, 1, 10)
+  with pytest.raises(ValueError, match="v_grid has non-finite"):
+    sweep_joint(one, 0.01, 5, [0.0, np.nan])
+  with pytest.raises(ValueError, match="maps one joint"):
+    sweep_joint(JointLimits.create([-1.0, -1.0], [1.0, 1.0], 1.0, 1.0), 0.01, 5, 5)
+  with pytest.raises(ValueError, match="sweep_grid: rows_per_chunk"):
+    sweep_grid(lambda c, x: x, [np.zeros(3)], rows_per_chunk=0)
+  with pytest.raises(ValueError, match="sweep_grid: kernel must be callable"):
+    sweep_grid(None, [np.zeros(3)])
+  with pytest.raises(ValueError, match="sweep_grid: axes"):
+    sweep_grid(lambda c, x: x, [np.zeros((2, 2))])
+
+
+def test_checks_accept_integers_and_let_traced_values_through():
+  _checks.real_array("q", np.arange(3), (3,))             # integers are cast downstream
+  _checks.real_scalar("dt", 1, low=0.0, low_open=True)
+  with pytest.raises(ValueError, match="flag must be an integer"):
+    _checks.integer("flag", True)
+
+  @jax.jit
+  def traced(alpha):
+    _checks.real_scalar("alpha", alpha, low=0.0, high=1.0, low_open=True)  # no value yet
+    assert _checks.is_traced(alpha) and not _checks.is_concrete(alpha)
+    return alpha
+  assert float(traced(5.0)) == 5.0
+  assert _checks.is_concrete(np.ones(2)) and not _checks.is_traced(np.ones(2))
+  with pytest.raises(ValueError, match=r"alpha must have shape \(\)"):
+    jax.jit(lambda a: _checks.real_scalar("alpha", a))(jnp.ones(2))
