@@ -1,4 +1,11 @@
-"""Test configuration: float64 available everywhere; tests pass explicit dtypes."""
+"""Test configuration: float64 available everywhere; tests pass explicit dtypes.
+
+Tests marked ``@pytest.mark.slow`` (long compiles or long runs; CI runs them
+with ``-m slow`` after the README command) are left out of a plain
+``python -m pytest`` run. They run whenever the command line selects tests
+itself: ``-m`` (``-m slow``, ``-m ""`` for everything), ``-k`` or test ids
+(``tests/test_pinned.py::test_scenes_and_asb_pinned``).
+"""
 
 import os
 
@@ -8,3 +15,26 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+
+def _selects_itself(config) -> bool:
+  """Whether the command line chose tests by marker, keyword or test id."""
+  explicit_ids = any("::" in str(arg) for arg in config.args)
+  return bool(config.option.markexpr or config.option.keyword or explicit_ids
+              or "-m" in config.invocation_params.args)
+
+
+def pytest_collection_modifyitems(config, items):
+  if _selects_itself(config):
+    return
+  slow = [item for item in items if item.get_closest_marker("slow") is not None]
+  if slow:
+    config.hook.pytest_deselected(items=slow)
+    items[:] = [item for item in items if item.get_closest_marker("slow") is None]
+    config._jaxsafe_slow_deselected = len(slow)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+  n = getattr(config, "_jaxsafe_slow_deselected", 0)
+  if n:
+    terminalreporter.write_line(f"{n} slow tests left out; run them with: python -m pytest -m slow")
