@@ -733,10 +733,8 @@ def test_clearance_capsule_cylinder_penetrating_is_negative_upper_bound():
   ma = np.concatenate([c["ma"], c["ma"]])
   pb = np.concatenate([c["pb"], c["pb"]])
   mb = np.concatenate([c["mb"], c["mb"]])
-  exact = jax.jit(jax.vmap(lambda a, b, cc, d: geom_distance(
-      CAPSULE, jnp.asarray(SIZES[CAPSULE]), a, b, CYLINDER,
-      jnp.asarray(SIZES[CYLINDER]), cc, d).distance))(pa, ma, pb, mb)
-  exact = np.asarray(exact)
+  # 192 = N_CASES poses: the compiled convex kernel of the tests above serves
+  exact = evaluate(CAPSULE, CYLINDER, pa, ma, pb, mb, jnp.float64)[0].distance
   pen = exact < 0
   assert pen.sum() >= 100
   r64 = clearance(CAPSULE, CYLINDER, pa, ma, pb, mb, jnp.float64)
@@ -770,10 +768,8 @@ def test_clearance_gradient_and_other_pairs_unchanged():
   c = cases(SPHERE, BOX)
   a = clearance(SPHERE, BOX, c["pa"][:48], c["ma"][:48], c["pb"][:48], c["mb"][:48],
                 jnp.float64)
-  b = jax.jit(jax.vmap(lambda w, x, y, z: geom_distance(
-      SPHERE, jnp.asarray(SIZES[SPHERE]), w, x, BOX, jnp.asarray(SIZES[BOX]), y, z)))(
-          *(jnp.asarray(c[k][:48]) for k in ("pa", "ma", "pb", "mb")))
-  np.testing.assert_allclose(a.distance, np.asarray(b.distance), atol=1e-12)
+  b = run(SPHERE, BOX, jnp.float64)   # the geom_distance results of the tests above
+  np.testing.assert_allclose(a.distance, b.distance[:48], atol=1e-12)
   assert geometry.is_fast_clearance_pair(CAPSULE, CYLINDER)
   assert geometry.is_fast_clearance_pair(CYLINDER, CAPSULE)
   assert geometry.is_fast_clearance_pair(BOX, CAPSULE)
