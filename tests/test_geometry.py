@@ -375,7 +375,13 @@ def test_float64_matches_reference(pair):
   assert np.sum(np.abs(ref) < 2e-5) >= 5
 
 
-@pytest.mark.parametrize("pair", PAIRS, ids=pair_id)
+# float32 compiles every kernel a second time; for the general convex solver
+# (seconds of XLA compile per pair) that part runs in the slow set (CI: -m slow).
+PAIRS_F32 = [pytest.param(p, marks=pytest.mark.slow) if frozenset(p) in MUJOCO_CONVEX else p
+             for p in PAIRS]
+
+
+@pytest.mark.parametrize("pair", PAIRS_F32, ids=pair_id)
 def test_float32_accurate_and_conservative(pair):
   """float32 within 1e-4 m of the reference and never above the exact value."""
   ta, tb = pair

@@ -13,7 +13,13 @@ def test_there_are_notebooks():
   assert NOTEBOOKS, "notebooks/ has no .ipynb"
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+# notebooks that compile the full scene ASB check run in the slow set (CI: -m slow)
+SLOW_NOTEBOOKS = {"asb_cutterhead.ipynb"}
+
+
+@pytest.mark.parametrize("path", [
+    pytest.param(p, marks=pytest.mark.slow) if p.name in SLOW_NOTEBOOKS else p
+    for p in NOTEBOOKS], ids=[p.name for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path):
   nb = nbformat.read(path, as_version=4)
   assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), (
