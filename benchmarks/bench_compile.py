@@ -68,7 +68,7 @@ def measure(function: str, scene_name: str, batch: int, grid: int, groups: bool)
   from jaxsafe.scene import load_bundled_scene
   from jaxsafe.sweep import classify_joint_state
 
-  out = {"function": function, "scene": scene_name}
+  out = {"function": function, "scene": scene_name, "loadavg_1min": os.getloadavg()[0]}
   if function == "sweep_joint":
     if scene_name == "experiment1":
       limits = JointLimits.create(-1.0, 1.0, 1.5, 2.0, names=["joint"])
@@ -143,6 +143,7 @@ def main(argv=None) -> int:
 
   from jaxsafe.scene import BUNDLED_SCENES
   scenes = args.scenes or list(BUNDLED_SCENES)
+  load_start = os.getloadavg()
   results = []
   for function in args.functions:
     for scene_name in (["experiment1"] + scenes[:1] if function == "sweep_joint" else scenes):
@@ -164,7 +165,7 @@ def main(argv=None) -> int:
   report = {
       "results": results,
       "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                  "loadavg_start": os.getloadavg()},
+                  "loadavg_start": load_start, "loadavg_end": os.getloadavg()},
       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
   }
   if args.out:
