@@ -1,0 +1,19 @@
+"""The safe reactive controller of Rubrecht et al. (2012): Algorithms 1 and 2 (Sect. 4.5).
+
+Modules:
+  config: :class:`ControllerConfig`, the four modes (naive, compatible, alg1, alg2).
+  segment: the certified check of an executed step and the stop after it.
+  step: the optax-style ``init`` / ``step`` pair (:func:`make_controller`).
+  loop: exact-execution closed loops (``lax.scan``) and the batched safety filter.
+  experiments: the three experiments of Sect. 5 and their metrics.
+"""
+
+from jaxsafe.controller.config import MODES, ControllerConfig
+from jaxsafe.controller.segment import segment_and_stop_check, virtual_predecessor_velocity
+from jaxsafe.controller.step import (STEP_REASON_NAMES, Controller, ControllerState, StepInfo,
+                                     StepReason, make_controller, site_jacobian,
+                                     smooth_avoidance_rows)
+
+__all__ = ["MODES", "ControllerConfig", "Controller", "ControllerState", "StepInfo",
+           "StepReason", "STEP_REASON_NAMES", "make_controller", "site_jacobian",
+           "smooth_avoidance_rows", "segment_and_stop_check", "virtual_predecessor_velocity"]

@@ -1,0 +1,105 @@
+"""Static configuration of the safe reactive controller (Algorithms 1 and 2, Sect. 4.5).
+
+The four modes are configurations of one step (:mod:`jaxsafe.controller.step`):
+
+* ``naive``      -- F_P (18)-(19) ∩ F_V ∩ F_A (∩ F_O), no ASB;
+* ``compatible`` -- F_P' (26)-(29) ∩ F_V ∩ F_A (∩ F_O), no ASB (Sect. 5.2);
+* ``alg1``       -- compatible constraints and the ASB1 check (Algorithm 1);
+* ``alg2``       -- compatible constraints, optional SAT rows F_C (35)-(36)
+  and the ASB1 and ASB2 checks (Algorithm 2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+__all__ = ["MODES", "ControllerConfig"]
+
+MODES = ("naive", "compatible", "alg1", "alg2")
+Mode = Literal["naive", "compatible", "alg1", "alg2"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerConfig:
+  """Everything static about one controller (hashable; closed over by ``jit``).
+
+  Attributes:
+    mode: one of :data:`MODES`.
+    dt: control period [s].
+    task: ``"site"``: the desired command is a 3-D linear velocity of the site
+      ``site`` [m/s] (task Jacobian from MJX); ``"joint"``: the desired command
+      is a joint-velocity vector (n,) [rad/s] (J_T = identity: a safety filter
+      for a policy's action).
+    site: MJCF site name of the end effector (``task="site"``).
+    damping: lambda of the damped least squares (2) [m^2/rad^2 or 1].
+    active_joints: indices of the joints the QP may move; the others are
+      locked (zero velocity; their box must contain 0, else the step stops).
+      None: all joints.
+    obstacles: add the F_O rows (22) with the envelope ``clearance``.
+    clearance: e_c [m] (None: the scene's). Used by F_O and by the ASB.
+    stop_alpha: deceleration scale of the stop phi_ASB1 (prediction and the
+      command sent by the fallback); experiment 2 uses 0.9 (Sect. 5.3).
+    alpha: ASB2 deceleration scale (Algorithm 2), ``alpha <~ 1``.
+    smooth_avoidance: Algorithm 2 only: add the SAT rows F_C (36).
+    influence_distance: d_i of (35) [m].
+    security_distance: d_s of (35) [m].
+    smooth_gain: ``a`` of (35) [m/s].
+    position: override of the position rule (None: ``naive`` for the naive
+      mode, ``compatible`` otherwise).
+    past_limit: see :func:`jaxsafe.constraints.joint_command_bounds`.
+    asb_mode: ``"certified"`` (default, continuous time) or ``"sampled"``.
+    asb_budget: certified mode: distance evaluations per check.
+    asb_num_steps: sampled mode: samples per stop (static; required there).
+    exact_per_group: screening of costly pairs (see :func:`jaxsafe.asb.asb_check`).
+    qp_max_iter: iteration budget of the QP (None: the solver's default).
+  """
+
+  mode: Mode = "alg1"
+  dt: float = 0.002
+  task: Literal["site", "joint"] = "site"
+  site: str = "tcp"
+  damping: float = 1e-3
+  active_joints: tuple[int, ...] | None = None
+  obstacles: bool = True
+  clearance: float | None = None
+  stop_alpha: float = 1.0
+  alpha: float = 0.9
+  smooth_avoidance: bool = False
+  influence_distance: float = 0.15
+  security_distance: float = 0.07
+  smooth_gain: float = 0.3
+  position: Literal["compatible", "naive"] | None = None
+  past_limit: Literal["infeasible", "deny"] = "infeasible"
+  asb_mode: Literal["certified", "sampled"] = "certified"
+  asb_budget: int = 48
+  asb_num_steps: int | None = None
+  exact_per_group: int = 2
+  qp_max_iter: int | None = None
+
+  def __post_init__(self):
+    if self.mode not in MODES:
+      raise ValueError(f"ControllerConfig.mode must be one of {MODES}, got {self.mode!r}")
+    if self.task not in ("site", "joint"):
+      raise ValueError(f"ControllerConfig.task must be 'site' or 'joint', got {self.task!r}")
+    if not self.dt > 0:
+      raise ValueError(f"ControllerConfig.dt must be > 0, got {self.dt}")
+    if not 0 < self.stop_alpha <= 1 or not 0 < self.alpha <= 1:
+      raise ValueError("ControllerConfig: stop_alpha and alpha must lie in (0, 1]")
+    if self.smooth_avoidance and not self.influence_distance > self.security_distance:
+      raise ValueError("ControllerConfig: influence_distance d_i must exceed security_distance d_s")
+    if self.asb_mode == "sampled" and self.asb_num_steps is None and self.uses_asb:
+      raise ValueError("ControllerConfig: asb_mode='sampled' needs asb_num_steps")
+
+  @property
+  def uses_asb(self) -> bool:
+    return self.mode in ("alg1", "alg2")
+
+  @property
+  def position_rule(self) -> str:
+    if self.position is not None:
+      return self.position
+    return "naive" if self.mode == "naive" else "compatible"
+
+  def replace(self, **changes) -> "ControllerConfig":
+    return dataclasses.replace(self, **changes)

@@ -1,0 +1,287 @@
+"""One control period of the safe reactive controller: an optax-style ``init`` / ``step``.
+
+One step (Fig. 4; Algorithms 1 and 2, Sect. 4.5), for the measured state
+``(q(k), qdot(k))`` and a desired command:
+
+1. F_O rows (22) with the envelope e_c from the scene's clearance path (one
+   forward kinematics: :meth:`jaxsafe.scene.Scene.body_clearances`); for
+   Algorithm 2 the SAT rows F_C (35)-(36) on the same distances;
+2. the QP (2)-(3) on F_P' (or naive F_P) ∩ F_V ∩ F_A ∩ F_O (∩ F_C, dropped
+   when the maximum-deceleration command (32) violates it):
+   :func:`jaxsafe.control_law.project_command` on the active joints;
+3. the ASB check of the candidate (Algorithm 1: ASB1; Algorithm 2: ASB1 and
+   ASB2 with ``alpha``), certified in continuous time on the executed segment
+   and the stop after it (:mod:`jaxsafe.controller.segment`);
+4. send the candidate, or the first element of the previous validated stop.
+
+"The first element of phi_ASB1^{k-1}": at step k-1 the controller validated
+the stop from the state ``sigma(k) = (q(k), qdot(k))`` it sent. Its first
+element is the maximum-deceleration command (32) of that stop's start velocity,
+``qdot_dec(qdot(k))`` (scale ``stop_alpha``). The state keeps that velocity,
+``stop_qdot`` (the command last sent), so the fallback does not depend on a
+measurement. Under exact execution ``stop_qdot == qdot(k)``, and after the
+fallback the robot is on the second state of the validated stop, whose own
+stop is the rest of it: still validated, so the fallback needs no new check.
+A QP that is not solved, an empty box, a NaN anywhere, or a rejected ASB
+check all send this stop and nothing else.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from jaxsafe.constraints import joint_command_bounds
+from jaxsafe.control_law import CommandStatus, project_command
+from jaxsafe.controller.config import ControllerConfig
+from jaxsafe.controller.segment import segment_and_stop_check
+from jaxsafe.deceleration import max_deceleration_command
+from jaxsafe.limits import JointLimits
+
+__all__ = ["StepReason", "STEP_REASON_NAMES", "StepInfo", "ControllerState", "Controller",
+           "make_controller", "site_jacobian", "smooth_avoidance_rows"]
+
+
+class StepReason(enum.IntEnum):
+  """Why a step sent what it sent (``StepInfo.reason``). Only OK sends the QP's command."""
+
+  OK = 0                 # the candidate was sent
+  ASB_REJECTED = 1       # the ASB check of the candidate failed: the stop was sent
+  QP_NOT_SOLVED = 2      # the QP had no solution (infeasible F_O, not converged, ...)
+  INCOMPATIBLE_BOX = 3   # some joint has no admissible command (e.g. (25), naive F_P)
+  NON_FINITE = 4         # NaN / inf in the state, the desired command or the candidate
+  LOCKED_JOINT = 5       # a locked joint's box does not contain 0
+
+
+STEP_REASON_NAMES = tuple(r.name.lower() for r in StepReason)
+
+
+class StepInfo(NamedTuple):
+  """Diagnostics of one step (all arrays; batched under vmap).
+
+  Attributes:
+    command: (n,) command sent qdot(k+1) [rad/s].
+    candidate: (n,) the QP's command (NaN where it was not solved) [rad/s].
+    asb_took_over: bool, the stop was sent instead of a solved candidate.
+    sent_stop: bool, the stop was sent (for any reason).
+    reason: int32 :class:`StepReason`.
+    qp_status: int32 :class:`jaxsafe.qp.QPStatus` of the control QP.
+    command_status: int32 :class:`jaxsafe.control_law.CommandStatus`.
+    active_bounds: (n,) int32, -1 / +1 joint box bound active at the QP
+      solution, 0 free (locked joints: 0).
+    active_obstacle_rows: (nbody,) bool, F_O rows active.
+    active_smooth_rows: (nbody,) bool, F_C rows active.
+    smooth_rows_used: bool, F_C was part of the QP (Algorithm 2 test passed).
+    min_distance: smallest body clearance value at q(k) [m].
+    asb_evaluations: int32 distance evaluations used by the ASB checks.
+  """
+
+  command: jax.Array
+  candidate: jax.Array
+  asb_took_over: jax.Array
+  sent_stop: jax.Array
+  reason: jax.Array
+  qp_status: jax.Array
+  command_status: jax.Array
+  active_bounds: jax.Array
+  active_obstacle_rows: jax.Array
+  active_smooth_rows: jax.Array
+  smooth_rows_used: jax.Array
+  min_distance: jax.Array
+  asb_evaluations: jax.Array
+
+
+class ControllerState(NamedTuple):
+  """What the algorithms carry from one period to the next.
+
+  Attributes:
+    stop_q: (n,) start position of the last validated stop, q(k) [rad].
+    stop_qdot: (n,) its start velocity, the command last sent [rad/s]; the
+      fallback sends (32) of it.
+    step: int32 number of steps done.
+    info: :class:`StepInfo` of the last step.
+  """
+
+  stop_q: jax.Array
+  stop_qdot: jax.Array
+  step: jax.Array
+  info: StepInfo
+
+
+class Controller(NamedTuple):
+  """An optax-style pair of pure functions (jit and vmap them freely).
+
+  ``init(q0, qdot0) -> state``; ``step(state, q, qdot, desired) -> (command, state)``.
+  """
+
+  init: Callable
+  step: Callable
+  config: ControllerConfig
+
+
+def site_jacobian(scene, site_id: int, q):
+  """(3, n) linear Jacobian of a site w.r.t. the robot joints, from MJX.
+
+  ``mjx.kinematics`` + ``mjx.com_pos`` + ``mjx.jac`` (the site's world position
+  on its body); columns of the robot joints' dofs.
+  """
+  d = scene.kinematics(q)
+  m = scene.mjx_model
+  d = mjx.com_pos(m, d)
+  body = int(scene.mj_model.site_bodyid[site_id])
+  jacp, _ = mjx.jac(m, d, d.site_xpos[site_id], body)
+  dofs = np.asarray(scene.mj_model.jnt_dofadr[scene.joint_ids])
+  return jacp[dofs, :].T.astype(q.dtype)
+
+
+def smooth_avoidance_rows(jacobian, distance, config: ControllerConfig):
+  """SAT rows F_C (35)-(36): ``J_AB qdot <= a (d - d_s) / (d_i - d_s)`` where ``d <= d_i``.
+
+  ``J_AB = -d distance / d q`` (the F_O row Jacobian), so the row bounds the
+  approach speed ``-d_dot``; ``h = +inf`` (no row) for ``d > d_i``.
+  """
+  d_i, d_s = config.influence_distance, config.security_distance
+  h = config.smooth_gain * (distance - d_s) / (d_i - d_s)
+  return jacobian, jnp.where(distance <= d_i, h, jnp.inf)
+
+
+def _empty_info(n, nbody, dtype):
+  z = jnp.zeros((n,), dtype)
+  f = jnp.asarray(False)
+  i = jnp.asarray(0, jnp.int32)
+  return StepInfo(z, z, f, f, i, i, i, jnp.zeros((n,), jnp.int32), jnp.zeros((nbody,), bool),
+                  jnp.zeros((nbody,), bool), f, jnp.asarray(jnp.inf, dtype), i)
+
+
+def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Controller:
+  """The controller of ``config.mode`` for a scene and its joint limits.
+
+  Args:
+    scene: the :class:`~jaxsafe.scene.Scene` (static).
+    limits: limits of the scene's n robot joints (closed over as constants).
+    config: :class:`ControllerConfig`.
+
+  Returns:
+    :class:`Controller`. ``step`` is for ONE robot: ``jax.vmap`` it (with its
+    state) for a batch, see :func:`jaxsafe.controller.filter_batch`.
+  """
+  n = scene.n
+  if limits.n != n:
+    raise ValueError(f"limits have {limits.n} joints, the scene has {n}")
+  dtype = limits.dtype
+  dt = config.dt
+  nbody = len(scene.robot_bodies)
+  active = np.arange(n) if config.active_joints is None else np.asarray(config.active_joints)
+  locked = np.setdiff1d(np.arange(n), active)
+  sub_limits = jax.tree.map(lambda x: x[active], limits).replace(
+      names=tuple(limits.names[i] for i in active) if limits.names else ())
+  clearance = scene.clearance if config.clearance is None else config.clearance
+  site_id = None
+  if config.task == "site":
+    site_id = mujoco.mj_name2id(scene.mj_model, mujoco.mjtObj.mjOBJ_SITE, config.site)
+    if site_id < 0:
+      raise ValueError(f"no site named {config.site!r} in the scene")
+  asb_options = dict(mode=config.asb_mode, budget=config.asb_budget,
+                     exact_per_group=config.exact_per_group)
+  if config.asb_mode == "sampled":
+    asb_options["num_steps"] = config.asb_num_steps
+
+  def init(q0, qdot0=None) -> ControllerState:
+    q0 = jnp.asarray(q0, dtype)
+    qdot0 = jnp.zeros_like(q0) if qdot0 is None else jnp.asarray(qdot0, dtype)
+    return ControllerState(q0, qdot0, jnp.asarray(0, jnp.int32), _empty_info(n, nbody, dtype))
+
+  def step(state: ControllerState, q, qdot, desired):
+    q = jnp.asarray(q, dtype)
+    qdot = jnp.asarray(qdot, dtype)
+    desired = jnp.asarray(desired, dtype)
+    finite_in = (jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qdot))
+                 & jnp.all(jnp.isfinite(desired)))
+    # NaN in the state would poison every kernel: evaluate at a harmless
+    # state and send the stop (the verdict below never trusts these values).
+    q_eval = jnp.where(finite_in, q, state.stop_q)
+    qdot_eval = jnp.where(finite_in, qdot, state.stop_qdot)
+    desired_eval = jnp.where(finite_in, desired, 0.0)
+
+    clear = scene.body_clearances(q_eval, config.exact_per_group)  # one FK (22)
+    if config.obstacles:
+      rows = clear.constraints(dt, clearance)
+      G_o, h_o = rows.G, rows.h
+    else:
+      G_o, h_o = jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)
+    if config.mode == "alg2" and config.smooth_avoidance:
+      G_c, h_c = smooth_avoidance_rows(clear.jacobian, clear.distance, config)
+    else:
+      G_c, h_c = jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)
+    if config.task == "site":
+      J = site_jacobian(scene, site_id, q_eval)
+    else:
+      J = jnp.eye(n, dtype=dtype)
+
+    res = project_command(sub_limits, q_eval[active], qdot_eval[active], dt, J[:, active],
+                          desired_eval, config.damping, (G_o[:, active], h_o),
+                          (G_c[:, active], h_c), position=config.position_rule,
+                          past_limit=config.past_limit, alpha=config.stop_alpha,
+                          max_iter=config.qp_max_iter)
+    candidate = jnp.zeros((n,), dtype).at[active].set(res.command)
+    solved = ((res.status == CommandStatus.SOLVED)
+              | (res.status == CommandStatus.SOLVED_WITHOUT_SMOOTH_ROWS))
+    box_ok = res.status != CommandStatus.INCOMPATIBLE_BOX
+    if len(locked):
+      lb, ub = joint_command_bounds(limits, q_eval, qdot_eval, dt, position=config.position_rule,
+                                    past_limit=config.past_limit)
+      locked_ok = jnp.all((lb[locked] <= 0) & (ub[locked] >= 0))
+    else:
+      locked_ok = jnp.asarray(True)
+    finite = finite_in & jnp.all(jnp.isfinite(candidate))
+    proposed = solved & box_ok & locked_ok & finite
+
+    evaluations = jnp.asarray(0, jnp.int32)
+    if config.uses_asb:
+      safe, r1 = segment_and_stop_check(scene, limits, q_eval, candidate, dt, config.stop_alpha,
+                                        clearance, **asb_options)
+      evaluations = evaluations + r1.evaluations
+      if config.mode == "alg2":
+        safe2, r2 = segment_and_stop_check(scene, limits, q_eval, candidate, dt, config.alpha,
+                                           clearance, **asb_options)
+        safe = safe & safe2
+        evaluations = evaluations + r2.evaluations
+    else:
+      safe = jnp.asarray(True)
+    accept = proposed & safe
+
+    # (4.2): the first element of the previous validated stop.
+    stop = max_deceleration_command(limits, state.stop_qdot, dt, config.stop_alpha)
+    command = jnp.where(accept, candidate, stop)
+    reason = jnp.where(
+        ~finite_in, StepReason.NON_FINITE,
+        jnp.where(~box_ok, StepReason.INCOMPATIBLE_BOX,
+                  jnp.where(~solved, StepReason.QP_NOT_SOLVED,
+                            jnp.where(~locked_ok, StepReason.LOCKED_JOINT,
+                                      jnp.where(~finite, StepReason.NON_FINITE,
+                                                jnp.where(~safe, StepReason.ASB_REJECTED,
+                                                          StepReason.OK))))))
+    n_o = G_o.shape[0]
+    active_rows = res.qp.active_rows
+    active_bounds = jnp.zeros((n,), jnp.int32).at[active].set(res.qp.active_bounds)
+    obstacle_active = (active_rows[:n_o] if n_o else jnp.zeros((nbody,), bool))
+    smooth_active = (active_rows[n_o:] if G_c.shape[0] else jnp.zeros((nbody,), bool))
+    info = StepInfo(
+        command=command, candidate=jnp.where(proposed, candidate, jnp.nan),
+        asb_took_over=proposed & ~safe, sent_stop=~accept,
+        reason=reason.astype(jnp.int32), qp_status=res.qp.status.astype(jnp.int32),
+        command_status=res.status.astype(jnp.int32), active_bounds=active_bounds,
+        active_obstacle_rows=obstacle_active & solved,
+        active_smooth_rows=smooth_active & solved, smooth_rows_used=res.smooth_rows_used,
+        min_distance=jnp.min(clear.distance), asb_evaluations=evaluations)
+    # The validated stop now starts at sigma(k+1) = (q(k) + dt qdot(k+1), qdot(k+1)).
+    new_state = ControllerState(q + dt * command, command, state.step + 1, info)
+    return command, new_state
+
+  return Controller(init, step, config)
