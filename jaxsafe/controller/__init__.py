@@ -9,6 +9,7 @@ Modules:
 """
 
 from jaxsafe.controller.config import MODES, ControllerConfig
+from jaxsafe.controller.loop import LoopTrace, closed_loop, closed_loop_batch, filter_batch
 from jaxsafe.controller.segment import segment_and_stop_check, virtual_predecessor_velocity
 from jaxsafe.controller.step import (STEP_REASON_NAMES, Controller, ControllerState, StepInfo,
                                      StepReason, make_controller, site_jacobian,
@@ -16,4 +17,5 @@ from jaxsafe.controller.step import (STEP_REASON_NAMES, Controller, ControllerSt
 
 __all__ = ["MODES", "ControllerConfig", "Controller", "ControllerState", "StepInfo",
            "StepReason", "STEP_REASON_NAMES", "make_controller", "site_jacobian",
-           "smooth_avoidance_rows", "segment_and_stop_check", "virtual_predecessor_velocity"]
+           "smooth_avoidance_rows", "segment_and_stop_check", "virtual_predecessor_velocity",
+           "LoopTrace", "closed_loop", "closed_loop_batch", "filter_batch"]

@@ -45,6 +45,9 @@ class ControllerConfig:
     influence_distance: d_i of (35) [m].
     security_distance: d_s of (35) [m].
     smooth_gain: ``a`` of (35) [m/s].
+    smooth_retreat: keep (35) below d_s as printed (a demanded retreat);
+      default False: the bound is clipped at 0 there (see
+      :func:`jaxsafe.controller.smooth_avoidance_rows`).
     position: override of the position rule (None: ``naive`` for the naive
       mode, ``compatible`` otherwise).
     past_limit: see :func:`jaxsafe.constraints.joint_command_bounds`.
@@ -69,6 +72,7 @@ class ControllerConfig:
   influence_distance: float = 0.15
   security_distance: float = 0.07
   smooth_gain: float = 0.3
+  smooth_retreat: bool = False
   position: Literal["compatible", "naive"] | None = None
   past_limit: Literal["infeasible", "deny"] = "infeasible"
   asb_mode: Literal["certified", "sampled"] = "certified"

@@ -84,10 +84,11 @@ def experiment(number: int, mode: str | None = None, dt: float | None = None,
     config = ControllerConfig(mode=mode or "alg1", dt=dt or 0.004, clearance=0.1,
                               stop_alpha=0.9, damping=1e-2)
     # Each target lies inside or behind a cutter-head feature (unreachable).
-    targets = np.array([[2.3, 0.0, 1.3], [2.2, 0.8, 0.6], [2.2, -0.9, 0.6], [2.4, 0.0, 2.0],
-                        [1.2, 0.0, 1.2]])
-    return Experiment(2, scene, limits, config, np.array([0.0, 0.5, 0.8, 0.0, 0.3, 0.0]),
-                      duration or 20.0, targets, np.array([0.0, 4.0, 8.0, 12.0, 17.0]), 0.4,
+    # Behind the centre cone, cutters 1, 2 and 5 (unreachable), then back out.
+    targets = np.array([[2.3, 0.0, 1.3], [2.2, 0.8, 0.6], [2.2, -0.9, 1.9], [2.3, 0.3, 2.6],
+                        [1.2, 0.0, 2.2]])
+    return Experiment(2, scene, limits, config, np.array([0.0, 0.2, 0.5, 0.0, 0.5, 0.0]),
+                      duration or 20.0, targets, np.array([0.0, 4.0, 8.0, 12.0, 16.0]), 0.4,
                       "target")
   if number == 3:
     scene = load_bundled_scene("plane", joints=PLANAR_JOINTS)

@@ -144,10 +144,17 @@ def smooth_avoidance_rows(jacobian, distance, config: ControllerConfig):
   """SAT rows F_C (35)-(36): ``J_AB qdot <= a (d - d_s) / (d_i - d_s)`` where ``d <= d_i``.
 
   ``J_AB = -d distance / d q`` (the F_O row Jacobian), so the row bounds the
-  approach speed ``-d_dot``; ``h = +inf`` (no row) for ``d > d_i``.
+  approach speed ``-d_dot``; ``h = +inf`` (no row) for ``d > d_i``. Unless
+  ``config.smooth_retreat``, the bound is clipped at 0 below d_s (no approach,
+  no forced retreat): as printed, (35) demands moving away below d_s, which
+  the maximum deceleration from rest (0) never satisfies, so Algorithm 2's
+  compatibility test would drop F_C at every step once the arrival overshoots
+  into area II, handing the robot back to the ASB's chatter.
   """
   d_i, d_s = config.influence_distance, config.security_distance
   h = config.smooth_gain * (distance - d_s) / (d_i - d_s)
+  if not config.smooth_retreat:
+    h = jnp.maximum(h, 0.0)
   return jacobian, jnp.where(distance <= d_i, h, jnp.inf)
 
 

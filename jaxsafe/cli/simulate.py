@@ -1,0 +1,74 @@
+"""``jaxsafe simulate``: the experiments of Sect. 5 in closed loop; figures and results.json."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+__all__ = ["add_parser"]
+
+
+def add_parser(sub):
+  p = sub.add_parser(
+      "simulate",
+      help="run an experiment of Sect. 5 in closed loop (figures, results.json)",
+      description="Closed-loop run of experiment 1 (fold-up to the joint limits), 2 "
+      "(cutter head, Algorithm 1) or 3 (plane, Algorithm 2 + SAT) of Rubrecht et al. 2012.")
+  p.add_argument("--experiment", type=int, choices=(1, 2, 3), required=True)
+  p.add_argument("--mode", choices=("naive", "compatible", "alg1", "alg2"), default=None,
+                 help="default: the paper's (1: naive and compatible, 2: alg1, 3: alg2 and alg1)")
+  p.add_argument("--execution", choices=("exact",), default="exact",
+                 help="exact execution q(k+1) = q(k) + dt qdot(k+1) (MJX dynamics: not yet)")
+  p.add_argument("--dt", type=float, default=None, help="control period [s]")
+  p.add_argument("--duration", type=float, default=None, help="length of the run [s]")
+  p.add_argument("--out", required=True, help="output directory")
+  p.set_defaults(func=run)
+
+
+_DEFAULT_MODES = {1: ("naive", "compatible"), 2: ("alg1",), 3: ("alg2", "alg1")}
+
+
+def run(args) -> int:
+  import jax
+  jax.config.update("jax_enable_x64", True)
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  import numpy as np
+
+  from jaxsafe.controller.experiments import experiment, run_experiment, trace_metrics
+  from jaxsafe.controller.figures import plot_run
+
+  if args.dt is not None and not (args.dt > 0 and np.isfinite(args.dt)):
+    raise ValueError(f"--dt must be a finite number > 0, got {args.dt}")
+  if args.duration is not None and not args.duration > 0:
+    raise ValueError(f"--duration must be > 0, got {args.duration}")
+  os.makedirs(args.out, exist_ok=True)
+  modes = (args.mode,) if args.mode else _DEFAULT_MODES[args.experiment]
+  runs = {}
+  for mode in modes:
+    exp = experiment(args.experiment, mode, dt=args.dt, duration=args.duration)
+    t0 = time.perf_counter()
+    trace = run_experiment(exp)
+    metrics = trace_metrics(exp, trace)
+    metrics["seconds_including_compile"] = time.perf_counter() - t0
+    distance = metrics.pop("_distance")
+    fig = plot_run(exp, trace, distance, title=f"experiment {args.experiment}, mode {mode}")
+    fig.savefig(os.path.join(args.out, f"experiment{args.experiment}_{mode}.png"), dpi=110)
+    plt.close(fig)
+    np.savez(os.path.join(args.out, f"experiment{args.experiment}_{mode}.npz"),
+             q=np.asarray(trace.q), qdot=np.asarray(trace.qdot), distance=distance,
+             asb_took_over=np.asarray(trace.info.asb_took_over),
+             reason=np.asarray(trace.info.reason))
+    runs[mode] = metrics
+  keys = ("max_joint_limit_overshoot_rad", "min_distance_m", "collisions", "infeasible_steps",
+          "asb_takeovers", "chatter")
+  first = runs[modes[0]]
+  results = {k: first[k] for k in keys}
+  results.update(experiment=args.experiment, mode=modes[0], execution=args.execution,
+                 paper=first["paper"], runs=runs)
+  print(json.dumps({m: {k: r[k] for k in keys} for m, r in runs.items()}, indent=2))
+  with open(os.path.join(args.out, "results.json"), "w") as f:
+    json.dump(results, f, indent=2, default=float)
+  return 0

@@ -1,0 +1,124 @@
+"""The safe reactive controller in batched exact-execution closed loops (issue 13).
+
+Random and adversarial joint-velocity commands (a policy to guard) from random
+viable starts (at rest, inside the controller limits, clear of the plane by
+more than e_c): Algorithms 1 and 2 never leave the joint limits, every executed
+step's segment and the stop after it are certified clear of e_c by the ASB's
+continuous-time check, and a step whose QP is not solved, or with a NaN, sends
+exactly the stop. The naive mode in the same harness violates the limits.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxsafe.controller import (ControllerConfig, StepReason, closed_loop_batch,
+                                make_controller, segment_and_stop_check)
+from jaxsafe.controller.experiments import experiment, run_experiment, trace_metrics
+from jaxsafe.deceleration import max_deceleration_command
+from jaxsafe.limits import JointLimits
+from jaxsafe.scene import load_bundled_scene
+
+JOINTS = ("j2_shoulder", "j3_elbow", "j5_pitch")
+DT = 0.01
+STEPS = 150
+E_C = 0.05
+
+
+@functools.lru_cache(maxsize=None)
+def _scene():
+  scene = load_bundled_scene("plane", joints=JOINTS)
+  limits = JointLimits.create(scene.limits.q_min, scene.limits.q_max, 1.5, 1.0, envelope=0.1,
+                              names=scene.joint_names)
+  return scene, limits
+
+
+def _viable_starts(scene, limits, batch, seed=0):
+  """Random states at rest inside the controller limits, farther than e_c + 2 cm."""
+  rng = np.random.default_rng(seed)
+  lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
+  q = rng.uniform(lo + 0.05, hi - 0.05, size=(8 * batch, scene.n))
+  d = np.asarray(jax.jit(jax.vmap(lambda x: jnp.min(scene.pair_distance_values(x))))(q))
+  q = q[d > E_C + 0.02][:batch]
+  assert len(q) == batch
+  return q
+
+
+def _desired(k, q, qdot, p):
+  """Adversarial (constant, 3x the velocity limit) or random commands; NaN at one step."""
+  noise = 3.0 * jax.random.uniform(jax.random.fold_in(p["key"], k), q.shape, q.dtype, -1.5, 1.5)
+  cmd = jnp.where(p["adversarial"], 4.5 * p["direction"], noise)
+  return jnp.where(k == p["nan_step"], jnp.nan, cmd)
+
+
+def _harness(mode, batch=8):
+  scene, limits = _scene()
+  config = ControllerConfig(mode=mode, dt=DT, task="joint", clearance=E_C, damping=1e-6,
+                            smooth_avoidance=(mode == "alg2"), alpha=0.9)
+  controller = make_controller(scene, limits, config)
+  q0 = _viable_starts(scene, limits, batch)
+  rng = np.random.default_rng(1)
+  params = {
+      "key": jax.vmap(jax.random.PRNGKey)(jnp.arange(batch)),
+      "adversarial": jnp.arange(batch) % 2 == 0,
+      "direction": jnp.asarray(rng.choice([-1.0, 1.0], size=(batch, scene.n))),
+      "nan_step": jnp.asarray(rng.integers(10, STEPS, size=batch)),
+  }
+  run = jax.jit(lambda q0, p: closed_loop_batch(controller, q0, jnp.zeros_like(q0), _desired,
+                                                STEPS, p))
+  return scene, limits, jax.block_until_ready(run(jnp.asarray(q0), params)), params
+
+
+def _check_stop_rule(limits, trace, params):
+  """Every step not OK sent (32) of the previous command; NaN steps are not OK."""
+  qdot = np.asarray(trace.qdot)
+  reason = np.asarray(trace.info.reason)
+  stop = np.asarray(jax.vmap(jax.vmap(lambda v: max_deceleration_command(limits, v, DT)))(
+      jnp.asarray(qdot[:, :-1])))
+  not_ok = reason != StepReason.OK
+  np.testing.assert_array_equal(qdot[:, 1:][not_ok], stop[not_ok])
+  nan_step = np.asarray(params["nan_step"])
+  assert np.all(reason[np.arange(len(nan_step)), nan_step] == StepReason.NON_FINITE)
+  assert np.all(np.isfinite(qdot))
+
+
+@pytest.mark.parametrize("mode", ["alg1", "alg2"])
+def test_algorithms_are_safe_in_batched_closed_loop(mode):
+  scene, limits, trace, params = _harness(mode)
+  q = np.asarray(trace.q)
+  lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
+  assert np.all((q >= lo) & (q <= hi)), "joint-limit violation"
+  _check_stop_rule(limits, trace, params)
+  # Each executed segment q(k) -> q(k+1) and the stop after it: certified clear of e_c.
+  n = scene.n
+  seg_q = jnp.asarray(q[:, :-1].reshape(-1, n))
+  seg_v = jnp.asarray(np.asarray(trace.qdot)[:, 1:].reshape(-1, n))
+  check = jax.jit(jax.vmap(lambda a, b: segment_and_stop_check(scene, limits, a, b, DT, 1.0,
+                                                               E_C)[0]))
+  safe = np.asarray(check(seg_q, seg_v))
+  assert safe.all(), f"{(~safe).sum()} executed segments not certified"
+  # the adversarial episodes did push the ASB to act
+  assert np.asarray(trace.info.sent_stop).sum() > len(params["nan_step"])
+
+
+def test_naive_mode_violates_in_the_same_harness():
+  scene, limits, trace, params = _harness("naive")
+  q = np.asarray(trace.q)
+  lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
+  overshoot = np.maximum(np.maximum(q - hi, lo - q), 0).max()
+  assert overshoot > 0.05
+  _check_stop_rule(limits, trace, params)
+
+
+def test_experiment1_overshoot_naive_vs_compatible():
+  naive = experiment(1, "naive", duration=2.5)
+  m_naive = trace_metrics(naive, run_experiment(naive))
+  # the paper: up to 1.5^2 / (2 * 2) = 0.5625 rad past the limit with naive F_P
+  assert 0.5 < m_naive["max_joint_limit_overshoot_rad"] <= 0.5625
+  compatible = experiment(1, "compatible", duration=2.5)
+  m_comp = trace_metrics(compatible, run_experiment(compatible))
+  assert m_comp["max_joint_limit_overshoot_rad"] == 0.0
+  assert m_comp["infeasible_steps"] == 0
