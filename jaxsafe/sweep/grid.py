@@ -24,6 +24,7 @@ whose fingerprint differs is refused with a ValueError naming what differs;
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -108,6 +109,13 @@ def grid_fingerprint(name: str, axes, dtype, rows_per_chunk: int, fields,
   }
   out.update({str(k): _digest(v) for k, v in params.items()})
   return out
+
+
+@functools.lru_cache(maxsize=32)
+def _jitted_cells(kernel, ndim, batched):
+  """One jitted function per kernel: a second sweep with the same kernel object
+  and chunk shapes reuses its compilation."""
+  return jax.jit(_cells(kernel, ndim, batched))
 
 
 def _cells(kernel, ndim, batched):
@@ -236,7 +244,7 @@ def sweep_grid(
   if checkpoint is not None and resume and os.path.exists(checkpoint):
     out, done = _load_checkpoint(checkpoint, fingerprint, fields)
 
-  cells = jax.jit(_cells(kernel, len(axes), batched))
+  cells = _jitted_cells(kernel, len(axes), batched)
   rest = tuple(jnp.asarray(a, dtype) for a in axes[1:])
   compiled = {}
 

@@ -1,0 +1,178 @@
+"""``jaxsafe sweep``: an IVS map of the whole arm over a 2-D e-state slice; sweep.npz, sweep.png, summary.json."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+
+__all__ = ["add_parser"]
+
+_SLICE_HELP = ("phase:J (q_J against qdot_J), pair:I,J (q_I against q_J at --qdot), or "
+               "speed:J (q_J against a speed along --direction); joints by name or index")
+
+
+def add_parser(sub):
+  p = sub.add_parser(
+      "sweep",
+      help="map the IVS regions of the arm in a scene over a 2-D e-state slice",
+      description="Label every cell of a 2-D slice of the arm's e-state space by its "
+      "certified maximum-deceleration stop (ASB1; ASB2 too with --alpha): violating now "
+      "(which constraint), stop leaves the limits, stop collides, undecided, certified. "
+      "With obstacles, 'not certified by the maximum-deceleration stop' is an inner "
+      "approximation of the IVS set, not the set itself.")
+  p.add_argument("--scene", default="cutterhead",
+                 help="bundled scene name (cutterhead, plane, empty) or MJCF path")
+  p.add_argument("--slice", required=True, help=_SLICE_HELP)
+  p.add_argument("--q", type=float, nargs="*", default=None,
+                 help="positions of the joints not swept [rad] (default 0)")
+  p.add_argument("--qdot", type=float, nargs="*", default=None,
+                 help="velocities of the joints not swept [rad/s] (default 0)")
+  p.add_argument("--direction", type=float, nargs="*", default=None,
+                 help="speed:J slices: the joint-space direction of the velocity")
+  p.add_argument("--grid", type=int, nargs=2, default=(128, 128), metavar=("N0", "N1"))
+  p.add_argument("--dt", type=float, default=0.002, help="control period [s]")
+  p.add_argument("--alpha", type=float, default=None,
+                 help="also check the ASB2 stop with accelerations scaled by alpha in (0, 1]")
+  p.add_argument("--clearance", type=float, default=None, help="e_c [m] (default: the scene's)")
+  p.add_argument("--budget", type=int, default=48, help="distance evaluations per stop")
+  p.add_argument("--devices", default="all", help="'all' local devices, or a number")
+  p.add_argument("--rows-per-chunk", type=int, default=None,
+                 help="grid rows per chunk (default about 4096 cells per chunk)")
+  p.add_argument("--float32", action="store_true", help="compute in float32 (default float64)")
+  p.add_argument("--out", required=True, help="output directory")
+  p.add_argument("--resume", action="store_true",
+                 help="continue from DIR/sweep.partial.npz (refused if the map differs)")
+  p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+  p.set_defaults(func=run)
+
+
+def _joint(scene, token):
+  token = token.strip()
+  if token in scene.joint_names:
+    return scene.joint_names.index(token)
+  try:
+    i = int(token)
+  except ValueError:
+    raise ValueError(f"unknown joint {token!r}; joints are {scene.joint_names}") from None
+  if not 0 <= i < scene.n:
+    raise ValueError(f"joint index {i} out of range 0..{scene.n - 1}")
+  return i
+
+
+def _vector(name, value, n, default=0.0):
+  import numpy as np
+  if value is None or len(value) == 0:
+    return np.full(n, default)
+  if len(value) != n:
+    raise ValueError(f"--{name} needs {n} values (one per joint), got {len(value)}")
+  return np.asarray(value, float)
+
+
+def build_slice(scene, spec, q, qdot, direction):
+  """The :class:`EStateSlice` of a ``--slice`` specification."""
+  from jaxsafe.sweep.arm_slice import direction_speed_slice, joint_pair_slice, joint_phase_slice
+  kind, _, rest = spec.partition(":")
+  q = _vector("q", q, scene.n)
+  qdot = _vector("qdot", qdot, scene.n)
+  names = scene.joint_names
+  if kind == "phase":
+    return joint_phase_slice(q, _joint(scene, rest), qdot, names=names)
+  if kind == "pair":
+    parts = rest.split(",")
+    if len(parts) != 2:
+      raise ValueError(f"--slice pair:I,J needs two joints, got {spec!r}")
+    return joint_pair_slice(q, _joint(scene, parts[0]), _joint(scene, parts[1]), qdot,
+                            names=names)
+  if kind == "speed":
+    if direction is None:
+      raise ValueError("--slice speed:J needs --direction w_1 ... w_n")
+    return direction_speed_slice(q, _joint(scene, rest), _vector("direction", direction,
+                                                                  scene.n), names=names)
+  raise ValueError(f"--slice {spec!r}: expected {_SLICE_HELP}")
+
+
+def run(args) -> int:
+  import jax
+  if not args.float32:
+    jax.config.update("jax_enable_x64", True)
+  import jax.numpy as jnp
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  import numpy as np
+
+  from jaxsafe.scene import BUNDLED_SCENES, Scene, load_bundled_scene
+  from jaxsafe.plotting_arm import INNER_APPROXIMATION_NOTE, plot_arm_map
+  from jaxsafe.sweep import CheckpointMismatch
+  from jaxsafe.sweep.arm import slice_axes, sweep_arm
+  from jaxsafe.sweep.arm_boundaries import region_contours
+  from jaxsafe.sweep.arm_labels import ARM_LABEL_NAMES, ArmRegion
+
+  if min(args.grid) < 2:
+    raise ValueError(f"--grid needs at least 2 x 2 points, got {args.grid}")
+  if not (args.dt > 0 and np.isfinite(args.dt)):
+    raise ValueError(f"--dt must be a finite number > 0, got {args.dt}")
+  devices = "all" if args.devices == "all" else int(args.devices)
+  scene = (load_bundled_scene(args.scene) if args.scene in BUNDLED_SCENES
+           else Scene.from_mjcf(args.scene))
+  limits = scene.limits
+  if args.float32:
+    limits = limits.astype(jnp.float32)
+  slice_ = build_slice(scene, args.slice, args.q, args.qdot, args.direction)
+  axes = slice_axes(slice_, limits, args.grid)
+  os.makedirs(args.out, exist_ok=True)
+  checkpoint = os.path.join(args.out, "sweep.partial.npz")
+  rows = args.rows_per_chunk or max(1, 4096 // args.grid[1])
+  try:
+    res = sweep_arm(scene, slice_, axes, limits=limits, dt=args.dt, alpha=args.alpha,
+                    clearance=args.clearance, budget=args.budget, devices=devices,
+                    rows_per_chunk=rows, progress=not args.no_progress,
+                    checkpoint=checkpoint, resume=args.resume)
+  except CheckpointMismatch as e:
+    raise ValueError(f"{e} (on the command line: drop --resume to start over)") from e
+
+  contours = region_contours(res.axes, res.label)
+  np.savez_compressed(
+      os.path.join(args.out, "sweep.npz"), axis0=res.axes[0], axis1=res.axes[1],
+      label=res.label, asb1_reason=res.asb1_reason, asb2_reason=res.asb2_reason,
+      min_distance=res.min_distance, stop_time=res.stop_time, evaluations=res.evaluations,
+      slice_base=slice_.base, slice_directions=slice_.directions,
+      label_names=np.array(ARM_LABEL_NAMES),
+      **{f"boundary_{k}_{i}": line for k, lines in contours.items()
+         for i, line in enumerate(lines)})
+  os.remove(checkpoint)
+
+  fig, ax = plt.subplots(figsize=(8.5, 7.5), constrained_layout=True)
+  alpha = "" if args.alpha is None else f", ASB2 alpha = {args.alpha:g}"
+  plot_arm_map(res, ax=ax, title=(
+      f"scene {args.scene}: {slice_.description}\n"
+      f"dt = {args.dt * 1e3:g} ms, e_c = {scene.clearance if args.clearance is None else args.clearance:g} m"
+      f"{alpha}, {res.label.size} cells"))
+  fig.savefig(os.path.join(args.out, "sweep.png"), dpi=130)
+  plt.close(fig)
+
+  summary = {
+      "counts": res.counts(),
+      "labels": {str(int(r)): ARM_LABEL_NAMES[r] for r in ArmRegion},
+      "note": INNER_APPROXIMATION_NOTE,
+      "parameters": {
+          "scene": args.scene, "scene_file": scene.source, "slice": args.slice,
+          "axis_labels": list(slice_.axis_labels), "fixed": slice_.description,
+          "grid": list(args.grid), "dt": args.dt, "alpha": args.alpha,
+          "clearance": scene.clearance if args.clearance is None else args.clearance,
+          "budget": args.budget, "dtype": str(np.dtype(limits.dtype)),
+          "axis0_range": [float(res.axes[0][0]), float(res.axes[0][-1])],
+          "axis1_range": [float(res.axes[1][0]), float(res.axes[1][-1])],
+      },
+      "timing": {"compile_s": res.compile_seconds, "run_s": res.seconds,
+                 "cells_per_s": res.label.size / res.seconds if res.seconds > 0 else None},
+      "devices": list(res.devices),
+      "machine": {"platform": platform.platform(), "jax_backend": jax.default_backend()},
+      "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+  }
+  with open(os.path.join(args.out, "summary.json"), "w") as f:
+    json.dump(summary, f, indent=2)
+  print(json.dumps({"out": args.out, **summary["counts"], **summary["timing"]}))
+  return 0

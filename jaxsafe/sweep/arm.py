@@ -1,0 +1,298 @@
+"""IVS region maps of the whole arm in a scene (Sect. 2.3, Fig. 3), from batched ASB checks.
+
+Every cell of a grid over an affine slice of the e-state space
+(:mod:`jaxsafe.sweep.arm_slice`) is labelled (:class:`ArmRegion`) by the
+certified ASB check :func:`jaxsafe.asb.asb_check` of its maximum-deceleration
+stop (32): violating now (and which constraint), the stop leaves the joint
+limits, the stop collides, undecided, or certified safe (by ASB1; with
+``alpha``, by ASB1 and ASB2, or only one of them).
+
+Inner approximation: with obstacles, "not certified by the maximum-deceleration
+stop" is NOT the IVS set: it contains it, and the certified cells are a
+subset of the viable ones. Without obstacles the labels equal the 1-joint
+closed form (:func:`jaxsafe.sweep.sweep_joint`).
+
+The cells run through the generic driver :func:`jaxsafe.sweep.grid.sweep_grid`
+(chunks, progress bar, checkpoint and resume, a fingerprint of the scene file,
+the model, limits, dt, slice, grid, alpha, clearance and the check options)
+and are split over local devices (:mod:`jaxsafe.sweep.sharding`).
+
+Several hosts (``jax.distributed``), e.g. two machines::
+
+    # on host 0 and on host 1 (process_id 0 and 1), the same command:
+    python -c "import jax; jax.distributed.initialize('host0:12345', 2, PROCESS_ID); ..."
+
+Each process maps the rows ``rows_for_process(axes[0], process_index, process_count)``
+of the first axis on its local devices (``devices="all"``), writing its own
+checkpoint; the row blocks are concatenated afterwards (cells do not depend on
+each other, so the result equals the one-host map).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import os
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsafe.asb import Reason, asb_check
+from jaxsafe.limits import JointLimits
+from jaxsafe.scene import Scene
+from jaxsafe.sweep.arm_labels import ARM_LABEL_NAMES, ArmRegion, reason_label_table
+from jaxsafe.sweep.arm_slice import EStateSlice
+from jaxsafe.sweep.grid import sweep_grid
+from jaxsafe.sweep.sharding import cell_mesh, resolve_devices, shard_cells
+
+__all__ = ["ArmCell", "ArmSweepResult", "classify_arm_states", "sweep_arm", "slice_axes",
+           "scene_digest", "rows_for_process"]
+
+KERNEL_NAME = "jaxsafe.sweep.arm.classify_arm_states"
+
+
+class ArmCell(NamedTuple):
+  """Verdicts of a batch of B cells (leading axis B).
+
+  Attributes:
+    label: (B,) int8 :class:`ArmRegion`.
+    asb1_reason: (B,) int8 :class:`jaxsafe.asb.Reason` of the ASB1 stop.
+    asb2_reason: (B,) int8 Reason of the ASB2 stop (-1 without alpha).
+    min_distance: (B,) smallest pair distance evaluated along the ASB1 stop [m].
+    stop_time: (B,) duration of the ASB1 stop [s] (NaN when violating now).
+    evaluations: (B,) int32 distance evaluations of the ASB1 check.
+  """
+
+  label: jax.Array
+  asb1_reason: jax.Array
+  asb2_reason: jax.Array
+  min_distance: jax.Array
+  stop_time: jax.Array
+  evaluations: jax.Array
+
+
+def classify_arm_states(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=None,
+                        clearance=None, *, budget: int = 48, slots: int | None = None,
+                        exact_per_group: int = 2) -> ArmCell:
+  """Labels a batch of arm e-states by their certified ASB verdicts.
+
+  Args:
+    scene: the scene (static).
+    limits: joint limits (traced).
+    q: (B, n) joint positions [rad].
+    qdot: (B, n) joint velocities [rad/s].
+    dt: control period [s].
+    alpha: ASB2 acceleration scale in (0, 1], or None for ASB1 only (whether
+      it is None is static; its value is traced).
+    clearance: e_c [m] (default ``scene.clearance``).
+    budget, slots, exact_per_group: options of :func:`jaxsafe.asb.asb_check`
+      (certified mode).
+
+  Returns:
+    :class:`ArmCell`. Only a certified stop gives a certified label: a cell
+    the check cannot decide is UNDECIDED.
+  """
+  check = functools.partial(asb_check, scene, limits, q, qdot, dt, clearance=clearance,
+                            mode="certified", budget=budget, slots=slots,
+                            exact_per_group=exact_per_group)
+  r1 = check(1.0)
+  label = reason_label_table()[r1.reason]
+  # violating now, split: physical limit vs envelope e_j; penetration vs envelope e_c
+  inside = jnp.all((q >= limits.q_min) & (q <= limits.q_max), axis=-1)
+  envelope = (((r1.reason == Reason.INITIAL_POSITION_LIMIT) & inside)
+              | ((r1.reason == Reason.INITIAL_COLLISION) & (r1.min_distance >= 0)))
+  label = jnp.where(envelope, jnp.int8(ArmRegion.VIOLATING_ENVELOPE), label)
+  reason2 = jnp.full_like(r1.reason, -1)
+  if alpha is not None:
+    r2 = check(alpha)
+    reason2 = r2.reason
+    label = jnp.where(r1.safe & ~r2.safe, jnp.int8(ArmRegion.ASB1_ONLY),
+                      jnp.where(~r1.safe & r2.safe, jnp.int8(ArmRegion.ASB2_ONLY), label))
+  return ArmCell(label=label.astype(jnp.int8), asb1_reason=r1.reason.astype(jnp.int8),
+                 asb2_reason=reason2.astype(jnp.int8), min_distance=r1.min_distance,
+                 stop_time=r1.stop_time, evaluations=r1.evaluations)
+
+
+class ArmSweepResult(NamedTuple):
+  """A labelled grid over an e-state slice; arrays are NumPy, indexed [i_0, ..., i_{d-1}].
+
+  Attributes:
+    axes: d arrays (N_k,) of slice coordinates.
+    slice: the :class:`EStateSlice`.
+    label, asb1_reason, asb2_reason, min_distance, stop_time, evaluations:
+      :class:`ArmCell` fields, shape ``(N_0, ..., N_{d-1})``.
+    seconds: wall time of the chunks computed by this call, compilation excluded [s].
+    compile_seconds: compilation time [s].
+    devices: the devices used (their ``str``).
+  """
+
+  axes: tuple
+  slice: EStateSlice
+  label: np.ndarray
+  asb1_reason: np.ndarray
+  asb2_reason: np.ndarray
+  min_distance: np.ndarray
+  stop_time: np.ndarray
+  evaluations: np.ndarray
+  seconds: float
+  compile_seconds: float
+  devices: tuple
+
+  def counts(self) -> dict[str, int]:
+    """Cells per label, every :class:`ArmRegion` named."""
+    return {ARM_LABEL_NAMES[r]: int(np.sum(self.label == r)) for r in ArmRegion}
+
+
+def scene_digest(scene: Scene) -> dict[str, str]:
+  """sha256 of the scene's MJCF file and of the compiled model (what decides distances).
+
+  The model digest also covers included files (``arm6.xml``) and scenes loaded
+  from a string.
+  """
+  out = {}
+  if scene.source is not None and os.path.exists(scene.source):
+    with open(scene.source, "rb") as f:
+      out["scene.file_sha256"] = hashlib.sha256(f.read()).hexdigest()
+  m = scene.mj_model
+  h = hashlib.sha256()
+  for name in ("body_parentid", "body_pos", "body_quat", "jnt_type", "jnt_bodyid", "jnt_pos",
+               "jnt_axis", "jnt_range", "qpos0", "geom_type", "geom_bodyid", "geom_size",
+               "geom_pos", "geom_quat", "geom_contype", "geom_conaffinity"):
+    a = np.ascontiguousarray(getattr(m, name))
+    h.update(name.encode() + a.dtype.str.encode() + str(a.shape).encode() + a.tobytes())
+  for a in (scene.pairs, scene.joint_ids, scene.motion_bound, np.asarray(scene.clearance)):
+    h.update(np.ascontiguousarray(a).tobytes())
+  out["scene.model_sha256"] = h.hexdigest()
+  return out
+
+
+def slice_axes(slice_: EStateSlice, limits: JointLimits, grid, pad: float = 0.1) -> tuple:
+  """Uniform axes spanning, per direction, the x where the e-state stays in the limits.
+
+  For each direction row the range is the intersection, over its nonzero
+  components, of the x with ``base + x D`` inside [q_min, q_max] (positions) or
+  [v_min, v_max] (velocities); widened by ``pad`` of its length on each side
+  so the violating cells show.
+
+  Args:
+    slice_: the slice.
+    limits: joint limits (physical).
+    grid: d ints, points per axis (>= 2).
+  """
+  grid = tuple(int(g) for g in np.atleast_1d(grid))
+  if len(grid) != slice_.ndim or min(grid) < 2:
+    raise ValueError(f"grid needs {slice_.ndim} sizes >= 2, got {grid}")
+  lo_s = np.r_[np.asarray(limits.q_min), np.asarray(limits.v_min)]
+  hi_s = np.r_[np.asarray(limits.q_max), np.asarray(limits.v_max)]
+  axes = []
+  for row, size in zip(slice_.directions, grid):
+    nz = row != 0
+    a = (lo_s[nz] - slice_.base[nz]) / row[nz]
+    b = (hi_s[nz] - slice_.base[nz]) / row[nz]
+    lo, hi = np.max(np.minimum(a, b)), np.min(np.maximum(a, b))
+    if not lo < hi:
+      raise ValueError("a slice direction leaves the limits for every x: the base state "
+                       "is outside them")
+    w = pad * (hi - lo)
+    axes.append(np.linspace(lo - w, hi + w, size))
+  return tuple(axes)
+
+
+def rows_for_process(axis, process_index: int, process_count: int) -> np.ndarray:
+  """This process's contiguous block of ``axis`` (multi-host maps, ``jax.distributed``)."""
+  blocks = np.array_split(np.asarray(axis), int(process_count))
+  return blocks[int(process_index)]
+
+
+@functools.lru_cache(maxsize=16)
+def _arm_kernel(scene: Scene, with_alpha: bool, budget: int, exact_per_group: int,
+                devices: tuple):
+  """The batched cell kernel of :func:`sweep_arm`, one object per static
+  configuration (so that the grid driver reuses its compilation)."""
+  n = scene.n
+
+  def kernel(context, *coords):
+    limits, dt, alpha, clearance, base, directions = context
+    sigma = base + jnp.stack(coords, -1) @ directions       # (C, 2n) e-states
+    return classify_arm_states(scene, limits, sigma[:, :n], sigma[:, n:], dt,
+                               alpha if with_alpha else None, clearance, budget=budget,
+                               exact_per_group=exact_per_group)
+
+  return shard_cells(kernel, cell_mesh(devices))
+
+
+def sweep_arm(scene: Scene, slice_: EStateSlice, axes, *, limits: JointLimits | None = None,
+              dt=0.002, alpha=None, clearance=None, budget: int = 48,
+              exact_per_group: int = 2, devices=None, rows_per_chunk: int | None = None,
+              progress: bool = False, checkpoint: str | os.PathLike | None = None,
+              resume: bool = True, on_chunk=None) -> ArmSweepResult:
+  """Labels every cell of a grid over an e-state slice of the arm in ``scene``.
+
+  "Not certified" (STOP_COLLIDES, UNDECIDED) with obstacles is an inner
+  approximation of the IVS set, not the set itself (module docstring).
+
+  Args:
+    scene: the scene.
+    slice_: the :class:`EStateSlice` (``slice_.n == scene.n``).
+    axes: d 1-D arrays of slice coordinates (:func:`slice_axes` makes
+      uniform ones).
+    limits: joint limits (default ``scene.limits``); their dtype is the
+      computation's.
+    dt: control period [s].
+    alpha: ASB2 acceleration scale in (0, 1], or None (ASB1 only).
+    clearance: e_c [m] (default ``scene.clearance``).
+    budget: distance evaluations per cell and stop (certified ASB check).
+    exact_per_group: see :func:`jaxsafe.asb.asb_check`.
+    devices: ``None``/``"all"`` (all local devices), an int, or a list of devices.
+    rows_per_chunk: rows of the first axis per chunk (default: the whole grid,
+      or 64 with a progress bar or a checkpoint).
+    progress: tqdm progress bar over the chunks.
+    checkpoint: ``.npz`` path; each finished chunk is written there and a rerun
+      resumes from it with exactly the uninterrupted result.
+    resume: ``True``: a checkpoint of another map raises
+      :class:`jaxsafe.sweep.CheckpointMismatch` naming what differs
+      (scene file / model, limits, dt, slice, grid, alpha, clearance, budget);
+      ``False``: overwrite it.
+    on_chunk: called as ``on_chunk(chunk, num_chunks)`` after each chunk is stored.
+
+  Returns:
+    :class:`ArmSweepResult`.
+  """
+  limits = scene.limits if limits is None else limits
+  if slice_.n != scene.n or limits.n != scene.n:
+    raise ValueError(f"the scene has {scene.n} joints ({scene.joint_names}); the slice has "
+                     f"{slice_.n}, the limits {limits.n}")
+  axes = tuple(np.asarray(a, np.float64) for a in axes)
+  if len(axes) != slice_.ndim:
+    raise ValueError(f"the slice has {slice_.ndim} directions, got {len(axes)} axes")
+  dt = float(dt)
+  if not (np.isfinite(dt) and dt > 0):
+    raise ValueError(f"dt must be a finite number > 0, got {dt}")
+  if alpha is not None and not 0 < float(alpha) <= 1:
+    raise ValueError(f"alpha must be in (0, 1], got {alpha}")
+  clearance = float(scene.clearance if clearance is None else clearance)
+  devices = resolve_devices(devices)
+  dtype = limits.dtype
+
+  kernel = _arm_kernel(scene, alpha is not None, int(budget), int(exact_per_group),
+                       tuple(devices))
+  context = (limits, jnp.asarray(dt, dtype), jnp.asarray(1.0 if alpha is None else alpha, dtype),
+             jnp.asarray(clearance, dtype), jnp.asarray(slice_.base, dtype),
+             jnp.asarray(slice_.directions, dtype))
+  params = {f"limits.{f.name}": getattr(limits, f.name) for f in dataclasses.fields(limits)}
+  params.update(scene_digest(scene))
+  params.update({"dt": np.float64(dt), "alpha": "none" if alpha is None else np.float64(alpha),
+                 "clearance": np.float64(clearance), "slice.base": slice_.base,
+                 "slice.directions": slice_.directions, "mode": "certified",
+                 "budget": np.int64(budget), "exact_per_group": np.int64(exact_per_group)})
+  grid = sweep_grid(kernel, axes, context=context,
+                    name=KERNEL_NAME, params=params, dtype=dtype,
+                    rows_per_chunk=rows_per_chunk, progress=progress,
+                    checkpoint=checkpoint, resume=resume, on_chunk=on_chunk, desc="sweep_arm",
+                    batched=True)
+  return ArmSweepResult(axes=axes, slice=slice_, seconds=grid.seconds,
+                        compile_seconds=grid.compile_seconds,
+                        devices=tuple(str(d) for d in devices), **grid.values._asdict())

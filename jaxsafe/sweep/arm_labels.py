@@ -1,0 +1,109 @@
+"""Labels of an arm-wide e-state map (Sect. 2.3, Fig. 3), from ASB verdicts.
+
+An arm cell is first checked now (the e-state constraints (10)-(13) and the
+clearance e_c of (17), Sect. 5.1.2), then by the maximum-deceleration stops of
+the ASB (Sect. 4.5): ASB1 (full deceleration) and, when ``alpha`` is given,
+ASB2 (deceleration scaled by ``alpha``). The label says which.
+
+Inner approximation: with obstacles, a cell that the maximum-deceleration stop
+does not certify may still be viable under another control sequence (steering
+away instead of braking straight), so "not certified" cells contain the IVS
+set but are not the set itself; the certified cells are a subset of the
+viable ones. Without obstacles (joint limits only) the maximum deceleration is
+optimal and the labels coincide with the 1-joint closed form
+(:func:`jaxsafe.sweep.sweep_joint`).
+"""
+
+from __future__ import annotations
+
+import enum
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsafe.asb import Reason
+
+__all__ = ["ArmRegion", "ARM_LABEL_NAMES", "ARM_LABEL_TEXT", "reason_label_table",
+           "CERTIFIED_LABELS", "VIOLATING_LABELS"]
+
+
+class ArmRegion(enum.IntEnum):
+  """What an arm grid cell is (``ArmSweepResult.label``, int8)."""
+
+  VIOLATING_POSITION = 0
+  """A joint is outside its physical position limits q_min, q_max now (10)-(11)."""
+  VIOLATING_VELOCITY = 1
+  """A joint velocity is outside [v_min, v_max] now (12)-(13)."""
+  VIOLATING_COLLISION = 2
+  """A robot geom penetrates an environment geom now (signed distance < 0)."""
+  VIOLATING_SELF_COLLISION = 3
+  """Two robot geoms closer than the clearance now (when the ASB checks self pairs)."""
+  VIOLATING_ENVELOPE = 4
+  """Inside the physical limits but inside an envelope now: a joint within e_j of
+  its limit (Sect. 5.1.2) or a pair closer than the clearance e_c (but not
+  penetrating)."""
+  STOP_LEAVES_LIMITS = 5
+  """Instant-safe, but the maximum-deceleration stop leaves the controller
+  position limits: an IVS of the joint limits (exact, (32) is optimal)."""
+  STOP_COLLIDES = 6
+  """Instant-safe, but the maximum-deceleration stop comes closer than e_c to
+  an obstacle: not certified (inner approximation; another control might
+  avoid it)."""
+  UNDECIDED = 7
+  """The certified check ran out of budget (or met a non-finite value):
+  not certified, not known to be unsafe."""
+  CERTIFIED = 8
+  """The ASB1 stop is certified safe in continuous time (and the ASB2 stop
+  too when alpha is given): viable."""
+  ASB1_ONLY = 9
+  """alpha given: the ASB1 stop is certified, the ASB2 one is not (viable,
+  but the mixable ASB of Algorithm 2 is not available)."""
+  ASB2_ONLY = 10
+  """alpha given: only the reduced-deceleration ASB2 stop is certified (viable)."""
+
+
+ARM_LABEL_NAMES = tuple(r.name.lower() for r in ArmRegion)
+
+# Short legend texts, indexed by ArmRegion.
+ARM_LABEL_TEXT = (
+    "violating now: joint position",
+    "violating now: joint velocity",
+    "violating now: collision",
+    "violating now: self-collision",
+    "violating now: envelope (e_j or e_c)",
+    "stop (32) leaves the joint limits (IVS)",
+    "stop (32) collides: not certified",
+    "undecided (budget)",
+    "certified safe (ASB1)",
+    "certified by ASB1 only",
+    "certified by ASB2 only",
+)
+
+CERTIFIED_LABELS = (ArmRegion.CERTIFIED, ArmRegion.ASB1_ONLY, ArmRegion.ASB2_ONLY)
+VIOLATING_LABELS = tuple(ArmRegion(i) for i in range(5))
+
+# ASB reasons, by name (reasons the ASB may add later map here when named so;
+# any other code is UNDECIDED, never certified).
+_BY_REASON_NAME = {
+    "SAFE": ArmRegion.CERTIFIED,
+    "NON_FINITE_INPUT": ArmRegion.UNDECIDED,
+    "INITIAL_POSITION_LIMIT": ArmRegion.VIOLATING_POSITION,   # split off: envelope
+    "INITIAL_VELOCITY_LIMIT": ArmRegion.VIOLATING_VELOCITY,
+    "INITIAL_COLLISION": ArmRegion.VIOLATING_COLLISION,       # split off: envelope
+    "INITIAL_SELF_COLLISION": ArmRegion.VIOLATING_SELF_COLLISION,
+    "POSITION_LIMIT": ArmRegion.STOP_LEAVES_LIMITS,
+    "COLLISION": ArmRegion.STOP_COLLIDES,
+    "SELF_COLLISION": ArmRegion.STOP_COLLIDES,
+    "UNDECIDED": ArmRegion.UNDECIDED,
+    "HORIZON_EXCEEDED": ArmRegion.UNDECIDED,
+    "NON_FINITE_DISTANCE": ArmRegion.UNDECIDED,
+}
+
+
+def reason_label_table() -> jnp.ndarray:
+  """int8 table ``label = table[reason]`` over every :class:`Reason` code."""
+  size = max(int(r) for r in Reason) + 1
+  table = np.full(size, int(ArmRegion.UNDECIDED), np.int8)
+  for r in Reason:
+    table[int(r)] = int(_BY_REASON_NAME.get(r.name, ArmRegion.UNDECIDED))
+  return jnp.asarray(table)
