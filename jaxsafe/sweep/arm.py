@@ -17,15 +17,19 @@ The cells run through the generic driver :func:`jaxsafe.sweep.grid.sweep_grid`
 the model, limits, dt, slice, grid, alpha, clearance and the check options)
 and are split over local devices (:mod:`jaxsafe.sweep.sharding`).
 
-Several hosts (``jax.distributed``), e.g. two machines::
+Several hosts (``jax.distributed``): run the same script on every host, e.g.
+on two machines (``host0`` reachable on port 12345 from the other)::
 
-    # on host 0 and on host 1 (process_id 0 and 1), the same command:
-    python -c "import jax; jax.distributed.initialize('host0:12345', 2, PROCESS_ID); ..."
+    # host 0:                                   # host 1:
+    JAXSAFE_PROCESS=0 python map.py             JAXSAFE_PROCESS=1 python map.py
 
-Each process maps the rows ``rows_for_process(axes[0], process_index, process_count)``
-of the first axis on its local devices (``devices="all"``), writing its own
-checkpoint; the row blocks are concatenated afterwards (cells do not depend on
-each other, so the result equals the one-host map).
+where ``map.py`` starts with
+``jax.distributed.initialize("host0:12345", num_processes=2, process_id=int(os.environ["JAXSAFE_PROCESS"]))``
+and maps ``rows_for_process(axis0, jax.process_index(), jax.process_count())``
+(its block of rows of the first axis) on its local devices
+(``devices="all"`` means ``jax.local_devices()``), with its own checkpoint.
+The blocks are concatenated along the first axis afterwards: cells do not
+depend on each other, so the result equals the one-host map.
 """
 
 from __future__ import annotations
