@@ -139,6 +139,7 @@ def test_resume_gives_the_uninterrupted_result_and_changes_are_refused(empty_map
     sweep_arm(Scene.from_mjcf(models / "scene_empty.xml"), sl, axes, dt=DT, **common)
 
 
+@pytest.mark.slow   # a second process compiles the sharded map
 def test_four_devices_give_the_single_device_labels(empty_map, tmp_path):
   _, _, _, single = empty_map
   out = tmp_path / "labels.npz"
@@ -214,8 +215,8 @@ def _dense_mujoco_violation(scene, limits, q, qdot, dt, clearance, substeps=8):
   ga, gb = scene.pairs[:, 0], scene.pairs[:, 1]
   traj = _np_stop(limits, q, qdot, dt)
   s = np.linspace(0, 1, substeps, endpoint=False)
-  dense = np.concatenate([traj[:-1, None] + s[:, None] * (traj[1:] - traj[:-1])[:, None],
-                          traj[-1:, None]], 0).reshape(-1, scene.n) if len(traj) > 1 else traj
+  between = traj[:-1, None, :] + s[None, :, None] * (traj[1:] - traj[:-1])[:, None, :]
+  dense = np.concatenate([between.reshape(-1, scene.n), traj[-1:]], 0)
   for qk in dense:
     if np.any(qk < lo) or np.any(qk > hi):
       return "position"
@@ -240,6 +241,7 @@ def cutterhead_map():
   return scene, sl, axes, sweep_arm(scene, sl, axes, dt=DT, devices=1, rows_per_chunk=ROWS)
 
 
+@pytest.mark.slow   # the cutter-head scene (182 pairs) compiles for minutes on 2 cores
 def test_moving_fast_toward_an_obstacle_is_not_certified_away_is(cutterhead_map):
   scene, _, axes, res = cutterhead_map
   label = res.label
@@ -256,6 +258,7 @@ def test_moving_fast_toward_an_obstacle_is_not_certified_away_is(cutterhead_map)
   assert checked >= 1, label
 
 
+@pytest.mark.slow
 def test_every_sampled_certified_cell_is_safe_in_a_dense_mujoco_rollout(cutterhead_map):
   scene, sl, axes, res = cutterhead_map
   cert = np.argwhere(np.isin(res.label, CERTIFIED_LABELS))
