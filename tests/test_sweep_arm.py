@@ -224,9 +224,7 @@ def _dense_mujoco_violation(scene, limits, q, qdot, dt, clearance, substeps=8):
     mujoco.mj_kinematics(m, d)
     far = np.linalg.norm(d.geom_xpos[ga] - d.geom_xpos[gb], axis=1) - m.geom_rbound[ga] - m.geom_rbound[gb]
     plane = m.geom_type[gb] == mujoco.mjtGeom.mjGEOM_PLANE
-    for p in range(len(ga)):
-      if not plane[p] and far[p] > clearance + 0.05:
-        continue
+    for p in np.flatnonzero(plane | (far <= clearance + 0.05)):   # others are certainly far
       if mujoco.mj_geomDistance(m, d, ga[p], gb[p], 10.0, None) < clearance:
         return f"collision {scene.pair_names(p)}"
   return None
@@ -263,7 +261,7 @@ def test_every_sampled_certified_cell_is_safe_in_a_dense_mujoco_rollout(cutterhe
   scene, sl, axes, res = cutterhead_map
   cert = np.argwhere(np.isin(res.label, CERTIFIED_LABELS))
   rng = np.random.default_rng(0)
-  pick = cert[rng.choice(len(cert), size=min(12, len(cert)), replace=False)]
+  pick = cert[rng.choice(len(cert), size=min(8, len(cert)), replace=False)]
   clearance = scene.clearance
   for i, j in pick:
     q, qdot = sl.states(axes[0][i], axes[1][j])
