@@ -10,6 +10,7 @@ the F_O rows (22)) -> asb (maximum-deceleration stops (32), certified checks)
 -> qp and control_law (the QP (2)-(3)) -> sweep (IVS maps) -> cli.
 """
 
+import jaxsafe._quiet  # noqa: F401  (first: silences mujoco-mjx's "Failed to import warp" lines)
 from jaxsafe.limits import JointLimits
 from jaxsafe.constraints import (ESTATE_CONSTRAINTS, ControlConstraints, EStateCheck,
                                  acceleration_bounds, compatible_position_bounds,

@@ -3,9 +3,13 @@
 Commands:
   sweep-joint   label a (q, qdot) grid of one joint as VS / IVS / viable and
                 write sweep.npz, sweep.png and summary.json.
+  sweep         map a 2-D slice of the whole arm's e-state space in a scene
+                (certified ASB checks per cell); sweep.npz, sweep.png, summary.json.
   asb-check     check maximum-deceleration stops (ASB, Sect. 4.5) of a batch of
                 robot e-states in an MJCF scene; write asb.npz, asb.png and
                 summary.json.
+  simulate      run one of the paper's experiments (Sect. 5) in closed loop
+                with the safe controller; figures and results.json.
 
 Bad input never gives a traceback: one line ``jaxsafe <command>: error: ...``
 on stderr and exit code 2. Ctrl-C gives exit code 130 (sweep-joint saves its
@@ -20,7 +24,7 @@ import signal
 import sys
 import zipfile
 
-from jaxsafe.cli import asb_check, common, sweep_joint
+from jaxsafe.cli import asb_check, common, simulate, sweep, sweep_joint
 
 __all__ = ["main", "build_parser"]
 
@@ -34,7 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
   sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
   sweep_joint.add_parser(sub)
+  sweep.add_parser(sub)
   asb_check.add_parser(sub)
+  simulate.add_parser(sub)
   return parser
 
 
