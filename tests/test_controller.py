@@ -41,8 +41,10 @@ def _viable_starts(scene, limits, batch, seed=0):
   rng = np.random.default_rng(seed)
   lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
   q = rng.uniform(lo + 0.05, hi - 0.05, size=(8 * batch, scene.n))
-  d = np.asarray(jax.jit(jax.vmap(lambda x: jnp.min(scene.pair_distance_values(x))))(q))
-  q = q[d > E_C + 0.02][:batch]
+  d = np.asarray(jax.jit(jax.vmap(scene.pair_distance_values))(q))
+  # environment pairs farther than e_c + 2 cm, self pairs farther than their clearance + 2 cm
+  clear = np.where(scene.pair_is_self, scene.self_clearance, E_C) + 0.02
+  q = q[np.all(d > clear, axis=1)][:batch]
   assert len(q) == batch
   return q
 
