@@ -75,7 +75,7 @@ class StepInfo(NamedTuple):
     command_status: int32 :class:`jaxsafe.control_law.CommandStatus`.
     active_bounds: (n,) int32, -1 / +1 joint box bound active at the QP
       solution, 0 free (locked joints: 0).
-    active_obstacle_rows: (nbody,) bool, F_O rows active.
+    active_obstacle_rows: (nbody + self pairs,) bool, F_O rows active (bodies, then self pairs).
     active_smooth_rows: (nbody,) bool, F_C rows active.
     smooth_rows_used: bool, F_C was part of the QP (Algorithm 2 test passed).
     min_distance: smallest body clearance value at q(k) [m].
@@ -158,11 +158,11 @@ def smooth_avoidance_rows(jacobian, distance, config: ControllerConfig):
   return jacobian, jnp.where(distance <= d_i, h, jnp.inf)
 
 
-def _empty_info(n, nbody, dtype):
+def _empty_info(n, n_obstacle_rows, nbody, dtype):
   z = jnp.zeros((n,), dtype)
   f = jnp.asarray(False)
   i = jnp.asarray(0, jnp.int32)
-  return StepInfo(z, z, f, f, i, i, i, jnp.zeros((n,), jnp.int32), jnp.zeros((nbody,), bool),
+  return StepInfo(z, z, f, f, i, i, i, jnp.zeros((n,), jnp.int32), jnp.zeros((n_obstacle_rows,), bool),
                   jnp.zeros((nbody,), bool), f, jnp.asarray(jnp.inf, dtype), i)
 
 
@@ -184,6 +184,8 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
   dtype = limits.dtype
   dt = config.dt
   nbody = len(scene.robot_bodies)
+  # F_O: one row per robot body, then one per self pair (Scene.body_clearances)
+  n_obstacle_rows = nbody + int(np.sum(scene.pair_is_self)) if config.obstacles else 0
   active = np.arange(n) if config.active_joints is None else np.asarray(config.active_joints)
   locked = np.setdiff1d(np.arange(n), active)
   sub_limits = jax.tree.map(lambda x: x[active], limits).replace(
@@ -202,7 +204,7 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
   def init(q0, qdot0=None) -> ControllerState:
     q0 = jnp.asarray(q0, dtype)
     qdot0 = jnp.zeros_like(q0) if qdot0 is None else jnp.asarray(qdot0, dtype)
-    return ControllerState(q0, qdot0, jnp.asarray(0, jnp.int32), _empty_info(n, nbody, dtype))
+    return ControllerState(q0, qdot0, jnp.asarray(0, jnp.int32), _empty_info(n, n_obstacle_rows, nbody, dtype))
 
   def step(state: ControllerState, q, qdot, desired):
     q = jnp.asarray(q, dtype)
@@ -218,7 +220,7 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
 
     clear = scene.body_clearances(q_eval, config.exact_per_group)  # one FK (22)
     if config.obstacles:
-      rows = clear.constraints(dt, clearance)
+      rows = clear.constraints(dt, clearance, scene.self_clearance)
       G_o, h_o = rows.G, rows.h
     else:
       G_o, h_o = jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)
@@ -277,7 +279,7 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     n_o = G_o.shape[0]
     active_rows = res.qp.active_rows
     active_bounds = jnp.zeros((n,), jnp.int32).at[active].set(res.qp.active_bounds)
-    obstacle_active = (active_rows[:n_o] if n_o else jnp.zeros((nbody,), bool))
+    obstacle_active = (active_rows[:n_o] if n_o else jnp.zeros((n_obstacle_rows,), bool))
     smooth_active = (active_rows[n_o:] if G_c.shape[0] else jnp.zeros((nbody,), bool))
     info = StepInfo(
         command=command, candidate=jnp.where(proposed, candidate, jnp.nan),
