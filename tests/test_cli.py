@@ -51,7 +51,12 @@ def test_asb_check_writes_npz_png_summary(tmp_path):
   assert summary["safe"] == int(data["safe"].sum())
   # safe only with reason 0 and a clearance above e_c along the evaluated stop
   assert np.all(data["reason"][data["safe"]] == 0)
-  assert np.all(data["min_distance"][data["safe"]] >= summary["clearance"])
+  # ... of the closest pair's own kind: e_c for environment pairs, the self clearance for self pairs
+  from jaxsafe.scene import load_bundled_scene
+  scene = load_bundled_scene("plane")
+  pair = data["min_distance_pair"][data["safe"]]
+  needed = np.where(scene.pair_is_self[pair], scene.self_clearance, summary["clearance"])
+  assert np.all(data["min_distance"][data["safe"]] >= needed)
   assert summary["clearance_source"].startswith("model")
   assert (out / "asb.png").stat().st_size > 10_000
 
