@@ -65,7 +65,8 @@ def _asb(reasons, d, stop):
                    violation_pair=np.full(b, -1), violation_joint=np.full(b, -1),
                    certified_until=np.zeros(b), min_distance=np.asarray(d, float),
                    min_distance_pair=np.zeros(b, np.int32), stop_time=np.asarray(stop, float),
-                   evaluations=np.ones(b, np.int32))
+                   evaluations=np.ones(b, np.int32), undecided_pair=np.full(b, -1, np.int32),
+                   undecided_time=np.full(b, np.inf))
 
 
 def test_asb_summary_explains_every_reason_and_titles_all_panels():
