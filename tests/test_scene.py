@@ -465,7 +465,8 @@ def test_obstacle_constraints_rows_envelope_and_fd(which, scenes, other_arm):
       mine = np.flatnonzero(scene.pair_body == b)
       p = mine[np.argmin(d_pairs[mine])]
       assert int(bc.pair[b]) == p and float(bc.distance[b]) == d_pairs[p]
-    np.testing.assert_array_equal(bc.pair_distance, d_pairs)
+    # the same kernels in two compiled programs: equal up to XLA's fusion rounding (1 ulp seen)
+    np.testing.assert_allclose(bc.pair_distance, d_pairs, rtol=1e-14, atol=1e-15)
     # h = (d - e_c) / dt; no box
     nb = len(scene.robot_bodies)
     np.testing.assert_allclose(cons.h[:nb], (np.asarray(bc.distance) - e_c) / DT, rtol=1e-14)
