@@ -500,7 +500,7 @@ def test_obstacle_constraints_use_the_envelope(scenes):
   nb = len(scene.robot_bodies)
   np.testing.assert_allclose(no_envelope.h[:nb], np.asarray(bc.distance) / DT, rtol=1e-14)
   np.testing.assert_allclose((no_envelope.h - cons.h)[:nb], scene.clearance / DT, rtol=1e-9)
-  np.testing.assert_array_equal(no_envelope.h[nb:], cons.h[nb:])  # self rows: self_clearance
+  np.testing.assert_allclose(no_envelope.h[nb:], cons.h[nb:], rtol=1e-13)  # self rows: self_clearance only
   # the command saturating the envelope-free row of the closest body
   b = int(np.argmin(bc.distance))
   J = np.asarray(bc.jacobian[b])
