@@ -174,14 +174,14 @@ def qp_arguments(who: str, arrays: dict, *, max_iter=None, tol=None, kkt_tol=Non
                  damping=None) -> None:
   """The argument checks of ``solve_qp`` / ``solve_least_squares`` (shapes are checked there).
 
-  Arrays (None: absent) must be real; ``max_iter`` an integer >= 1; ``tol``,
+  Arrays (None: absent) must be real; ``max_iter`` an integer >= 0 (0: no working-set change); ``tol``,
   ``kkt_tol`` > 0 and ``damping`` >= 0 where given and concrete.
   """
   for name, value in arrays.items():
     if value is not None and _dtype_of(value).kind not in "biuf":
       raise ValueError(f"{who}: {name} must be a real (float or integer) array, "
                        f"got dtype {_dtype_of(value)}")
-  integer("max_iter", max_iter, who, low=1, optional=True)
+  integer("max_iter", max_iter, who, low=0, optional=True)
   for name, value in (("tol", tol), ("kkt_tol", kkt_tol)):
     if value is not None:
       real_scalar(name, value, who, low=0.0, low_open=True)
