@@ -8,13 +8,34 @@ itself: ``-m`` (``-m slow``, ``-m ""`` for everything), ``-k`` or test ids
 """
 
 import os
+import shutil
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+import tempfile  # noqa: E402
+import uuid  # noqa: E402
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+
+def pytest_configure(config):
+  """A compilation cache for this run only (fresh each run; pytest-xdist's workers
+  share it through the run's id): tests that build the same program through new
+  jit wrappers compile it once."""
+  if hasattr(config, "workerinput"):
+    run_id = config.workerinput["testrunuid"]
+  elif getattr(config.option, "numprocesses", None):
+    config.option.testrunuid = config.option.testrunuid or uuid.uuid4().hex
+    run_id = config.option.testrunuid
+  else:
+    run_id = uuid.uuid4().hex
+  config._jaxsafe_cache_dir = os.path.join(tempfile.gettempdir(), f"jaxsafe-test-xla-{run_id}")
+  jax.config.update("jax_compilation_cache_dir", config._jaxsafe_cache_dir)
+  jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 
 
 def _selects_itself(config) -> bool:
@@ -32,6 +53,11 @@ def pytest_collection_modifyitems(config, items):
     config.hook.pytest_deselected(items=slow)
     items[:] = [item for item in items if item.get_closest_marker("slow") is None]
     config._jaxsafe_slow_deselected = len(slow)
+
+
+def pytest_unconfigure(config):
+  if not hasattr(config, "workerinput"):  # the main process, after every worker finished
+    shutil.rmtree(config._jaxsafe_cache_dir, ignore_errors=True)
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):

@@ -2,6 +2,7 @@
 
 Modules (one pipeline stage each):
   model: the frozen :class:`Scene` loaded from MJCF, its limits and clearance.
+  bundled: the bundled models (``models/``) and their loader.
   pairs: robot/environment split and MuJoCo's collision-pair rules.
   kinematics: fast forward kinematics of the robot geoms, point Jacobians,
     the motion bound of the ASB, the ``mjx.kinematics`` wrapper.
@@ -11,7 +12,8 @@ Modules (one pipeline stage each):
 """
 
 from jaxsafe.scene.clearance import BodyClearances, SceneDistances
-from jaxsafe.scene.model import BUNDLED_SCENES, Scene, load_bundled_scene, models_dir
+from jaxsafe.scene.bundled import BUNDLED_SCENES, load_bundled_scene, models_dir
+from jaxsafe.scene.model import Scene
 
 __all__ = ["Scene", "SceneDistances", "BodyClearances", "load_bundled_scene",
            "BUNDLED_SCENES", "models_dir"]

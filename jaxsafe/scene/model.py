@@ -37,35 +37,7 @@ from jaxsafe.scene import kinematics as scene_kinematics
 from jaxsafe.scene.pairs import (find_pairs, find_self_pairs, joint_moves_body, object_name,
                                  pair_type_groups, robot_joint_ids)
 
-__all__ = ["Scene", "load_bundled_scene", "BUNDLED_SCENES", "models_dir"]
-
-BUNDLED_SCENES = ("cutterhead", "plane", "empty")
-
-
-def models_dir() -> str:
-  """Directory of the bundled MJCF models.
-
-  ``jaxsafe/models`` in an installed wheel (``pyproject.toml`` maps the
-  repository's ``models/`` there), else ``models/`` next to the package (a
-  source checkout or an editable install).
-  """
-  package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-  for candidate in (os.path.join(package, "models"),
-                    os.path.join(os.path.dirname(package), "models")):
-    if os.path.isfile(os.path.join(candidate, "arm6.xml")):
-      return candidate
-  raise FileNotFoundError(
-      f"jaxsafe: the bundled MJCF models (arm6.xml, scene_*.xml) are neither in "
-      f"{os.path.join(package, 'models')} nor in "
-      f"{os.path.join(os.path.dirname(package), 'models')}")
-
-
-def load_bundled_scene(name: str = "cutterhead", **kwargs) -> "Scene":
-  """Loads ``models/scene_<name>.xml`` (one of :data:`BUNDLED_SCENES`)."""
-  if name not in BUNDLED_SCENES:
-    raise ValueError(f"unknown bundled scene {name!r}; choose from {BUNDLED_SCENES}")
-  return Scene.from_mjcf(os.path.join(models_dir(), f"scene_{name}.xml"), **kwargs)
-
+__all__ = ["Scene"]
 
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
 class Scene:
