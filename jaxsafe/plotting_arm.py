@@ -1,8 +1,12 @@
-"""Figures of arm-wide IVS maps (:func:`jaxsafe.sweep.arm.sweep_arm`), read at a glance."""
+"""Figures of arm-wide IVS maps (:func:`jaxsafe.sweep.arm.sweep_arm`), read at a glance,
+and an offscreen picture of the arm in its scene at one cell."""
 
 from __future__ import annotations
 
+import os
+
 import matplotlib.pyplot as plt
+import mujoco
 import numpy as np
 from matplotlib.colors import ListedColormap
 from matplotlib.lines import Line2D
@@ -12,7 +16,7 @@ from jaxsafe.sweep.arm import ArmSweepResult
 from jaxsafe.sweep.arm_boundaries import region_contours
 from jaxsafe.sweep.arm_labels import ARM_LABEL_TEXT, ArmRegion
 
-__all__ = ["plot_arm_map", "ARM_REGION_COLORS", "INNER_APPROXIMATION_NOTE"]
+__all__ = ["plot_arm_map", "render_arm_state", "ARM_REGION_COLORS", "INNER_APPROXIMATION_NOTE"]
 
 # Indexed by ArmRegion: violating now in reds, not certified in oranges / grey,
 # certified in greens.
@@ -83,3 +87,46 @@ def plot_arm_map(result: ArmSweepResult, ax=None, title: str | None = None,
             title=("Note: " + INNER_APPROXIMATION_NOTE) if note else None,
             title_fontsize=7)
   return ax
+
+
+def render_arm_state(scene, q, path, *, width: int = 640, height: int = 480,
+                     azimuth: float = 135.0, elevation: float = -20.0) -> str | None:
+  """Renders the arm at joint positions ``q`` in its scene to a PNG (offscreen MuJoCo).
+
+  Needs an OpenGL context for ``mujoco.Renderer`` (``MUJOCO_GL=egl`` or
+  ``osmesa`` on a machine without a display). Where none can be made nothing
+  is written and the reason is returned instead: callers report it and go on.
+
+  Args:
+    scene: the :class:`jaxsafe.scene.Scene`.
+    q: (n,) robot joint positions [rad] (the other qpos at the model's qpos0).
+    path: the PNG file to write.
+    width, height: image size [px] (at most the model's offscreen buffer).
+    azimuth, elevation: free camera angles [deg], looking at the model's centre.
+
+  Returns:
+    None when the image was written, else a one-line reason.
+  """
+  m = scene.mj_model
+  d = mujoco.MjData(m)
+  d.qpos[scene.qpos_adr] = np.asarray(q, float)
+  mujoco.mj_kinematics(m, d)
+  width = min(int(width), int(m.vis.global_.offwidth))
+  height = min(int(height), int(m.vis.global_.offheight))
+  try:
+    renderer = mujoco.Renderer(m, height, width)
+  except Exception as e:  # no OpenGL platform here: every backend fails differently
+    first = (str(e).strip().splitlines() or [""])[0]
+    return f"offscreen rendering unavailable ({type(e).__name__}: {first})"
+  try:
+    camera = mujoco.MjvCamera()
+    camera.lookat[:] = m.stat.center
+    camera.distance = 2.2 * m.stat.extent
+    camera.azimuth, camera.elevation = azimuth, elevation
+    renderer.update_scene(d, camera=camera)
+    image = renderer.render()
+  finally:
+    renderer.close()
+  os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+  plt.imsave(path, image)
+  return None

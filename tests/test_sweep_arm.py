@@ -10,42 +10,56 @@ import subprocess
 import sys
 import textwrap
 
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
+from jaxsafe.asb import Reason
+
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene, load_bundled_scene, models_dir
-from jaxsafe.sweep import CheckpointMismatch, Region, sweep_joint
+from jaxsafe.sweep import CheckpointMismatch, Region, ivs_boundaries, sweep_joint
 from jaxsafe.sweep.arm import rows_for_process, slice_axes, sweep_arm
 from jaxsafe.sweep.arm_boundaries import region_contours
-from jaxsafe.sweep.arm_labels import CERTIFIED_LABELS, VIOLATING_LABELS, ArmRegion
+from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, CERTIFIED_LABELS, VIOLATING_LABELS,
+                                      ArmRegion, with_asb2_verdict)
 from jaxsafe.sweep.arm_slice import (affine_slice, direction_speed_slice, joint_pair_slice,
                                      joint_phase_slice)
 
 DT = 0.002
 GRID = (12, 12)
 ROWS = 4          # three chunks of 48 cells: every map here compiles one chunk shape
+ALPHA = 0.5       # ASB2's acceleration scale: every empty-scene map here checks both stops
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 def _empty_setup():
-  scene = load_bundled_scene("empty")
+  # no self pairs: the azimuth of the upright arm moves no geom, and the compile is shorter
+  scene = load_bundled_scene("empty", self_collision=False)
   sl = joint_phase_slice(np.zeros(scene.n), 0, names=scene.joint_names)
   return scene, sl, slice_axes(sl, scene.limits, GRID)
 
 
 @pytest.fixture(scope="module")
 def empty_map():
+  """The azimuth's (q, qdot) plane without obstacles, ASB1 and ASB2 (one compile for the
+  module: every other empty-scene map here reuses this scene object and kernel)."""
   scene, sl, axes = _empty_setup()
-  return scene, sl, axes, sweep_arm(scene, sl, axes, dt=DT, devices=1, rows_per_chunk=ROWS)
+  return scene, sl, axes, sweep_arm(scene, sl, axes, dt=DT, alpha=ALPHA, devices=1,
+                                    rows_per_chunk=ROWS)
 
 
-def _closed_form_labels(limits, axes, i=0):
+def _one_joint(limits, i=0, scale=1.0):
+  """Joint i alone, its position limits the controller's (shrunk by e_j), its
+  accelerations scaled by ``scale`` (ASB2's alpha)."""
   lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
-  one = JointLimits.create(lo[i], hi[i], float(limits.v_max[i]), float(limits.a_max[i]),
-                           v_min=float(limits.v_min[i]), a_min=float(limits.a_min[i]))
-  return sweep_joint(one, DT, axes[0], axes[1]).label
+  return JointLimits.create(lo[i], hi[i], float(limits.v_max[i]), scale * float(limits.a_max[i]),
+                            v_min=float(limits.v_min[i]), a_min=scale * float(limits.a_min[i]))
+
+
+def _closed_form_labels(limits, axes, i=0, scale=1.0):
+  return sweep_joint(_one_joint(limits, i, scale), DT, axes[0], axes[1]).label
 
 
 def test_slices_are_affine_maps():
@@ -67,16 +81,104 @@ def test_slices_are_affine_maps():
     affine_slice(np.zeros(1), np.zeros(1), [[0.0, 0.0]])
 
 
-def test_no_obstacle_slice_equals_the_one_joint_closed_form(empty_map):
+# which labels say "this stop is certified", per stop
+ASB1_VIABLE = (ArmRegion.CERTIFIED, ArmRegion.ASB1_ONLY)
+ASB2_VIABLE = (ArmRegion.CERTIFIED, ArmRegion.ASB2_ONLY)
+
+
+@pytest.mark.parametrize("stop", ["asb1", "asb2"])
+def test_no_obstacle_slice_equals_the_one_joint_closed_form(empty_map, stop):
   scene, _, axes, res = empty_map
-  expected = _closed_form_labels(scene.limits, axes)
-  got = np.select([np.isin(res.label, VIOLATING_LABELS), res.label == ArmRegion.STOP_LEAVES_LIMITS,
-                   res.label == ArmRegion.CERTIFIED], [Region.VS, Region.IVS, Region.VIABLE], -1)
+  viable, scale = (ASB1_VIABLE, 1.0) if stop == "asb1" else (ASB2_VIABLE, ALPHA)
+  expected = _closed_form_labels(scene.limits, axes, scale=scale)
+  got = np.select([np.isin(res.label, VIOLATING_LABELS), np.isin(res.label, viable)],
+                  [Region.VS, Region.VIABLE], Region.IVS)
   np.testing.assert_array_equal(got, expected)
   counts = res.counts()
   assert counts["certified"] > 0 and counts["stop_leaves_limits"] > 0
+  assert counts["asb1_only"] > 0   # the band between the two stops' boundaries
   assert counts["violating_envelope"] > 0 and counts["violating_velocity"] > 0
   assert counts["undecided"] == 0 and counts["stop_collides"] == 0
+
+
+def _reference_labels(limits, q, qdot, dt, alpha):
+  """Labels of joint-limit-only e-states (B, n), from NumPy alone: the start
+  checks in the ASB's order (position, then velocity), then the two stops (32)
+  iterated step by step against the controller limits."""
+  lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
+  inside = lambda x, a, b: np.all((x >= a) & (x <= b), axis=-1)
+  stays1, stays2 = (inside(_np_stop(limits, q, qdot, dt, a), lo, hi).all(axis=0)
+                    for a in (1.0, alpha))
+  return np.select(
+      [~inside(q, np.asarray(limits.q_min), np.asarray(limits.q_max)), ~inside(q, lo, hi),
+       ~inside(qdot, np.asarray(limits.v_min), np.asarray(limits.v_max)),
+       stays1 & stays2, stays1, stays2],
+      [ArmRegion.VIOLATING_POSITION, ArmRegion.VIOLATING_ENVELOPE, ArmRegion.VIOLATING_VELOCITY,
+       ArmRegion.CERTIFIED, ArmRegion.ASB1_ONLY, ArmRegion.ASB2_ONLY],
+      ArmRegion.STOP_LEAVES_LIMITS)
+
+
+def test_alpha_labels_equal_an_independent_numpy_reference(empty_map):
+  scene, sl, axes, res = empty_map
+  q, qdot = sl.states(*np.meshgrid(*axes, indexing="ij"))
+  expected = _reference_labels(scene.limits, q.reshape(-1, scene.n), qdot.reshape(-1, scene.n),
+                               DT, ALPHA).reshape(res.label.shape)
+  np.testing.assert_array_equal(res.label, expected)
+  # the reasons say the same: ASB2 fails exactly where the label is asb1_only
+  only1 = res.label == ArmRegion.ASB1_ONLY
+  assert only1.any()
+  assert np.all(res.asb1_reason[only1] == Reason.SAFE)
+  assert np.all(res.asb2_reason[only1] == Reason.POSITION_LIMIT)
+
+
+def test_asb2_verdict_rule_names_the_only_certified_stop():
+  label1 = jnp.array([ArmRegion.CERTIFIED, ArmRegion.CERTIFIED, ArmRegion.STOP_COLLIDES,
+                      ArmRegion.UNDECIDED, ArmRegion.STOP_LEAVES_LIMITS,
+                      ArmRegion.VIOLATING_COLLISION], jnp.int8)
+  safe1 = jnp.array([True, True, False, False, False, False])
+  safe2 = jnp.array([True, False, True, True, False, False])
+  got = np.asarray(with_asb2_verdict(label1, safe1, safe2))
+  assert got.dtype == np.int8
+  np.testing.assert_array_equal(got, [ArmRegion.CERTIFIED, ArmRegion.ASB1_ONLY,
+                                      ArmRegion.ASB2_ONLY, ArmRegion.ASB2_ONLY,
+                                      ArmRegion.STOP_LEAVES_LIMITS,
+                                      ArmRegion.VIOLATING_COLLISION])
+
+
+@pytest.mark.parametrize("stop", ["asb1", "asb2"])
+def test_no_obstacle_boundary_is_the_one_joint_closed_form_curve(empty_map, stop):
+  """The drawn border of the certified set, row by row, crosses each grid row
+  of velocity v halfway between the two cells that bracket the closed-form
+  viable interval [L(v), U(v)]: U = q_max' - D(v) for v > 0, L = q_min' + D(|v|)
+  for v < 0 (D the discrete stop distance, ``ivs_boundaries``), else the
+  controller limits q_min', q_max'; and between rows it closes at the velocity limits."""
+  scene, _, axes, res = empty_map
+  viable, scale = (ASB1_VIABLE, 1.0) if stop == "asb1" else (ASB2_VIABLE, ALPHA)
+  one = _one_joint(scene.limits, scale=scale)
+  lo, hi = float(one.q_min[0]), float(one.q_max[0])
+  x, v = axes
+  b = ivs_boundaries(one, DT, v)
+  lower = np.where(v < 0, b.discrete_lower, lo)
+  upper = np.where(v > 0, b.discrete_upper, hi)
+  lines = region_contours(axes, res.label, sets={stop: viable})[stop]
+  points = np.concatenate(lines)
+  inside = (v >= float(one.v_min[0])) & (v <= float(one.v_max[0]))
+  rows = 0
+  for j in np.flatnonzero(inside):
+    k_lo = np.searchsorted(x, lower[j])             # first cell >= L
+    k_hi = np.searchsorted(x, upper[j], "right")    # one past the last cell <= U
+    if k_lo >= k_hi:
+      continue                                      # no viable cell in this row
+    expected = [(x[k_lo - 1] + x[k_lo]) / 2, (x[k_hi - 1] + x[k_hi]) / 2]
+    on_row = np.sort(points[np.isclose(points[:, 1], v[j], rtol=0, atol=1e-9), 0])
+    np.testing.assert_allclose(np.unique(on_row.round(12)), expected, rtol=0, atol=1e-12,
+                               err_msg=f"row {j}, v = {v[j]:.4f} rad/s")
+    rows += 1
+  assert rows >= 6
+  first, last = np.flatnonzero(inside)[[0, -1]]
+  np.testing.assert_allclose([points[:, 1].min(), points[:, 1].max()],
+                             [(v[first - 1] + v[first]) / 2, (v[last] + v[last + 1]) / 2],
+                             rtol=0, atol=1e-12)
 
 
 def test_boundaries_are_arrays_between_certified_and_not(empty_map):
@@ -106,14 +208,18 @@ def test_resume_gives_the_uninterrupted_result_and_changes_are_refused(empty_map
     if chunk == 1:
       raise Stop
   with pytest.raises(Stop):
-    sweep_arm(scene, sl, axes, dt=DT, devices=1, rows_per_chunk=ROWS, checkpoint=ckpt,
-              on_chunk=interrupt)
+    sweep_arm(scene, sl, axes, dt=DT, alpha=ALPHA, devices=1, rows_per_chunk=ROWS,
+              checkpoint=ckpt, on_chunk=interrupt)
   assert np.load(ckpt)["done"].tolist() == [True, True, False]
-  resumed = sweep_arm(scene, sl, axes, dt=DT, devices=1, rows_per_chunk=ROWS, checkpoint=ckpt)
-  for f in ("label", "asb1_reason", "min_distance", "stop_time", "evaluations"):
+  resumed = sweep_arm(scene, sl, axes, dt=DT, alpha=ALPHA, devices=1, rows_per_chunk=ROWS,
+                      checkpoint=ckpt)
+  for f in ("label", "asb1_reason", "asb2_reason", "min_distance", "stop_time", "evaluations"):
     np.testing.assert_array_equal(getattr(resumed, f), getattr(full, f), err_msg=f)
 
   common = dict(devices=1, rows_per_chunk=ROWS, checkpoint=ckpt)
+  with pytest.raises(CheckpointMismatch, match="alpha"):
+    sweep_arm(scene, sl, axes, dt=DT, alpha=0.6, **common)
+  common["alpha"] = ALPHA
   with pytest.raises(CheckpointMismatch, match="limits.v_max"):
     sweep_arm(scene, sl, axes, dt=DT, limits=scene.limits.replace(v_max=scene.limits.v_max * 0.9),
               **common)
@@ -131,12 +237,14 @@ def test_resume_gives_the_uninterrupted_result_and_changes_are_refused(empty_map
   text = (models / "scene_empty.xml").read_text()
   (models / "scene_empty.xml").write_text(text + "\n<!-- edited -->\n")
   with pytest.raises(CheckpointMismatch, match="scene.file_sha256"):
-    sweep_arm(Scene.from_mjcf(models / "scene_empty.xml"), sl, axes, dt=DT, **common)
+    sweep_arm(Scene.from_mjcf(models / "scene_empty.xml", self_collision=False), sl, axes,
+              dt=DT, **common)
   arm = (models / "arm6.xml").read_text()
   (models / "scene_empty.xml").write_text(text)
   (models / "arm6.xml").write_text(arm.replace('size="0.22 0.22 0.25"', 'size="0.3 0.3 0.25"'))
   with pytest.raises(CheckpointMismatch, match="scene.model_sha256"):
-    sweep_arm(Scene.from_mjcf(models / "scene_empty.xml"), sl, axes, dt=DT, **common)
+    sweep_arm(Scene.from_mjcf(models / "scene_empty.xml", self_collision=False), sl, axes,
+              dt=DT, **common)
 
 
 @pytest.mark.slow   # a second process compiles the sharded map
@@ -150,12 +258,13 @@ def test_four_devices_give_the_single_device_labels(empty_map, tmp_path):
       from jaxsafe.sweep.arm import sweep_arm, slice_axes
       from jaxsafe.sweep.arm_slice import joint_phase_slice
       from jaxsafe.scene import load_bundled_scene
-      scene = load_bundled_scene("empty")
+      scene = load_bundled_scene("empty", self_collision=False)
       sl = joint_phase_slice(np.zeros(scene.n), 0, names=scene.joint_names)
-      res = sweep_arm(scene, sl, slice_axes(sl, scene.limits, {GRID}), dt={DT},
+      res = sweep_arm(scene, sl, slice_axes(sl, scene.limits, {GRID}), dt={DT}, alpha={ALPHA},
                       devices="all", rows_per_chunk={ROWS})
       assert len(res.devices) == 4
-      np.savez("{out}", label=res.label, reason=res.asb1_reason, d=res.min_distance)
+      np.savez("{out}", label=res.label, reason=res.asb1_reason, reason2=res.asb2_reason,
+               d=res.min_distance, t=res.stop_time)
   """)
   env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
              PYTHONPATH=str(ROOT))
@@ -163,7 +272,9 @@ def test_four_devices_give_the_single_device_labels(empty_map, tmp_path):
   got = np.load(out)
   np.testing.assert_array_equal(got["label"], single.label)
   np.testing.assert_array_equal(got["reason"], single.asb1_reason)
+  np.testing.assert_array_equal(got["reason2"], single.asb2_reason)
   np.testing.assert_array_equal(got["d"], single.min_distance)
+  np.testing.assert_array_equal(got["t"], single.stop_time)
 
 
 def test_rows_for_process_cover_the_axis():
@@ -172,29 +283,66 @@ def test_rows_for_process_cover_the_axis():
                                 axis)
 
 
-def test_cli_writes_npz_summary_and_figure(empty_map, tmp_path):
+def test_cli_writes_npz_summary_figure_and_skips_a_render_without_gl(empty_map, tmp_path,
+                                                                     monkeypatch, capsys):
+  import jaxsafe.scene
   from jaxsafe.cli import sweep as sweep_cli
+  scene = empty_map[0]
+  # the fixture's scene object: the CLI's map reuses the fixture's compiled kernel
+  monkeypatch.setattr(jaxsafe.scene, "load_bundled_scene", lambda name, **kw: scene)
+
+  def no_gl(*args, **kwargs):
+    raise mujoco.FatalError("an OpenGL platform library has not been loaded into this process")
+  monkeypatch.setattr(mujoco, "Renderer", no_gl)
   parser = argparse.ArgumentParser()
   sweep_cli.add_parser(parser.add_subparsers())
   out = tmp_path / "cli"
   args = parser.parse_args(["sweep", "--scene", "empty", "--slice", "phase:j1_azimuth",
-                            "--grid", *map(str, GRID), "--rows-per-chunk", str(ROWS),
-                            "--devices", "1", "--no-progress", "--out", str(out)])
+                            "--grid", *map(str, GRID), "--alpha", str(ALPHA),
+                            "--rows-per-chunk", str(ROWS), "--devices", "1", "--no-progress",
+                            "--render-cell", "6", "5", "--out", str(out)])
   assert args.func(args) == 0
   data = np.load(out / "sweep.npz")
   np.testing.assert_array_equal(data["label"], empty_map[3].label)
+  np.testing.assert_array_equal(data["asb2_reason"], empty_map[3].asb2_reason)
   assert any(k.startswith("boundary_certified_") for k in data.files)
   summary = json.loads((out / "summary.json").read_text())
   assert sum(summary["counts"].values()) == GRID[0] * GRID[1]
+  assert summary["counts"]["asb1_only"] > 0
   assert summary["devices"] and "inner approximation" in summary["note"]
   assert (out / "sweep.png").stat().st_size > 10_000
   assert not (out / "sweep.partial.npz").exists()
+  # no OpenGL: one line says why, the rest is written, no image
+  lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("render")]
+  assert len(lines) == 1 and lines[0].startswith("render skipped: offscreen rendering "
+                                                 "unavailable (FatalError"), lines
+  render = summary["render"]
+  assert render["cell"] == [6, 5] and render["file"] is None and "OpenGL" in render["skipped"]
+  assert render["label"] == ARM_LABEL_NAMES[empty_map[3].label[6, 5]]
+  np.testing.assert_allclose(render["q"][0], empty_map[2][0][6])
+  assert not list(out.glob("arm_cell_*.png"))
+  with pytest.raises(ValueError, match="outside the grid"):
+    bad = parser.parse_args(["sweep", "--scene", "empty", "--slice", "phase:0", "--grid", "4", "4",
+                             "--render-cell", "4", "0", "--out", str(tmp_path / "bad")])
+    bad.func(bad)
+
+
+def test_render_writes_a_png_or_says_why_not(empty_map, tmp_path):
+  """On this machine as it is: with OpenGL an image, without one a one-line reason."""
+  from jaxsafe.plotting_arm import render_arm_state
+  path = tmp_path / "arm.png"
+  why = render_arm_state(empty_map[0], np.zeros(6), path, width=160, height=120)
+  if why is None:
+    assert path.stat().st_size > 1000
+  else:
+    assert isinstance(why, str) and "\n" not in why and not path.exists()
 
 
 # ----------------------------------------------------------- with obstacles
-def _np_stop(limits, q, qdot, dt, max_steps=100000):
-  """Independent stop (32): iterate the commands (as tests/test_asb.py)."""
-  a_min, a_max = np.asarray(limits.a_min), np.asarray(limits.a_max)
+def _np_stop(limits, q, qdot, dt, alpha=1.0, max_steps=100000):
+  """Independent stop (32): iterate the commands (as tests/test_asb.py); ``alpha``
+  scales the accelerations (ASB2). q, qdot (..., n) -> positions (T, ..., n)."""
+  a_min, a_max = alpha * np.asarray(limits.a_min), alpha * np.asarray(limits.a_max)
   qs, v = [np.array(q, float)], np.array(qdot, float)
   for _ in range(max_steps):
     if not np.any(v != 0):

@@ -45,6 +45,10 @@ def add_parser(sub):
   p.add_argument("--resume", action="store_true",
                  help="continue from DIR/sweep.partial.npz (refused if the map differs)")
   p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+  p.add_argument("--render-cell", type=int, nargs=2, default=None, metavar=("I", "J"),
+                 help="also render the arm in the scene at grid cell (I, J) to "
+                 "DIR/arm_cell_I_J.png (offscreen MuJoCo; skipped with a message where "
+                 "no OpenGL context can be made, e.g. set MUJOCO_GL=egl)")
   p.set_defaults(func=run)
 
 
@@ -93,6 +97,20 @@ def build_slice(scene, spec, q, qdot, direction):
   raise ValueError(f"--slice {spec!r}: expected {_SLICE_HELP}")
 
 
+def _render_cell(scene, slice_, res, cell, out) -> dict:
+  """Renders the arm at one grid cell; a machine without OpenGL gets a one-line message."""
+  from jaxsafe.plotting_arm import render_arm_state
+  from jaxsafe.sweep.arm_labels import ARM_LABEL_NAMES
+  i, j = cell
+  q, qdot = slice_.states(res.axes[0][i], res.axes[1][j])
+  path = os.path.join(out, f"arm_cell_{i}_{j}.png")
+  skipped = render_arm_state(scene, q, path)
+  print(f"render skipped: {skipped}" if skipped else f"render: wrote {path}", flush=True)
+  return {"cell": [int(i), int(j)], "q": q.tolist(), "qdot": qdot.tolist(),
+          "label": ARM_LABEL_NAMES[int(res.label[i, j])],
+          "file": None if skipped else path, "skipped": skipped}
+
+
 def run(args) -> int:
   import jax
   if not args.float32:
@@ -121,6 +139,9 @@ def run(args) -> int:
   if args.float32:
     limits = limits.astype(jnp.float32)
   slice_ = build_slice(scene, args.slice, args.q, args.qdot, args.direction)
+  if args.render_cell is not None and not all(
+      0 <= i < n for i, n in zip(args.render_cell, args.grid)):
+    raise ValueError(f"--render-cell {args.render_cell} is outside the grid {args.grid}")
   axes = slice_axes(slice_, limits, args.grid)
   os.makedirs(args.out, exist_ok=True)
   checkpoint = os.path.join(args.out, "sweep.partial.npz")
@@ -153,6 +174,10 @@ def run(args) -> int:
   fig.savefig(os.path.join(args.out, "sweep.png"), dpi=130)
   plt.close(fig)
 
+  render = None
+  if args.render_cell is not None:
+    render = _render_cell(scene, slice_, res, args.render_cell, args.out)
+
   summary = {
       "counts": res.counts(),
       "labels": {str(int(r)): ARM_LABEL_NAMES[r] for r in ArmRegion},
@@ -169,6 +194,7 @@ def run(args) -> int:
       "timing": {"compile_s": res.compile_seconds, "run_s": res.seconds,
                  "cells_per_s": res.label.size / res.seconds if res.seconds > 0 else None},
       "devices": list(res.devices),
+      "render": render,
       "machine": {"platform": platform.platform(), "jax_backend": jax.default_backend()},
       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
   }

@@ -47,7 +47,8 @@ import numpy as np
 from jaxsafe.asb import Reason, asb_check
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
-from jaxsafe.sweep.arm_labels import ARM_LABEL_NAMES, ArmRegion, reason_label_table
+from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, ArmRegion, reason_label_table,
+                                     with_asb2_verdict)
 from jaxsafe.sweep.arm_slice import EStateSlice
 from jaxsafe.sweep.grid import sweep_grid
 from jaxsafe.sweep.sharding import cell_mesh, resolve_devices, shard_cells
@@ -113,8 +114,7 @@ def classify_arm_states(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=No
   if alpha is not None:
     r2 = check(alpha)
     reason2 = r2.reason
-    label = jnp.where(r1.safe & ~r2.safe, jnp.int8(ArmRegion.ASB1_ONLY),
-                      jnp.where(~r1.safe & r2.safe, jnp.int8(ArmRegion.ASB2_ONLY), label))
+    label = with_asb2_verdict(label, r1.safe, r2.safe)
   return ArmCell(label=label.astype(jnp.int8), asb1_reason=r1.reason.astype(jnp.int8),
                  asb2_reason=reason2.astype(jnp.int8), min_distance=r1.min_distance,
                  stop_time=r1.stop_time, evaluations=r1.evaluations)

@@ -24,7 +24,7 @@ import numpy as np
 from jaxsafe.asb import Reason
 
 __all__ = ["ArmRegion", "ARM_LABEL_NAMES", "ARM_LABEL_TEXT", "reason_label_table",
-           "CERTIFIED_LABELS", "VIOLATING_LABELS"]
+           "with_asb2_verdict", "CERTIFIED_LABELS", "VIOLATING_LABELS"]
 
 
 class ArmRegion(enum.IntEnum):
@@ -107,3 +107,23 @@ def reason_label_table() -> jnp.ndarray:
   for r in Reason:
     table[int(r)] = int(_BY_REASON_NAME.get(r.name, ArmRegion.UNDECIDED))
   return jnp.asarray(table)
+
+
+def with_asb2_verdict(asb1_label, asb1_safe, asb2_safe):
+  """The label once the ASB2 stop (accelerations scaled by alpha, Sect. 4.5.2) is known.
+
+  Both stops certified: the ASB1 label (CERTIFIED); only one certified:
+  ASB1_ONLY or ASB2_ONLY; neither: the ASB1 label (why ASB1 failed).
+
+  Args:
+    asb1_label: (B,) int8 labels from the ASB1 verdict.
+    asb1_safe: (B,) bool, the ASB1 stop is certified.
+    asb2_safe: (B,) bool, the ASB2 stop is certified.
+
+  Returns:
+    (B,) int8 labels.
+  """
+  only1 = jnp.int8(ArmRegion.ASB1_ONLY)
+  only2 = jnp.int8(ArmRegion.ASB2_ONLY)
+  return jnp.where(asb1_safe & ~asb2_safe, only1,
+                   jnp.where(~asb1_safe & asb2_safe, only2, asb1_label)).astype(jnp.int8)
