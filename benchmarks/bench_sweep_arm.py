@@ -1,10 +1,15 @@
 """Benchmark: an arm-wide IVS map (jaxsafe.sweep.arm.sweep_arm) in the cutter-head scene.
 
     python benchmarks/bench_sweep_arm.py --grid 256 --out benchmarks/results/sweep_arm.json
+    # one GPU, float32, grids up to 2048 x 2048:
+    python benchmarks/bench_sweep_arm.py --grid 256 1024 2048 --float32 \
+        --out benchmarks/results/sweep_arm_gpu.json
 
 Maps the (q, qdot) plane of the shoulder (other joints at 0) on an N x N grid
-with the certified ASB check, on all local devices. Compilation is reported
-apart from run time (median of repeats); cells per second from the median.
+with the certified ASB check, on all local devices. A grid runs in chunks of
+at most ``--max-chunk-cells`` cells (whole rows; one chunk for 256 x 256 and
+1024 x 1024 by default). Compilation is reported apart from run time (median
+of repeats); cells per second from the median.
 """
 
 from __future__ import annotations
@@ -34,7 +39,10 @@ def main(argv=None):
   p.add_argument("--budget", type=int, default=48)
   p.add_argument("--repeats", type=int, default=3)
   p.add_argument("--rows-per-chunk", type=int, default=None,
-                 help="rows per chunk (default the whole grid in one chunk)")
+                 help="rows per chunk (default: as many as --max-chunk-cells allows)")
+  p.add_argument("--max-chunk-cells", type=int, default=1 << 20,
+                 help="cells per chunk at most when --rows-per-chunk is not given")
+  p.add_argument("--devices", default="all", help="'all' local devices, or a number")
   p.add_argument("--float32", action="store_true")
   p.add_argument("--out", default=None, help="JSON file")
   args = p.parse_args(argv)
@@ -42,25 +50,31 @@ def main(argv=None):
   scene = load_bundled_scene(args.scene)
   limits = scene.limits.astype(np.float32) if args.float32 else scene.limits
   sl = joint_phase_slice(np.zeros(scene.n), args.joint, names=scene.joint_names)
+  devices = "all" if args.devices == "all" else int(args.devices)
   runs = []
   for n in args.grid:
     axes = slice_axes(sl, limits, (n, n))
-    first = sweep_arm(scene, sl, axes, limits=limits, dt=args.dt, budget=args.budget,
-                      rows_per_chunk=args.rows_per_chunk)
-    times = [first.seconds] + [
-        sweep_arm(scene, sl, axes, limits=limits, dt=args.dt, budget=args.budget,
-                  rows_per_chunk=args.rows_per_chunk).seconds
-        for _ in range(args.repeats - 1)]
+    rows = args.rows_per_chunk or max(1, min(n, args.max_chunk_cells // n))
+    run = lambda: sweep_arm(scene, sl, axes, limits=limits, dt=args.dt, budget=args.budget,
+                            devices=devices, rows_per_chunk=rows)
+    first = run()
+    times = [first.seconds] + [run().seconds for _ in range(args.repeats - 1)]
     med = statistics.median(times)
-    row = {"grid": [n, n], "cells": n * n, "compile_s": first.compile_seconds,
-           "run_s_median": med, "run_s_min": min(times), "cells_per_s": n * n / med,
-           "counts": first.counts(), "mean_evaluations": float(first.evaluations.mean())}
+    evaluations = int(first.evaluations.sum())
+    row = {"grid": [n, n], "cells": n * n, "rows_per_chunk": rows,
+           "chunks": -(-n // rows), "compile_s": first.compile_seconds,
+           "run_s_median": med, "run_s_min": min(times), "run_s_all": times,
+           "cells_per_s": n * n / med, "evaluations_per_s": evaluations / med,
+           "counts": first.counts(), "mean_evaluations": evaluations / (n * n),
+           "devices": list(first.devices)}
     print(json.dumps(row), flush=True)
     runs.append(row)
   report = {"benchmark": "sweep_arm", "scene": args.scene, "joint": scene.joint_names[args.joint],
             "dt": args.dt, "budget": args.budget, "dtype": str(np.dtype(limits.dtype)),
             "devices": [str(d) for d in jax.local_devices()],
-            "backend": jax.default_backend(), "platform": platform.platform(), "runs": runs}
+            "device_kind": jax.local_devices()[0].device_kind, "jax": jax.__version__,
+            "backend": jax.default_backend(), "platform": platform.platform(),
+            "cpu_count": os.cpu_count(), "runs": runs}
   if args.out:
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as f:

@@ -103,7 +103,12 @@ def classify_arm_states(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=No
   check = functools.partial(asb_check, scene, limits, q, qdot, dt, clearance=clearance,
                             mode="certified", budget=budget, slots=slots,
                             exact_per_group=exact_per_group)
-  r1 = check(1.0)
+  if alpha is None:
+    r1 = check(1.0)
+  else:
+    # both stops through one compiled ASB (alpha is traced): half the compile of two calls
+    both = jax.lax.map(check, jnp.stack([jnp.ones_like(alpha), jnp.asarray(alpha)]))
+    r1, r2 = (jax.tree_util.tree_map(lambda a, k=k: a[k], both) for k in (0, 1))
   label = reason_label_table()[r1.reason]
   # violating now, split: physical limit vs envelope e_j; penetration vs envelope e_c
   inside = jnp.all((q >= limits.q_min) & (q <= limits.q_max), axis=-1)
@@ -112,7 +117,6 @@ def classify_arm_states(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=No
   label = jnp.where(envelope, jnp.int8(ArmRegion.VIOLATING_ENVELOPE), label)
   reason2 = jnp.full_like(r1.reason, -1)
   if alpha is not None:
-    r2 = check(alpha)
     reason2 = r2.reason
     label = with_asb2_verdict(label, r1.safe, r2.safe)
   return ArmCell(label=label.astype(jnp.int8), asb1_reason=r1.reason.astype(jnp.int8),
