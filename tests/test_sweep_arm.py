@@ -354,13 +354,16 @@ def _np_stop(limits, q, qdot, dt, alpha=1.0, max_steps=100000):
 
 def _dense_mujoco_violation(scene, limits, q, qdot, dt, clearance, substeps=8):
   """First violation of the stop at dense samples (``substeps`` per period,
-  q linear in between), MuJoCo C kinematics and distances; None if none."""
+  q linear in between), MuJoCo C kinematics and distances; None if none.
+  Environment pairs are judged by ``clearance`` (e_c), self pairs by the
+  scene's ``self_clearance``, as the ASB does."""
   m = scene.mj_model
   m.opt.ccd_tolerance = 1e-12
   m.opt.ccd_iterations = 1000
   d = mujoco.MjData(m)
   lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
   ga, gb = scene.pairs[:, 0], scene.pairs[:, 1]
+  pair_clearance = np.where(scene.pair_is_self, scene.self_clearance, clearance)
   traj = _np_stop(limits, q, qdot, dt)
   s = np.linspace(0, 1, substeps, endpoint=False)
   between = traj[:-1, None, :] + s[None, :, None] * (traj[1:] - traj[:-1])[:, None, :]
@@ -372,8 +375,8 @@ def _dense_mujoco_violation(scene, limits, q, qdot, dt, clearance, substeps=8):
     mujoco.mj_kinematics(m, d)
     far = np.linalg.norm(d.geom_xpos[ga] - d.geom_xpos[gb], axis=1) - m.geom_rbound[ga] - m.geom_rbound[gb]
     plane = m.geom_type[gb] == mujoco.mjtGeom.mjGEOM_PLANE
-    for p in np.flatnonzero(plane | (far <= clearance + 0.05)):   # others are certainly far
-      if mujoco.mj_geomDistance(m, d, ga[p], gb[p], 10.0, None) < clearance:
+    for p in np.flatnonzero(plane | (far <= pair_clearance + 0.05)):   # others are certainly far
+      if mujoco.mj_geomDistance(m, d, ga[p], gb[p], 10.0, None) < pair_clearance[p]:
         return f"collision {scene.pair_names(p)}"
   return None
 
@@ -415,3 +418,9 @@ def test_every_sampled_certified_cell_is_safe_in_a_dense_mujoco_rollout(cutterhe
     q, qdot = sl.states(axes[0][i], axes[1][j])
     bad = _dense_mujoco_violation(scene, scene.limits, q, qdot, DT, clearance)
     assert bad is None, f"cell {(i, j)} certified but {bad}"
+  # the reference does see collisions: it finds one on stops the map says collide
+  hits = np.argwhere(res.label == ArmRegion.STOP_COLLIDES)
+  for i, j in hits[rng.choice(len(hits), size=min(3, len(hits)), replace=False)]:
+    q, qdot = sl.states(axes[0][i], axes[1][j])
+    bad = _dense_mujoco_violation(scene, scene.limits, q, qdot, DT, clearance)
+    assert bad is not None and bad.startswith("collision"), (i, j, bad)
