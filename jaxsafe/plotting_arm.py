@@ -4,6 +4,9 @@ and an offscreen picture of the arm in its scene at one cell."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import tempfile
 
 import matplotlib.pyplot as plt
 import mujoco
@@ -89,44 +92,96 @@ def plot_arm_map(result: ArmSweepResult, ax=None, title: str | None = None,
   return ax
 
 
-def render_arm_state(scene, q, path, *, width: int = 640, height: int = 480,
-                     azimuth: float = 135.0, elevation: float = -20.0) -> str | None:
+# Run in a child process: a GL backend that cannot start may abort its process.
+# Arguments: model.mjb / qpos.npy folder, PNG path, width, height, azimuth, elevation, title.
+_RENDER_SCRIPT = """
+import sys
+import numpy as np
+import mujoco
+folder, path, width, height, azimuth, elevation, title = sys.argv[1:8]
+try:
+    m = mujoco.MjModel.from_binary_path(folder + "/model.mjb")
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.load(folder + "/qpos.npy")
+    mujoco.mj_kinematics(m, d)
+    # the camera frames the robot: its geoms' centre, back by three times their spread
+    robot = np.load(folder + "/robot_geoms.npy")
+    centre = d.geom_xpos[robot].mean(axis=0)
+    spread = np.max(np.linalg.norm(d.geom_xpos[robot] - centre, axis=1) + m.geom_rbound[robot])
+    width = min(int(width), int(m.vis.global_.offwidth))
+    height = min(int(height), int(m.vis.global_.offheight))
+    renderer = mujoco.Renderer(m, height, width)
+    camera = mujoco.MjvCamera()
+    camera.lookat[:] = centre
+    camera.distance = 3.0 * max(spread, 0.3)
+    camera.azimuth, camera.elevation = float(azimuth), float(elevation)
+    renderer.update_scene(d, camera=camera)
+    image = renderer.render()
+    renderer.close()
+except Exception as e:
+    first = (str(e).strip().splitlines() or [""])[0]
+    print("jaxsafe-render-error:", f"{type(e).__name__}: {first}", file=sys.stderr, flush=True)
+    sys.exit(3)
+import matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+if not title:
+    plt.imsave(path, image)
+else:
+    fig, ax = plt.subplots(figsize=(width / 100, height / 100 + 0.6), dpi=100,
+                           constrained_layout=True)
+    ax.imshow(image)
+    ax.set_axis_off()
+    ax.set_title(title, fontsize=8)
+    fig.savefig(path)
+"""
+
+
+def render_arm_state(scene, q, path, *, title: str | None = None, width: int = 640,
+                     height: int = 480, azimuth: float = -90.0, elevation: float = -15.0,
+                     timeout: float = 120.0) -> str | None:
   """Renders the arm at joint positions ``q`` in its scene to a PNG (offscreen MuJoCo).
 
-  Needs an OpenGL context for ``mujoco.Renderer`` (``MUJOCO_GL=egl`` or
-  ``osmesa`` on a machine without a display). Where none can be made nothing
-  is written and the reason is returned instead: callers report it and go on.
+  ``mujoco.Renderer`` runs in a child process on MuJoCo's GL backend
+  (``MUJOCO_GL``: glfw, egl or osmesa; EGL when it is not set and there is no
+  display). Where no OpenGL context can be made nothing is written and the
+  reason is returned instead: callers report it and go on.
 
   Args:
     scene: the :class:`jaxsafe.scene.Scene`.
     q: (n,) robot joint positions [rad] (the other qpos at the model's qpos0).
     path: the PNG file to write.
+    title: written above the image (e.g. the cell's e-state and label).
     width, height: image size [px] (at most the model's offscreen buffer).
-    azimuth, elevation: free camera angles [deg], looking at the model's centre.
+    azimuth, elevation: free camera angles [deg], looking at the robot's centre.
+    timeout: seconds the child may take.
 
   Returns:
     None when the image was written, else a one-line reason.
   """
   m = scene.mj_model
-  d = mujoco.MjData(m)
-  d.qpos[scene.qpos_adr] = np.asarray(q, float)
-  mujoco.mj_kinematics(m, d)
-  width = min(int(width), int(m.vis.global_.offwidth))
-  height = min(int(height), int(m.vis.global_.offheight))
-  try:
-    renderer = mujoco.Renderer(m, height, width)
-  except Exception as e:  # no OpenGL platform here: every backend fails differently
-    first = (str(e).strip().splitlines() or [""])[0]
-    return f"offscreen rendering unavailable ({type(e).__name__}: {first})"
-  try:
-    camera = mujoco.MjvCamera()
-    camera.lookat[:] = m.stat.center
-    camera.distance = 2.2 * m.stat.extent
-    camera.azimuth, camera.elevation = azimuth, elevation
-    renderer.update_scene(d, camera=camera)
-    image = renderer.render()
-  finally:
-    renderer.close()
-  os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-  plt.imsave(path, image)
-  return None
+  qpos = np.array(m.qpos0, float)
+  qpos[scene.qpos_adr] = np.asarray(q, float)
+  path = os.path.abspath(path)
+  os.makedirs(os.path.dirname(path), exist_ok=True)
+  env = dict(os.environ)
+  if not env.get("MUJOCO_GL") and not env.get("DISPLAY"):
+    env["MUJOCO_GL"] = "egl"
+  backend = env.get("MUJOCO_GL") or "glfw"
+  with tempfile.TemporaryDirectory() as folder:
+    mujoco.mj_saveModel(m, os.path.join(folder, "model.mjb"), None)
+    np.save(os.path.join(folder, "qpos.npy"), qpos)
+    np.save(os.path.join(folder, "robot_geoms.npy"), np.asarray(scene.robot_geoms))
+    try:
+      proc = subprocess.run(
+          [sys.executable, "-c", _RENDER_SCRIPT, folder, path, str(int(width)), str(int(height)),
+           str(azimuth), str(elevation), title or ""],
+          env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+      return f"offscreen rendering unavailable (MUJOCO_GL={backend}: no image in {timeout:g} s)"
+  if proc.returncode == 0 and os.path.exists(path):
+    return None
+  lines = [ln.strip() for ln in proc.stderr.splitlines() if ln.strip()]
+  marked = [ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("jaxsafe-render-error:")]
+  why = (marked or lines or [f"exit code {proc.returncode}"])[-1]
+  return f"offscreen rendering unavailable (MUJOCO_GL={backend}: {why})"

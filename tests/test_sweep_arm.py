@@ -291,9 +291,9 @@ def test_cli_writes_npz_summary_figure_and_skips_a_render_without_gl(empty_map, 
   # the fixture's scene object: the CLI's map reuses the fixture's compiled kernel
   monkeypatch.setattr(jaxsafe.scene, "load_bundled_scene", lambda name, **kw: scene)
 
-  def no_gl(*args, **kwargs):
-    raise mujoco.FatalError("an OpenGL platform library has not been loaded into this process")
-  monkeypatch.setattr(mujoco, "Renderer", no_gl)
+  # no OpenGL backend: the renderer's child process cannot start one (this process has
+  # imported mujoco already, only the child reads MUJOCO_GL)
+  monkeypatch.setenv("MUJOCO_GL", "no-such-backend")
   parser = argparse.ArgumentParser()
   sweep_cli.add_parser(parser.add_subparsers())
   out = tmp_path / "cli"
@@ -315,9 +315,10 @@ def test_cli_writes_npz_summary_figure_and_skips_a_render_without_gl(empty_map, 
   # no OpenGL: one line says why, the rest is written, no image
   lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("render")]
   assert len(lines) == 1 and lines[0].startswith("render skipped: offscreen rendering "
-                                                 "unavailable (FatalError"), lines
+                                                 "unavailable (MUJOCO_GL=no-such-backend: "), lines
   render = summary["render"]
-  assert render["cell"] == [6, 5] and render["file"] is None and "OpenGL" in render["skipped"]
+  assert render["cell"] == [6, 5] and render["file"] is None
+  assert "no-such-backend" in render["skipped"] and "\n" not in render["skipped"]
   assert render["label"] == ARM_LABEL_NAMES[empty_map[3].label[6, 5]]
   np.testing.assert_allclose(render["q"][0], empty_map[2][0][6])
   assert not list(out.glob("arm_cell_*.png"))
@@ -327,11 +328,13 @@ def test_cli_writes_npz_summary_figure_and_skips_a_render_without_gl(empty_map, 
     bad.func(bad)
 
 
-def test_render_writes_a_png_or_says_why_not(empty_map, tmp_path):
+@pytest.mark.slow   # a child process starts OpenGL (seconds)
+def test_render_writes_a_png_or_says_why_not(tmp_path):
   """On this machine as it is: with OpenGL an image, without one a one-line reason."""
   from jaxsafe.plotting_arm import render_arm_state
   path = tmp_path / "arm.png"
-  why = render_arm_state(empty_map[0], np.zeros(6), path, width=160, height=120)
+  why = render_arm_state(load_bundled_scene("empty"), np.zeros(6), path, title="q = 0",
+                         width=160, height=120)
   if why is None:
     assert path.stat().st_size > 1000
   else:

@@ -48,7 +48,7 @@ def add_parser(sub):
   p.add_argument("--render-cell", type=int, nargs=2, default=None, metavar=("I", "J"),
                  help="also render the arm in the scene at grid cell (I, J) to "
                  "DIR/arm_cell_I_J.png (offscreen MuJoCo; skipped with a message where "
-                 "no OpenGL context can be made, e.g. set MUJOCO_GL=egl)")
+                 "no OpenGL context can be made; MUJOCO_GL picks the backend)")
   p.set_defaults(func=run)
 
 
@@ -104,11 +104,13 @@ def _render_cell(scene, slice_, res, cell, out) -> dict:
   i, j = cell
   q, qdot = slice_.states(res.axes[0][i], res.axes[1][j])
   path = os.path.join(out, f"arm_cell_{i}_{j}.png")
-  skipped = render_arm_state(scene, q, path)
+  label = ARM_LABEL_NAMES[int(res.label[i, j])]
+  fmt = lambda v: "(" + ", ".join(f"{x:.3g}" for x in v) + ")"
+  skipped = render_arm_state(scene, q, path, title=(
+      f"cell ({i}, {j}): {label}\nq = {fmt(q)} rad, q̇ = {fmt(qdot)} rad/s"))
   print(f"render skipped: {skipped}" if skipped else f"render: wrote {path}", flush=True)
   return {"cell": [int(i), int(j)], "q": q.tolist(), "qdot": qdot.tolist(),
-          "label": ARM_LABEL_NAMES[int(res.label[i, j])],
-          "file": None if skipped else path, "skipped": skipped}
+          "label": label, "file": None if skipped else path, "skipped": skipped}
 
 
 def run(args) -> int:
