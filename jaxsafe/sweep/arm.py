@@ -47,7 +47,8 @@ import numpy as np
 from jaxsafe.asb import Reason, asb_check
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
-from jaxsafe.sweep.arm_labels import ARM_LABEL_NAMES, ArmRegion, reason_label_table
+from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, ArmRegion, reason_label_table,
+                                     with_asb2_verdict)
 from jaxsafe.sweep.arm_slice import EStateSlice
 from jaxsafe.sweep.grid import sweep_grid
 from jaxsafe.sweep.sharding import cell_mesh, resolve_devices, shard_cells
@@ -102,7 +103,12 @@ def classify_arm_states(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=No
   check = functools.partial(asb_check, scene, limits, q, qdot, dt, clearance=clearance,
                             mode="certified", budget=budget, slots=slots,
                             exact_per_group=exact_per_group)
-  r1 = check(1.0)
+  if alpha is None:
+    r1 = check(1.0)
+  else:
+    # both stops through one compiled ASB (alpha is traced): half the compile of two calls
+    both = jax.lax.map(check, jnp.stack([jnp.ones_like(alpha), jnp.asarray(alpha)]))
+    r1, r2 = (jax.tree_util.tree_map(lambda a, k=k: a[k], both) for k in (0, 1))
   label = reason_label_table()[r1.reason]
   # violating now, split: physical limit vs envelope e_j; penetration vs envelope e_c
   inside = jnp.all((q >= limits.q_min) & (q <= limits.q_max), axis=-1)
@@ -111,10 +117,8 @@ def classify_arm_states(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=No
   label = jnp.where(envelope, jnp.int8(ArmRegion.VIOLATING_ENVELOPE), label)
   reason2 = jnp.full_like(r1.reason, -1)
   if alpha is not None:
-    r2 = check(alpha)
     reason2 = r2.reason
-    label = jnp.where(r1.safe & ~r2.safe, jnp.int8(ArmRegion.ASB1_ONLY),
-                      jnp.where(~r1.safe & r2.safe, jnp.int8(ArmRegion.ASB2_ONLY), label))
+    label = with_asb2_verdict(label, r1.safe, r2.safe)
   return ArmCell(label=label.astype(jnp.int8), asb1_reason=r1.reason.astype(jnp.int8),
                  asb2_reason=reason2.astype(jnp.int8), min_distance=r1.min_distance,
                  stop_time=r1.stop_time, evaluations=r1.evaluations)
