@@ -87,7 +87,9 @@ def _check_stop_rule(limits, trace, params):
   assert np.all(np.isfinite(qdot))
 
 
-@pytest.mark.parametrize("mode", ["alg1", "alg2"])
+# Each mode compiles its own closed loop (minutes on 2 cores): Algorithm 2 runs in
+# the slow set (CI: -m slow).
+@pytest.mark.parametrize("mode", ["alg1", pytest.param("alg2", marks=pytest.mark.slow)])
 def test_algorithms_are_safe_in_batched_closed_loop(mode):
   scene, limits, trace, params = _harness(mode)
   q = np.asarray(trace.q)

@@ -358,7 +358,19 @@ def bracket_error(x, lo, hi):
 # ----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("pair", PAIRS, ids=pair_id)
+# The general convex solver takes 30-90 s of XLA compile per pair family and per
+# program on 2 cores. The fast set keeps two of its families in float64 (one with a
+# cylinder's kinked support, one with an ellipsoid's smooth one: the solver's code
+# is the same, only the support functions differ); every family, and float32 for
+# all of them, run in the slow set (CI: -m slow).
+FAST_CONVEX = {frozenset((CAPSULE, CYLINDER)), frozenset((SPHERE, ELLIPSOID))}
+PAIRS_F64 = [pytest.param(p, marks=pytest.mark.slow)
+             if frozenset(p) in MUJOCO_CONVEX - FAST_CONVEX else p for p in PAIRS]
+PAIRS_F32 = [pytest.param(p, marks=pytest.mark.slow) if frozenset(p) in MUJOCO_CONVEX else p
+             for p in PAIRS]
+
+
+@pytest.mark.parametrize("pair", PAIRS_F64, ids=pair_id)
 def test_float64_matches_reference(pair):
   ta, tb = pair
   res = run(ta, tb, jnp.float64)
@@ -375,10 +387,6 @@ def test_float64_matches_reference(pair):
   assert np.sum(np.abs(ref) < 2e-5) >= 5
 
 
-# float32 compiles every kernel a second time; for the general convex solver
-# (seconds of XLA compile per pair) that part runs in the slow set (CI: -m slow).
-PAIRS_F32 = [pytest.param(p, marks=pytest.mark.slow) if frozenset(p) in MUJOCO_CONVEX else p
-             for p in PAIRS]
 
 
 @pytest.mark.parametrize("pair", PAIRS_F32, ids=pair_id)
@@ -419,7 +427,7 @@ def np_surface_distance(t, s, p, R, x):
   raise NotImplementedError(t)
 
 
-@pytest.mark.parametrize("pair", PAIRS, ids=pair_id)
+@pytest.mark.parametrize("pair", PAIRS_F64, ids=pair_id)
 def test_witness_points(pair):
   ta, tb = pair
   c = cases(ta, tb)
@@ -444,7 +452,7 @@ def test_witness_points(pair):
 CONVEX_SOLVER_PAIRS = MUJOCO_CONVEX
 
 
-@pytest.mark.parametrize("pair", PAIRS, ids=pair_id)
+@pytest.mark.parametrize("pair", PAIRS_F64, ids=pair_id)
 def test_gradients_envelope_and_finite_differences(pair):
   """d distance / d pose: finite, = envelope value, = finite differences.
 
@@ -533,7 +541,7 @@ def test_swap_symmetry(pair):
   np.testing.assert_allclose(ab.normal, -ba.normal, atol=1e-12)
 
 
-@pytest.mark.parametrize("pair", PAIRS, ids=pair_id)
+@pytest.mark.parametrize("pair", PAIRS_F64, ids=pair_id)
 def test_degenerate_configurations_finite(pair):
   """Coincident centres, identical/aligned poses: finite values and grads."""
   ta, tb = pair
