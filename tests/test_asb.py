@@ -286,13 +286,26 @@ def test_asb2_reduced_deceleration_and_asb1_and_asb2(sweep_cases):
 
 
 # ------------------------------------------------ agreement with reference
-@pytest.fixture(scope="module")
-def cutterhead():
-  scene = load_bundled_scene("cutterhead")
+def _reference_setup(name):
+  scene = load_bundled_scene(name)
   lim = scene.limits
   # larger decelerations keep the reference loop short (stops <= 0.75 s)
   lim = lim.replace(a_min=lim.a_min * 2, a_max=lim.a_max * 2)
   return scene, lim
+
+
+# The plane scene (plane, pedestal boxes, self pairs: closed-form pairs) in the fast
+# set; the cutter-head scene (198 pairs, the convex solver) compiles for minutes on
+# 2 cores: slow set (CI: -m slow).
+@pytest.fixture(scope="module",
+                params=["plane", pytest.param("cutterhead", marks=pytest.mark.slow)])
+def reference_scene(request):
+  return _reference_setup(request.param)
+
+
+@pytest.fixture(scope="module")
+def cutterhead():
+  return _reference_setup("cutterhead")
 
 
 def _candidates(scene, lim, count, seed):
@@ -313,10 +326,10 @@ def _candidates(scene, lim, count, seed):
   return q[keep], qdot[keep]
 
 
-def test_verdicts_agree_with_mujoco_c_reference_loop(cutterhead):
+def test_verdicts_agree_with_mujoco_c_reference_loop(reference_scene):
   """Sampled mode == C loop; certified mode never safe when the C loop is not,
   and every extra 'not safe' is a hit MuJoCo C confirms or an undecided case."""
-  scene, lim = cutterhead
+  scene, lim = reference_scene
   dt = 0.01
   n_cand = int(os.environ.get("JAXSAFE_ASB_REF_CANDIDATES", "100"))
   q, qdot = _candidates(scene, lim, n_cand, seed=5)
@@ -355,6 +368,7 @@ def test_verdicts_agree_with_mujoco_c_reference_loop(cutterhead):
 
 
 
+@pytest.mark.slow  # a cutter-head configuration: the scene's compile takes minutes
 def test_penetration_upper_bound_is_never_certified_safe(cutterhead):
   """Capsule-box/cylinder values are negative UPPER bounds when the capsule axis
   penetrates (geom_clearance). With a negative clearance between the exact
@@ -392,11 +406,11 @@ def test_float32_joint_limit_verdict_is_conservative_at_the_limit(sweep_cases):
   assert not np.any(np.asarray(r.safe) & past)
 
 
-def test_verdict_does_not_depend_on_the_batch(cutterhead):
+def test_verdict_does_not_depend_on_the_batch(reference_scene):
   """Each candidate gets its whole budget whatever the batch holds: the
   compacted batch (few slots, many refills) equals a lockstep vmap of the
   one-candidate check, field by field."""
-  scene, lim = cutterhead
+  scene, lim = reference_scene
   dt = 0.01
   q, qdot = asb.random_candidates(scene, lim, 48, seed=11, speed_fraction=1.0)
   q, qdot = jnp.asarray(q), jnp.asarray(qdot)

@@ -250,6 +250,10 @@ def test_motion_bound_is_an_upper_bound(other_arm, scenes):
       assert np.all(moved <= bound + 1e-12), (moved, bound)
 
 
+# Each of these compiles several programs per scene; the second arm runs in the slow set.
+_SLOW_OTHER = pytest.param("other", marks=pytest.mark.slow)
+
+
 # ---------------------------------------------------------------- distances
 def _grazing_configs(scene, geom_kind, count=1, seed=7, target=2e-3):
   """Configurations where a robot capsule grazes (distance ~ ``target``) an
@@ -309,17 +313,26 @@ def _grazing_configs(scene, geom_kind, count=1, seed=7, target=2e-3):
   return found
 
 
-@pytest.mark.parametrize("dtype,tol", [(jnp.float64, 1e-6), (jnp.float32, 1e-4)])
-def test_distances_match_mj_geomDistance(dtype, tol, dist_fns):
-  for name, (scene, fn) in dist_fns.items():
-    q = _random_q(scene, 6, RNG_SEED)
-    ref, _ = _mj_distances(scene, q)
-    got = np.asarray(fn(jnp.asarray(q, dtype)))
-    err = np.abs(got - ref)
-    worst = np.unravel_index(np.argmax(err), err.shape)
-    assert err.max() <= tol, (name, scene.pair_names(worst[1]), err.max())
-    if dtype == jnp.float32:  # conservative: never larger than the exact distance
-      assert np.all(got <= ref + 1e-6), name
+# float32 of the cutter-head scene compiles its 28 capsule-cylinder pairs' convex
+# solver a second time (minutes on 2 cores): slow set (CI: -m slow).
+_DISTANCE_CASES = [pytest.param(name, dtype, tol, id=f"{name}-{jnp.dtype(dtype).name}",
+                                marks=[pytest.mark.slow] if (name, dtype) == ("cutterhead",
+                                                                             jnp.float32) else [])
+                   for dtype, tol in ((jnp.float64, 1e-6), (jnp.float32, 1e-4))
+                   for name in ("cutterhead", "plane", "empty", "other")]
+
+
+@pytest.mark.parametrize("name,dtype,tol", _DISTANCE_CASES)
+def test_distances_match_mj_geomDistance(name, dtype, tol, dist_fns):
+  scene, fn = dist_fns[name]
+  q = _random_q(scene, 6, RNG_SEED)
+  ref, _ = _mj_distances(scene, q)
+  got = np.asarray(fn(jnp.asarray(q, dtype)))
+  err = np.abs(got - ref)
+  worst = np.unravel_index(np.argmax(err), err.shape)
+  assert err.max() <= tol, (name, scene.pair_names(worst[1]), err.max())
+  if dtype == jnp.float32:  # conservative: never larger than the exact distance
+    assert np.all(got <= ref + 1e-6), name
 
 
 @pytest.fixture(scope="module")
@@ -342,7 +355,7 @@ def test_grazing_box_edge_and_cylinder_side(kind, grazing, dist_fns):
       assert abs(got[i, p] - ref[i, p]) <= tol, (kind, scene.pair_names(p), got[i, p], ref[i, p])
 
 
-@pytest.mark.parametrize("which", ["plane", "other"])
+@pytest.mark.parametrize("which", ["plane", _SLOW_OTHER])
 def test_distance_gradients_match_fd_and_obstacle_rows(which, scenes, other_arm):
   scene = other_arm if which == "other" else scenes[which]
   rows_fn = jax.jit(scene.obstacle_rows)
@@ -444,7 +457,7 @@ def test_bundled_models_are_found_and_packaged():
 DT = 0.002
 
 
-@pytest.mark.parametrize("which", ["plane", "other"])
+@pytest.mark.parametrize("which", ["plane", _SLOW_OTHER])
 def test_obstacle_constraints_rows_envelope_and_fd(which, scenes, other_arm):
   """Rows = -d(clearance value)/dq of each body's closest pair; h = (d - e_c) / dt."""
   scene = other_arm if which == "other" else scenes[which]
