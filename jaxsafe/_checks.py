@@ -171,10 +171,11 @@ def scene_method_args(scene, who: str, q, *, exact_per_group=0, dt=1.0, clearanc
 
 
 def qp_arguments(who: str, arrays: dict, *, max_iter=None, tol=None, kkt_tol=None,
-                 damping=None) -> None:
+                 damping=None, max_outer=None) -> None:
   """The argument checks of ``solve_qp`` / ``solve_least_squares`` (shapes are checked there).
 
-  Arrays (None: absent) must be real; ``max_iter`` an integer >= 0 (0: no working-set change); ``tol``,
+  Arrays (None: absent; A_eq / b_eq included) must be real; ``max_iter`` and ``max_outer``
+  integers >= 0 (0: no working-set change / no proximal outer iteration); ``tol``,
   ``kkt_tol`` > 0 and ``damping`` >= 0 where given and concrete.
   """
   for name, value in arrays.items():
@@ -182,6 +183,7 @@ def qp_arguments(who: str, arrays: dict, *, max_iter=None, tol=None, kkt_tol=Non
       raise ValueError(f"{who}: {name} must be a real (float or integer) array, "
                        f"got dtype {_dtype_of(value)}")
   integer("max_iter", max_iter, who, low=0, optional=True)
+  integer("max_outer", max_outer, who, low=0, optional=True)
   for name, value in (("tol", tol), ("kkt_tol", kkt_tol)):
     if value is not None:
       real_scalar(name, value, who, low=0.0, low_open=True)

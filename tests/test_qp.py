@@ -327,12 +327,20 @@ def test_fixed_variable_lb_equals_ub():
 
 
 def test_singular_least_squares_without_damping():
+  """Rank-deficient A, damping 0: the least-norm minimizer (no bound active)."""
   A = jnp.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0]])   # rank 2 < 3
   sol = solve_least_squares(A, jnp.ones(2), -jnp.ones(3), jnp.ones(3), damping=0.0)
-  assert sol.status == QPStatus.NOT_POSITIVE_DEFINITE
-  assert np.all(np.isnan(np.asarray(sol.x)))
+  assert sol.status == QPStatus.SOLVED
+  np.testing.assert_allclose(np.asarray(sol.x), [1 / 3, 2 / 3, 1 / 3], atol=1e-10)
   sol = solve_least_squares(A, jnp.ones(2), -jnp.ones(3), jnp.ones(3), damping=1e-3)
   assert sol.status == QPStatus.SOLVED
+
+
+def test_indefinite_P_is_reported():
+  P = jnp.array([[1.0, 0.0], [0.0, -1.0]])
+  sol = solve_qp(P, jnp.zeros(2), -jnp.ones(2), jnp.ones(2))
+  assert sol.status == QPStatus.NOT_POSITIVE_DEFINITE
+  assert np.all(np.isnan(np.asarray(sol.x)))
 
 
 @pytest.mark.parametrize("field", ["P", "q", "lb", "ub", "G", "h"])

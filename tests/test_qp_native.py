@@ -64,7 +64,7 @@ def _bad_lanes(rng, n=4, m=3, count=40):
   pb["h"][3, 1] = -np.inf;                        kinds[3] = QPStatus.INFEASIBLE
   pb["P"][4] = -np.eye(n);                        kinds[4] = QPStatus.NOT_POSITIVE_DEFINITE
   v = rng.standard_normal(n)
-  pb["P"][5] = np.outer(v, v);                    kinds[5] = QPStatus.NOT_POSITIVE_DEFINITE
+  pb["P"][5] = np.outer(v, v);                    kinds[5] = QPStatus.SOLVED  # semidefinite
   # contradictory rows g x <= -1 and -g x <= -1
   pb["G"][6, 0], pb["G"][6, 1] = v, -v
   pb["h"][6, 0], pb["h"][6, 1] = -1.0, -1.0;      kinds[6] = QPStatus.INFEASIBLE
@@ -82,7 +82,8 @@ def test_bad_lanes_in_a_native_batch_get_their_status_and_leave_the_others_alone
   good = np.setdiff1d(np.arange(len(status)), list(kinds))
   assert np.all(status[good] == QPStatus.SOLVED)
   np.testing.assert_allclose(np.asarray(nat.x)[good], pb["x"][good], atol=1e-8)
-  assert np.all(np.isnan(np.asarray(nat.x)[[0, 1, 2, 3, 4, 5, 6]]))
+  assert np.all(np.isnan(np.asarray(nat.x)[[0, 1, 2, 3, 4, 6]]))
+  assert np.all(np.isfinite(np.asarray(nat.x)[5]))
   np.testing.assert_allclose(np.asarray(nat.x)[7], 0.25, atol=0)
   _assert_same(nat, lock)
 

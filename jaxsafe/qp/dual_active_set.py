@@ -59,6 +59,8 @@ class ActiveSetResult(NamedTuple):
   infeasible: jax.Array  # bool: a violated row depends on the working set
   iterations: jax.Array  # int32: working-set changes
   values: jax.Array      # (p,) C x at the final iterate, v0 - W u
+  blocking: jax.Array    # int32: the dependent row that proved infeasibility, -1 none
+  blocking_side: jax.Array  # its side sj (+1: it violates up)
 
 
 class _Problem(NamedTuple):
@@ -182,16 +184,20 @@ def _step(prob: _Problem, s: _State, num_vars: int, max_iter: int) -> _State:
   converged_after = ~partial & (jnp.max(_violation(prob, v_new, active)) <= 0)
 
   keep = lambda new, old: jnp.where(step, new, old)
+  # An infeasible verdict keeps its blocking row j (the dual ray's row).
   return _State(
       u=keep(u, s.u), H=H, active=keep(active, s.active),
-      side=keep(side, s.side), j=keep(j_next, s.j), sj=keep(sj, s.sj),
+      side=keep(side, s.side), j=jnp.where(infeasible_now, j, keep(j_next, s.j)),
+      sj=jnp.where(infeasible_now, sj, keep(sj, s.sj)),
       done=s.done | converged_now | infeasible_now | (step & converged_after),
       infeasible=s.infeasible | infeasible_now,
       it=s.it + step.astype(jnp.int32), v=keep(v_new, s.v))
 
 
 def _result(s: _State) -> ActiveSetResult:
-  return ActiveSetResult(s.u, s.H, s.active, s.side, s.infeasible, s.it, s.v)
+  blocking = jnp.where(s.infeasible, s.j, -1).astype(jnp.int32)
+  return ActiveSetResult(s.u, s.H, s.active, s.side, s.infeasible, s.it, s.v, blocking,
+                         jnp.where(s.infeasible, s.sj, 1))
 
 
 def dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter: int,

@@ -21,7 +21,64 @@ import jax.numpy as jnp
 
 from jaxsafe.qp import linalg
 
-__all__ = ["KKTResiduals", "reduced_kkt_solve", "kkt_residuals"]
+__all__ = ["KKTResiduals", "ReducedKKTFactor", "reduced_kkt_factor", "reduced_kkt_apply",
+           "reduced_kkt_solve", "refined_kkt_solve", "kkt_residuals"]
+
+
+class ReducedKKTFactor(NamedTuple):
+  """Factors of the reduced KKT matrix on one working set (see the module)."""
+
+  L: jax.Array       # (n, n) Cholesky factor of P_FF (identity off F)
+  Y: jax.Array       # (n, m) L^{-1} G_RF^T
+  Ls: jax.Array      # (m, m) Cholesky factor of the Schur complement Y^T Y
+  free: jax.Array    # (n,) bool
+  rows: jax.Array    # (m,) bool
+  ok: jax.Array      # bool, both factorizations had positive pivots
+
+
+def reduced_kkt_factor(P, G, free, rows):
+  """Factors the reduced KKT matrix of P, G on the working set (free, rows).
+
+  Args:
+    P: (n, n) symmetric positive definite on F.
+    G: (m, n) rows (m may be 0).
+    free: (n,) bool, free variables F.
+    rows: (m,) bool, rows R in the working set.
+
+  Returns:
+    :class:`ReducedKKTFactor`; ``ok`` is False unless ``P_FF`` is positive
+    definite and ``G_RF`` of full row rank (numerically).
+  """
+  n = P.shape[-1]
+  m = G.shape[0]
+  eps = jnp.finfo(P.dtype).eps
+  floor = eps * n * jnp.max(jnp.abs(jnp.diagonal(P)))
+  L, ok = linalg.cholesky(linalg.masked_matrix(P, free), floor)
+  if m == 0:
+    empty = jnp.zeros((n, 0), P.dtype)
+    return ReducedKKTFactor(L, empty, jnp.zeros((0, 0), P.dtype), free, rows, ok)
+  Gm = jnp.where(rows[:, None] & free[None, :], G, 0)
+  Y = linalg.solve_lower(L, Gm.T)                      # (n, m) L^{-1} G_RF^T
+  S = Y.T @ Y
+  floor_s = eps * (n + m) * jnp.max(jnp.abs(jnp.diagonal(S)))
+  Ls, ok_s = linalg.cholesky(linalg.masked_matrix(S, rows), floor_s)
+  return ReducedKKTFactor(L, Y, Ls, free, rows, ok & ok_s)
+
+
+def reduced_kkt_apply(f: ReducedKKTFactor, r1, r2):
+  """Solves the reduced KKT system with factors ``f`` for right-hand side (r1, r2).
+
+  Returns:
+    (x, mu): x (n,) zero off F; mu (m,) zero off R. Linear in (r1, r2).
+  """
+  w = linalg.solve_lower(f.L, jnp.where(f.free, r1, 0))
+  if f.rows.shape[0] == 0:
+    x = linalg.solve_upper_transposed(f.L, w)
+    return jnp.where(f.free, x, 0), jnp.zeros((0,), r1.dtype)
+  mu = linalg.cho_solve(f.Ls, jnp.where(f.rows, f.Y.T @ w - r2, 0))
+  mu = jnp.where(f.rows, mu, 0)
+  x = linalg.solve_upper_transposed(f.L, w - f.Y @ mu)
+  return jnp.where(f.free, x, 0), mu
 
 
 def reduced_kkt_solve(P, G, free, rows, r1, r2):
@@ -39,24 +96,39 @@ def reduced_kkt_solve(P, G, free, rows, r1, r2):
     (x, mu, ok): x (n,) zero off F; mu (m,) zero off R; ok, both
     factorizations had positive pivots (``G_RF`` of full row rank).
   """
+  f = reduced_kkt_factor(P, G, free, rows)
+  x, mu = reduced_kkt_apply(f, r1, r2)
+  return x, mu, f.ok
+
+
+def refined_kkt_solve(P, G, free, rows, r1, r2, delta, steps: int):
+  """The reduced KKT system of a positive SEMIdefinite P, by regularized refinement.
+
+  Factors ``P + delta I`` once and runs ``steps`` refinement steps against
+  ``P`` from zero (proximal-point iterations on the working set): directions
+  of ``P_FF`` with eigenvalue ``lambda >> delta`` converge at once, the
+  others by ``delta / (delta + lambda)`` a step, and a null direction keeps
+  its zero: for a singular ``P_FF`` the result is the least-norm solution
+  over the free variables, up to rounding amplified by ``|P| / delta`` in
+  the null space (~1e-6 relative in float64). The residuals are those of ``P``, so a KKT check
+  on the original data judges the result.
+
+  Returns:
+    (x, mu, ok) as :func:`reduced_kkt_solve`; ok: ``G_RF`` has full row rank.
+  """
   n = P.shape[-1]
-  m = G.shape[0]
-  eps = jnp.finfo(P.dtype).eps
-  floor = eps * n * jnp.max(jnp.abs(jnp.diagonal(P)))
-  L, ok = linalg.cholesky(linalg.masked_matrix(P, free), floor)
-  w = linalg.solve_lower(L, jnp.where(free, r1, 0))
-  if m == 0:
-    x = linalg.solve_upper_transposed(L, w)
-    return jnp.where(free, x, 0), jnp.zeros((0,), P.dtype), ok
-  Gm = jnp.where(rows[:, None] & free[None, :], G, 0)
-  Y = linalg.solve_lower(L, Gm.T)                      # (n, m) L^{-1} G_RF^T
-  S = Y.T @ Y
-  floor_s = eps * (n + m) * jnp.max(jnp.abs(jnp.diagonal(S)))
-  Ls, ok_s = linalg.cholesky(linalg.masked_matrix(S, rows), floor_s)
-  mu = linalg.cho_solve(Ls, jnp.where(rows, Y.T @ w - r2, 0))
-  mu = jnp.where(rows, mu, 0)
-  x = linalg.solve_upper_transposed(L, w - Y @ mu)
-  return jnp.where(free, x, 0), mu, ok & ok_s
+  f = reduced_kkt_factor(P + delta * jnp.eye(n, dtype=P.dtype), G, free, rows)
+
+  def refine(_, xm):
+    x, mu = xm
+    e1 = jnp.where(free, r1 - P @ x - G.T @ mu, 0)
+    e2 = jnp.where(rows, r2 - G @ x, 0)
+    dx, dmu = reduced_kkt_apply(f, e1, e2)
+    return x + dx, mu + dmu
+
+  zero = (jnp.zeros_like(r1), jnp.zeros_like(r2))
+  x, mu = jax.lax.fori_loop(0, steps, refine, zero)
+  return x, mu, f.ok
 
 
 class KKTResiduals(NamedTuple):
@@ -66,24 +138,33 @@ class KKTResiduals(NamedTuple):
   dual: jax.Array     # largest scaled stationarity error or wrong-sign multiplier
 
 
-def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound):
+def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound, row_lo=None, row_side=None):
   """Scaled KKT residuals of ``(x, z, mu)``.
 
-  Stationarity ``P x + q + G^T mu + z = 0``; ``mu >= 0``; ``z_i >= 0`` at an
-  upper bound, ``<= 0`` at a lower bound (any sign where ``lb_i == ub_i``),
-  0 where free; feasibility of the box and the rows. Complementarity holds by
-  construction (multipliers live on the working set, held as equalities).
+  Stationarity ``P x + q + G^T mu + z = 0``; ``mu_k >= 0`` on a row held at
+  its upper side ``h_k``, ``<= 0`` at its lower side ``row_lo_k`` (any sign
+  on an equality row), ``z_i >= 0`` at an upper bound, ``<= 0`` at a lower
+  bound (any sign where ``lb_i == ub_i``), 0 where free; feasibility of the
+  box and the rows. Complementarity holds by construction (multipliers live
+  on the working set, held as equalities).
 
   Args:
     P, q, lb, ub, G, h: the problem (P symmetric positive semidefinite).
     x: (n,) candidate; z: (n,) bound multipliers; mu: (m,) row multipliers.
     at_bound: (n,) int, -1 / +1 held at lb / ub, 0 free.
+    row_lo: (m,) lower sides of the rows (default ``-inf``: ``G x <= h``).
+    row_side: (m,) +1 / -1, the side a row is held at (default +1).
 
   Returns:
     KKTResiduals: box violations divided by ``1 + |bound|``, row violations
     by ``|G_k| + |h_k|``, dual errors by ``1 + |q| + |P| |x| + |G^T mu|``.
     NaN anywhere gives +inf.
   """
+  m = G.shape[0]
+  if row_lo is None:
+    row_lo = jnp.full((m,), -jnp.inf, P.dtype)
+  if row_side is None:
+    row_side = jnp.ones((m,), P.dtype)
   Gmu = G.T @ mu
   g = P @ x + q + Gmu + z
   # P is positive (semi)definite here, so max_ij |P_ij| = max_i P_ii
@@ -92,14 +173,18 @@ def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound):
                 + jnp.max(jnp.abs(Gmu), initial=0))
   wrong_sign = jnp.where(lb == ub, 0, jnp.maximum(-at_bound * z, 0))
   dual = jnp.maximum(jnp.max(jnp.abs(g)), jnp.max(wrong_sign))
-  dual = jnp.maximum(dual, jnp.max(-mu, initial=0)) / dual_scale
+  row_wrong = jnp.where(row_lo == h, 0, jnp.maximum(-row_side * mu, 0))
+  dual = jnp.maximum(dual, jnp.max(row_wrong, initial=0)) / dual_scale
   box = jnp.maximum(
       jnp.where(jnp.isfinite(lb), (lb - x) / (1 + jnp.abs(lb)), 0),
       jnp.where(jnp.isfinite(ub), (x - ub) / (1 + jnp.abs(ub)), 0))
   primal = jnp.maximum(jnp.max(box), 0)
-  if G.shape[0]:
+  if m:
     rn = jnp.sqrt(jnp.sum(G * G, axis=1))
-    row = jnp.where(jnp.isfinite(h), (G @ x - h) / (rn + jnp.abs(h) + 1e-30), 0)
+    Gx = G @ x
+    row = jnp.maximum(
+        jnp.where(jnp.isfinite(h), (Gx - h) / (rn + jnp.abs(h) + 1e-30), 0),
+        jnp.where(jnp.isfinite(row_lo), (row_lo - Gx) / (rn + jnp.abs(row_lo) + 1e-30), 0))
     primal = jnp.maximum(primal, jnp.max(row))
   primal = jnp.where(jnp.isnan(primal) | jnp.any(jnp.isnan(x)), jnp.inf, primal)
   dual = jnp.where(jnp.isnan(dual), jnp.inf, dual)

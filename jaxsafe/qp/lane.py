@@ -33,9 +33,11 @@ class WorkingSet(NamedTuple):
   infeasible: jax.Array         # bool
   iterations: jax.Array         # int32
   values: jax.Array             # (p,) C x at the final iterate
+  blocking: jax.Array           # int32, the row found dependent when infeasible, else -1
+  blocking_side: jax.Array      # its side (+1 upper)
 
 
-def sanitize(flag, q, lb, ub, G, h):
+def sanitize(flag, q, lb, ub, G, h, row_lo):
   """The harmless problem a flagged lane runs on (P^{-1} = I, feasible at 0)."""
   return (jnp.where(flag, 0, q), jnp.where(flag, -DUMMY_BOX, lb), jnp.where(flag, DUMMY_BOX, ub),
-          jnp.where(flag, 0, G), jnp.where(flag, DUMMY_H, h))
+          jnp.where(flag, 0, G), jnp.where(flag, DUMMY_H, h), jnp.where(flag, -jnp.inf, row_lo))

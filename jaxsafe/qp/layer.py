@@ -2,55 +2,64 @@
 
 ::
 
-    min_x 1/2 x^T P x + q^T x   s.t.  lb <= x <= ub,  G x <= h
+    min_x 1/2 x^T P x + q^T x   s.t.  lb <= x <= ub,  G x <= h,  A_eq x = b_eq
 
-``P`` symmetric positive definite, ``n`` small (1..~12), a few rows ``G``.
+``P`` symmetric positive semidefinite, ``n`` small (1..~30), a few rows.
 :func:`solve_least_squares` is the damped least-squares form of the control
 law (2)-(3) of Rubrecht et al. (2012): ``P = A^T A + lambda I``,
-``q = -A^T b``.
+``q = -A^T b``, any ``lambda >= 0``.
 
-Method. (1) Input screening: non-finite data, an empty box or a row with
-``h = -inf`` is reported before any iteration (the lane then runs on a
-harmless dummy problem). (2) ``P^{-1}`` by Gauss-Jordan, whose pivots (the
-Cholesky pivots) decide positive definiteness.
-(3) Goldfarb-Idnani dual active-set iterations
-(:mod:`jaxsafe.qp.dual_active_set`) find the working set, or prove
-infeasibility, in at most ``max_iter`` changes. Steps (2)-(3) of a batch run
-in XLA or, on CPU by default, in one compiled kernel
-(:mod:`jaxsafe.qp.working_set`, :mod:`jaxsafe.qp.native`); the rest is XLA
-on the original data either way, so the KKT check (5) is independent of the
-kernel. (4) The minimizer on that
-working set: variables held at a bound are set to it exactly, so
-``lb <= x <= ub`` holds to the last bit where a bound is active; free
-variables are ``x0 - P^{-1} C^T u`` (box only) or, with rows, the solution of
-the reduced KKT system (:mod:`jaxsafe.qp.kkt`) with one refinement step.
-(5) A KKT check decides ``SOLVED``; otherwise ``x`` is NaN.
+Method (:mod:`jaxsafe.qp.forward`). (1) Input screening: non-finite data, an
+empty box or an impossible row (``h = -inf``) is reported before any
+iteration (the lane then runs on a harmless dummy problem). (2)-(3) First
+try: ``P^{-1}`` by Gauss-Jordan (its pivots decide positive definiteness) and
+Goldfarb-Idnani dual active-set iterations (:mod:`jaxsafe.qp.dual_active_set`)
+on P itself; in XLA or, on CPU by default, in one compiled kernel
+(:mod:`jaxsafe.qp.working_set`, :mod:`jaxsafe.qp.native`). (4) The minimizer
+on that working set, from the original data (:mod:`jaxsafe.qp.minimizer`):
+held bounds are set exactly, so ``lb <= x <= ub`` holds to the last bit
+where a bound is active. (5) A KKT check on the original data decides
+SOLVED; a reported infeasibility counts only with a checked Farkas
+certificate (:mod:`jaxsafe.qp.certificate`). (6) A lane that (5) did not
+settle (ill-conditioned or singular P, rounding-misled working set, an
+uncertified infeasibility) goes through proximal outer iterations
+(:mod:`jaxsafe.qp.proximal`, as daqp): inner solves with ``P + eps I``
+around a moving centre, the minimizer of the original problem on each
+working set (a regularized factorization refined against P: backward stable,
+never forming an inverse of P), the same KKT check and certificate. Statuses
+are decided by these checks on the original data alone, so the schedules and
+jit / eager, which may round differently inside, agree on them.
 
-Accuracy (tested against quadprog on 10^4 random problems, n = 2..12, random
-active sets, cond(P) up to ~1e3): float64 ``|x - x*|_inf <= 1e-8`` (observed
-~1e-13); float32 ``|x - x*|_inf <= 1e-4 (1 + |x*|_inf)`` box-only and
-``5e-3 (1 + |x*|_inf)`` with rows. In float32 with rows about 0.3% of such
-random problems end NOT_CONVERGED (the working set found in float32 fails the
-KKT check) rather than SOLVED with a larger error.
+Accuracy (float64): well-conditioned problems against quadprog on 10^4
+random problems, ``|x - x*|_inf <= 1e-8`` (observed ~1e-13); the damped least
+squares of a redundant arm, damping 1e-4 down to 0, objective within 1e-9 of
+BVLS (observed ~1e-15); random P up to cond 1e12 at least as many solved as
+daqp (benchmarks/qp_robustness.py). float32 ``|x - x*|_inf <= 1e-4 (1 +
+|x*|_inf)`` box-only and ``5e-3 (1 + |x*|_inf)`` with rows for cond(P) up to
+~1e3.
 
 Derivatives. ``x`` is differentiated by the implicit function theorem on the
-final working set A: bounds and rows in it are held as equalities. The
-tangent map is ``dx = P^{-1} r - M H (M^T r - dd_A + dC_A x)`` with
+final working set A: bounds and rows in it are held as equalities. For the
+first try's lanes the tangent map is
+``dx = P^{-1} r - M H (M^T r - dd_A + dC_A x)`` with
 ``r = -dq - dP x - dC^T u``, ``M = P^{-1} C^T`` and ``H = (C_A P^{-1}
-C_A^T)^{-1}`` kept by the iterations: a few matrix-vector products, no new
-factorization. It is a ``custom_jvp``, so forward mode (``jax.jvp``,
-``jax.jacfwd``) and reverse mode (``jax.grad``, ``jax.vjp``, by JAX's
-transposition of the same linear map) both work, and agree. Exact where the working set is locally stable (strict
-complementarity). Convention at degenerate points (a weakly active constraint,
-i.e. active with zero multiplier): the constraint is treated as held if and
-only if it is in the solver's final working set, so the result is the
-derivative of the problem with that constraint as an equality; this is one
-element of the Clarke generalized Jacobian and equals the one-sided
+C_A^T)^{-1}`` kept by the iterations: a few matrix-vector products; for the
+proximal lanes the same equations solved as the reduced KKT system of P on A
+(least-norm where P is singular on the free variables). It is a
+``custom_jvp``, so forward mode (``jax.jvp``, ``jax.jacfwd``) and reverse
+mode (``jax.grad``, ``jax.vjp``, by JAX's transposition of the same linear
+map) both work, and agree. Exact where the working set is locally stable
+(strict complementarity). Convention at degenerate points (a weakly active
+constraint, i.e. active with zero multiplier): the constraint is treated as
+held if and only if it is in the solver's final working set, so the result
+is the derivative of the problem with that constraint as an equality; this
+is one element of the Clarke generalized Jacobian and equals the one-sided
 derivative for perturbations that keep the constraint active. Where
 ``lb_i == ub_i`` the solution moves with the mean of the two, so the
 derivative with respect to the common value is split in halves between
-``lb_i`` and ``ub_i``. Lanes whose status is not ``SOLVED`` get zero
-derivatives. Multipliers and residuals are not differentiated.
+``lb_i`` and ``ub_i``. Equality rows are always held: ``dx/db_eq`` is exact.
+Lanes whose status is not ``SOLVED`` get zero derivatives. Multipliers and
+residuals are not differentiated.
 """
 
 from __future__ import annotations
@@ -62,12 +71,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsafe import _checks
-from jaxsafe.qp import kkt, working_set
-from jaxsafe.qp.lane import sanitize
-from jaxsafe.qp.schedule import batch_schedule
+from jaxsafe.qp import forward as forward_mod
+from jaxsafe.qp import kkt, minimizer, proximal
+from jaxsafe.qp.schedule import any_lane, batch_schedule
 from jaxsafe.qp.status import QPSolution, QPStatus, status_message
 
-__all__ = ["solve_qp", "solve_least_squares", "default_tolerances"]
+__all__ = ["solve_qp", "solve_least_squares", "default_tolerances", "default_max_outer"]
 
 
 def default_tolerances(dtype):
@@ -86,7 +95,12 @@ def default_max_iter(n: int, m: int) -> int:
   return 2 * (n + m) + 8
 
 
-def _check_shapes(P, q, lb, ub, G, h):
+def default_max_outer(n: int, m: int) -> int:
+  """Default budget of proximal outer iterations (each one inner solve)."""
+  return 20
+
+
+def _check_shapes(P, q, lb, ub, G, h, names=("G", "h")):
   if P.ndim != 2 or P.shape[0] != P.shape[1]:
     raise ValueError(
         f"solve_qp: P must be a square (n, n) matrix for ONE problem (jax.vmap for "
@@ -95,100 +109,26 @@ def _check_shapes(P, q, lb, ub, G, h):
   for name, v in (("q", q), ("lb", lb), ("ub", ub)):
     if v.shape != (n,):
       raise ValueError(f"solve_qp: {name} must have shape ({n},) to match P, got {v.shape}")
+  g, r = names
   if G.ndim != 2 or G.shape[1] != n:
-    raise ValueError(f"solve_qp: G must have shape (m, {n}), got {G.shape}")
+    raise ValueError(f"solve_qp: {g} must have shape (m, {n}), got {G.shape}")
   if h.shape != (G.shape[0],):
-    raise ValueError(f"solve_qp: h must have shape ({G.shape[0]},) to match G, got {h.shape}")
+    raise ValueError(f"solve_qp: {r} must have shape ({G.shape[0]},) to match {g}, got {h.shape}")
 
 
-def _forward(P, q, lb, ub, G, h, options):
-  max_iter, tol, kkt_tol, schedule = options
-  n = P.shape[0]
-  m = G.shape[0]
-  P = 0.5 * (P + P.T)
-
-  # (1) Screening. Bounds and h may be infinite, never NaN.
-  nonfinite = ~(jnp.all(jnp.isfinite(P)) & jnp.all(jnp.isfinite(q))
-                & jnp.all(jnp.isfinite(G)) & ~jnp.any(jnp.isnan(lb))
-                & ~jnp.any(jnp.isnan(ub)) & ~jnp.any(jnp.isnan(h)))
-  empty_box = jnp.any(~(lb <= ub) | (lb == jnp.inf) | (ub == -jnp.inf))
-  impossible_row = jnp.any(h == -jnp.inf)
-  bad = nonfinite | empty_box | impossible_row
-
-  # (2)-(3) P^{-1} by Gauss-Jordan, whose pivots decide positive
-  # definiteness (non-finite P fails it too: NaN pivots compare false), and
-  # the working set by dual active-set iterations in constraint space.
-  # Lanes that fail either test run on a harmless dummy problem; P itself is
-  # left as given: the KKT check and the rows' recompute read it, and a dummy
-  # lane's status is already decided by the flags (its x is NaN either way).
-  ws = working_set.working_set(P, q, lb, ub, G, h, bad, tol=tol, max_iter=max_iter,
-                               schedule=schedule)
-  pd = ws.positive_definite
-  q, lb, ub, G, h = sanitize(bad | ~pd, q, lb, ub, G, h)
-  Pinv = ws.inverse
-
-  # (4) Minimizer on the working set, x = x0 - P^{-1} C^T u, recomputed from
-  # the multipliers (no accumulated drift); held bounds are set exactly.
-  M = jnp.concatenate([Pinv, Pinv @ G.T], axis=1) if m else Pinv   # (n, p) P^{-1} C^T
-  u = jnp.where(ws.active, ws.u, 0)
-  at_bound = jnp.where(ws.active[:n], ws.side[:n], 0).astype(jnp.int32)
-  rows = ws.active[n:]
-  x_b = jnp.where(at_bound > 0, ub, jnp.where(at_bound < 0, lb, 0))
-  if m:
-    # With rows, W mixes P^{-1} and G: recompute the minimizer on the working
-    # set from the reduced KKT system (backward stable; matters in float32).
-    r1 = -(q + P @ x_b)
-    r2 = jnp.where(rows, h - G @ x_b, 0)
-    free = at_bound == 0
-    x_f, mu, solve_ok = kkt.reduced_kkt_solve(P, G, free, rows, r1, r2)
-    # One step of iterative refinement: the Schur complement is formed as a
-    # product (its condition is squared), which costs digits in float32.
-    e1 = jnp.where(free, r1 - P @ x_f - G.T @ mu, 0)
-    e2 = jnp.where(rows, r2 - G @ x_f, 0)
-    dx, dmu, _ = kkt.reduced_kkt_solve(P, G, free, rows, e1, e2)
-    x_f, mu = x_f + dx, mu + dmu
-    x = x_b + x_f
-    z = jnp.where(at_bound == 0, 0, -(P @ x + q + G.T @ mu))
-    u = jnp.concatenate([z, mu])
-  else:
-    # Box only: C = I, so the iterations' last values v0 - W u (computed from
-    # the multipliers, no drift) are x.
-    x = jnp.where(at_bound != 0, x_b, ws.values[:n])
-    z = u[:n]
-    mu = u[n:]
-    solve_ok = jnp.asarray(True)
-
-  # (5) KKT check decides the status.
-  res = kkt.kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound)
-  kkt_ok = solve_ok & (res.primal <= kkt_tol) & (res.dual <= kkt_tol)
-  status = jnp.where(
-      nonfinite, QPStatus.NONFINITE_INPUT,
-      jnp.where(empty_box, QPStatus.INFEASIBLE_BOUNDS,
-                jnp.where(impossible_row, QPStatus.INFEASIBLE,
-                          jnp.where(~pd, QPStatus.NOT_POSITIVE_DEFINITE,
-                                    jnp.where(ws.infeasible, QPStatus.INFEASIBLE,
-                                              jnp.where(kkt_ok, QPStatus.SOLVED,
-                                                        QPStatus.NOT_CONVERGED))))))
-  status = status.astype(jnp.int32)
-  solved = status == QPStatus.SOLVED
-  sol = QPSolution(
-      x=jnp.where(solved, x, jnp.nan),
-      status=status,
-      bound_multipliers=jnp.where(solved, z, jnp.nan),
-      row_multipliers=jnp.where(solved, mu, jnp.nan),
-      active_bounds=at_bound,
-      active_rows=rows,
-      primal_residual=res.primal,
-      dual_residual=res.dual,
-      iterations=ws.iterations)
-  saved = (Pinv, M, ws.H, jnp.where(solved, x, 0), jnp.where(solved, u, 0), at_bound,
-           solved, lb == ub)
-  return sol, saved
+def _outputs(f: forward_mod.Forward, m: int) -> QPSolution:
+  solved = f.status == QPStatus.SOLVED
+  nan = lambda v: jnp.where(solved, v, jnp.nan)
+  return QPSolution(
+      x=nan(f.x), status=f.status, bound_multipliers=nan(f.z),
+      row_multipliers=nan(f.mu[:m]), active_bounds=f.view.at_bound,
+      active_rows=f.view.rows[:m], primal_residual=f.primal, dual_residual=f.dual,
+      iterations=f.iterations, equality_multipliers=nan(f.mu[m:]))
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(6,))
-def _solve(P, q, lb, ub, G, h, options):
-  return _forward(P, q, lb, ub, G, h, options)[0]
+@functools.partial(jax.custom_jvp, nondiff_argnums=(7, 8))
+def _solve(P, q, lb, ub, G, h, row_lo, m, options):
+  return _outputs(forward_mod.forward(P, q, lb, ub, G, h, row_lo, options), m)
 
 
 def _zero_tangent(value):
@@ -198,28 +138,68 @@ def _zero_tangent(value):
 
 
 @_solve.defjvp
-def _solve_jvp(options, primals, tangents):
-  """Implicit differentiation on the working set A (rows ``C_A x = d_A`` held).
+def _solve_jvp(m, options, primals, tangents):
+  """Implicit differentiation on the working set A (bounds and rows held).
 
   On A, ``P x + q + C_A^T u_A = 0`` and ``C_A x = d_A``. Differentiating:
   ``dx = P^{-1} r - M du`` with ``r = -dq - dP x - dC^T u``, ``M = P^{-1} C^T``
   and ``du = H (M^T r - d_rhs)``, ``d_rhs = dd - dC x``, ``H = (W_AA)^{-1}``
-  kept by the iterations (zero off A). Linear in the tangents and built from
-  matrix-vector products, so JAX transposes it for reverse mode (``grad``,
-  ``vjp``) and uses it as is for forward mode (``jvp``, ``jacfwd``).
+  kept by the iterations (zero off A): the first try's lanes. Lanes settled
+  by the proximal path solve the same equations as the reduced KKT system of
+  P on A (:func:`jaxsafe.qp.kkt.refined_kkt_solve`). Both are linear in the
+  tangents, so JAX transposes them for reverse mode (``grad``, ``vjp``) and
+  uses them as they are for forward mode (``jvp``, ``jacfwd``).
   """
-  sol, (Pinv, M, H, x, u, at_bound, solved, equality) = _forward(*primals, options)
-  dP, dq, dlb, dub, dG, dh = tangents
-  n = Pinv.shape[0]
-  r = -dq - (0.5 * (dP + dP.T)) @ x - dG.T @ u[n:]
-  # Held bound values: a fixed variable (lb == ub) moves with the mean of
-  # the two, so its derivative splits in halves between lb and ub.
-  d_bound = jnp.where(equality, 0.5 * (dlb + dub),
+  P, q, lb, ub, G, h, row_lo = primals
+  f = forward_mod.forward(P, q, lb, ub, G, h, row_lo, options)
+  sol = _outputs(f, m)
+  dP, dq, dlb, dub, dG, dh, drow_lo = tangents
+  n = P.shape[0]
+  P = 0.5 * (P + P.T)
+  solved = f.status == QPStatus.SOLVED
+  x = jnp.where(solved, f.x, 0)
+  at_bound = f.view.at_bound
+  # Held values: a fixed variable (lb == ub) moves with the mean of the two,
+  # so its derivative splits in halves between lb and ub; a row moves with
+  # the side it is held at (an equality row's two sides are one value).
+  d_bound = jnp.where(lb == ub, 0.5 * (dlb + dub),
                       jnp.where(at_bound > 0, dub, jnp.where(at_bound < 0, dlb, 0)))
-  d_rhs = jnp.concatenate([d_bound, dh - dG @ x])
-  du = H @ (M.T @ r - d_rhs)
-  dx = jnp.where(solved, Pinv @ r - M @ du, 0)
-  tangent = jax.tree_util.tree_map(_zero_tangent, sol)._replace(x=dx)
+  d_row = jnp.where(f.view.row_side > 0, dh, drow_lo)
+  dPs = 0.5 * (dP + dP.T)
+  # First-try lanes: P^{-1} and H of the iterations.
+  direct = solved & f.direct
+  u = jnp.where(direct, f.u, 0)
+  Pinv = jnp.where(direct, f.inverse, jnp.eye(n, dtype=P.dtype))
+  H = jnp.where(direct, f.H, 0)
+  M = jnp.concatenate([Pinv, Pinv @ G.T], axis=1) if G.shape[0] else Pinv
+  r = -dq - dPs @ x - dG.T @ u[n:]
+  du = H @ (M.T @ r - jnp.concatenate([d_bound, d_row - dG @ x]))
+  dx_direct = Pinv @ r - M @ du
+  dx = dx_direct
+  if options.max_outer > 0:
+    # Proximal lanes: the reduced KKT system of P on the working set (the
+    # identity elsewhere, so that no NaN of an unsolved lane leaks through).
+    # Skipped (a branch, not a select) when no lane of the batch needs it.
+    prox = solved & ~f.direct
+    mu = jnp.where(prox, f.mu, 0)
+    Pk = jnp.where(prox, P, jnp.eye(n, dtype=P.dtype))
+    Gk = jnp.where(prox, G, 0)
+    xk = jnp.where(prox, x, 0)
+    rows = f.view.rows & prox
+    free = (at_bound == 0) | ~prox
+    dx_b = jnp.where(prox & (at_bound != 0), d_bound, 0)
+
+    def kkt_tangent():
+      r1 = -dq - dPs @ xk - dG.T @ mu - Pk @ dx_b
+      r2 = jnp.where(rows, d_row - dG @ xk - Gk @ dx_b, 0)
+      delta = jnp.maximum(minimizer.refinement_delta(Pk), jnp.finfo(P.dtype).tiny)
+      dx_f, _, _ = kkt.refined_kkt_solve(Pk, Gk, free, rows, r1, r2, delta,
+                                         minimizer.REFINEMENT_STEPS)
+      return dx_b + dx_f
+
+    dx_kkt = jax.lax.cond(any_lane(prox), kkt_tangent, lambda: jnp.zeros_like(dx_direct))
+    dx = jnp.where(direct, dx_direct, dx_kkt)
+  tangent = jax.tree_util.tree_map(_zero_tangent, sol)._replace(x=jnp.where(solved, dx, 0))
   return sol, tangent
 
 
@@ -233,24 +213,31 @@ def _raise_on_failure(status):
     raise ValueError(f"solve_qp: {status_message(code)}{where}")
 
 
-def solve_qp(P, q, lb=None, ub=None, G=None, h=None, *, max_iter: int | None = None,
-             tol: float | None = None, kkt_tol: float | None = None,
-             throw: bool = False, schedule: str = "auto") -> QPSolution:
-  """Solves one box- and row-constrained convex QP exactly.
+def solve_qp(P, q, lb=None, ub=None, G=None, h=None, A_eq=None, b_eq=None, *,
+             max_iter: int | None = None, tol: float | None = None,
+             kkt_tol: float | None = None, throw: bool = False, schedule: str = "auto",
+             max_outer: int | None = None) -> QPSolution:
+  """Solves one box-, row- and equality-constrained convex QP exactly.
 
-  ``min 1/2 x^T P x + q^T x  s.t.  lb <= x <= ub,  G x <= h``.
+  ``min 1/2 x^T P x + q^T x  s.t.  lb <= x <= ub,  G x <= h,  A_eq x = b_eq``.
 
   Written for ONE problem: ``jax.vmap`` it for batches (the iteration loop
   then runs until every lane is done, at most ``max_iter`` changes). Works
   under ``jit``, in float32 and float64 (the dtype of ``P``/``q``).
 
   Args:
-    P: (n, n) symmetric positive definite matrix (its symmetric part is used).
+    P: (n, n) symmetric positive semidefinite matrix (its symmetric part is
+      used); ill-conditioned or singular P goes the proximal path.
     q: (n,) linear term.
     lb, ub: (n,) bounds, may be -inf / +inf; None for no bound.
     G: (m, n) rows of ``G x <= h`` (m small, may be 0); None for none.
     h: (m,) right-hand side; ``+inf`` disables a row, ``-inf`` is infeasible.
-    max_iter: most working-set changes (static); default ``2 (n + m) + 8``.
+    A_eq: (m_eq, n) equality rows (never dropped); None for none.
+    b_eq: (m_eq,) their right-hand side.
+    max_iter: most working-set changes of one inner solve (static); default
+      ``2 (n + m + m_eq) + 8``.
+    max_outer: most proximal outer iterations (static; 0 turns the proximal
+      path off); default from :func:`default_max_outer`.
     tol: scaled violation treated as satisfied in the iterations.
     kkt_tol: largest scaled KKT residual accepted as SOLVED.
       Defaults from :func:`default_tolerances`.
@@ -275,8 +262,8 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, *, max_iter: int | None = N
     ValueError: on inconsistent shapes (at trace time).
   """
   # --- argument checks (issue 12; jaxsafe._checks): dtypes and options before tracing ---
-  _checks.qp_arguments("solve_qp", dict(P=P, q=q, lb=lb, ub=ub, G=G, h=h), max_iter=max_iter,
-                       tol=tol, kkt_tol=kkt_tol)
+  _checks.qp_arguments("solve_qp", dict(P=P, q=q, lb=lb, ub=ub, G=G, h=h, A_eq=A_eq, b_eq=b_eq),
+                       max_iter=max_iter, tol=tol, kkt_tol=kkt_tol, max_outer=max_outer)
   # --- end of argument checks ---
   P = jnp.asarray(P)
   q = jnp.asarray(q)
@@ -292,13 +279,26 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, *, max_iter: int | None = N
     raise ValueError("solve_qp: give both G and h, or neither")
   G = jnp.zeros((0, n), dtype) if G is None else jnp.asarray(G, dtype)
   h = jnp.zeros((0,), dtype) if h is None else jnp.asarray(h, dtype)
+  if (A_eq is None) != (b_eq is None):
+    raise ValueError("solve_qp: give both A_eq and b_eq, or neither")
+  A_eq = jnp.zeros((0, n), dtype) if A_eq is None else jnp.asarray(A_eq, dtype)
+  b_eq = jnp.zeros((0,), dtype) if b_eq is None else jnp.asarray(b_eq, dtype)
   _check_shapes(P, q, lb, ub, G, h)
+  _check_shapes(P, q, lb, ub, A_eq, b_eq, ("A_eq", "b_eq"))
+  m = G.shape[0]
   d_tol, d_kkt = default_tolerances(dtype)
-  options = (int(default_max_iter(n, G.shape[0]) if max_iter is None else max_iter),
-             float(d_tol if tol is None else tol), float(d_kkt if kkt_tol is None else kkt_tol),
-             schedule)
+  options = forward_mod.Options(
+      max_iter=int(default_max_iter(n, m + A_eq.shape[0]) if max_iter is None else max_iter),
+      tol=float(d_tol if tol is None else tol),
+      kkt_tol=float(d_kkt if kkt_tol is None else kkt_tol), schedule=schedule,
+      max_outer=int(default_max_outer(n, m + A_eq.shape[0]) if max_outer is None else max_outer),
+      rho=float(proximal.default_rho(dtype)))
   batch_schedule(schedule, 1)  # validates the name before tracing further
-  sol = _solve(P, q, lb, ub, G, h, options)
+  # Two-sided rows row_lo <= G x <= h: equalities have row_lo = h = b_eq.
+  rows = jnp.concatenate([G, A_eq], axis=0)
+  up = jnp.concatenate([h, b_eq])
+  lo = jnp.concatenate([jnp.full((m,), -jnp.inf, dtype), b_eq])
+  sol = _solve(P, q, lb, ub, rows, up, lo, m, options)
   if throw:
     jax.debug.callback(_raise_on_failure, sol.status)
   return sol
@@ -315,7 +315,11 @@ def solve_least_squares(A, b, lb=None, ub=None, damping=0.0, G=None, h=None, **k
     b: (k,) target (e.g. the desired task velocity).
     lb, ub: (n,) bounds or None.
     damping: scalar lambda >= 0 (differentiable). With ``damping = 0`` and a
-      rank-deficient ``A`` the status is NOT_POSITIVE_DEFINITE.
+      rank-deficient ``A`` the minimizer is not unique; the layer returns the
+      one its proximal iterations reach from ``x = 0``: the least-norm
+      minimizer (to ~1e-6 relative in float64) when no constraint is active, in general a minimizer whose
+      component in the null space of ``A`` over the free variables is the
+      least-norm one on its working set.
     G, h: optional rows ``G x <= h``.
     **kwargs: passed to :func:`solve_qp`.
 

@@ -83,11 +83,12 @@ def _layout(n: int, m: int):
   and some Python on the way through ``pure_callback``)."""
   p = n + m
   vec_in = dict(q=(0, n), lb=(n, 2 * n), ub=(2 * n, 3 * n), h=(3 * n, 3 * n + m),
-                bad=(3 * n + m, 3 * n + m + 1))
+                row_lo=(3 * n + m, 3 * n + 2 * m), bad=(3 * n + 2 * m, 3 * n + 2 * m + 1))
   mat_out = dict(Pinv=(0, n * n), H=(n * n, n * n + p * p))
   vec_out = dict(u=(0, p), side=(p, 2 * p), values=(2 * p, 3 * p), active=(3 * p, 4 * p),
                  pd=(4 * p, 4 * p + 1), infeasible=(4 * p + 1, 4 * p + 2),
-                 iterations=(4 * p + 2, 4 * p + 3))
+                 iterations=(4 * p + 2, 4 * p + 3), blocking=(4 * p + 3, 4 * p + 4),
+                 blocking_side=(4 * p + 4, 4 * p + 5))
   return vec_in, mat_out, vec_out
 
 
@@ -105,21 +106,23 @@ def _solve_host(P, G, vec_in, *, tol, max_iter, eps, dep_tol):
   vec_in = f64(vec_in, (B, -1))
   lay_in, lay_mat, lay_vec = _layout(n, m)
   col = lambda a, name, lay: a[:, lay[name][0]:lay[name][1]]
-  q, lb, ub, h = (col(vec_in, k, lay_in) for k in ("q", "lb", "ub", "h"))
+  q, lb, ub, h, row_lo = (col(vec_in, k, lay_in) for k in ("q", "lb", "ub", "h", "row_lo"))
   bad = col(vec_in, "bad", lay_in)[:, 0] != 0
   mat = np.empty((B, n * n + p * p))
-  vec = np.empty((B, 4 * p + 3))
+  vec = np.empty((B, 4 * p + 5))
   # The kernel writes booleans and counts into scratch, floats into views.
   active = np.empty((B, p), np.bool_)
   pd = np.empty((B,), np.bool_)
   infeasible = np.empty((B,), np.bool_)
   iterations = np.empty((B,), np.int32)
+  blocking = np.empty((B,), np.int64)
   Pinv = col(mat, "Pinv", lay_mat).reshape(B, n, n)
   H = col(mat, "H", lay_mat).reshape(B, p, p)
   u, side, values = (col(vec, k, lay_vec) for k in ("u", "side", "values"))
+  blocking_side = col(vec, "blocking_side", lay_vec)[:, 0]
   kernel = compiled_kernel(n, m)
-  args = (P, q, lb, ub, G, h, bad, eps, tol, max_iter, dep_tol, Pinv, H, pd, u, active,
-          side, values, infeasible, iterations)
+  args = (P, q, lb, ub, G, h, row_lo, bad, eps, tol, max_iter, dep_tol, Pinv, H, pd, u, active,
+          side, values, infeasible, iterations, blocking, blocking_side)
   # Chunks of the batch on all cores: this thread takes the first (one
   # thread fewer to wake), the pool the others.
   chunks = min(_workers(), max(1, B // _MIN_LANES_PER_WORKER))
@@ -132,11 +135,12 @@ def _solve_host(P, G, vec_in, *, tol, max_iter, eps, dep_tol):
   col(vec, "pd", lay_vec)[:, 0] = pd
   col(vec, "infeasible", lay_vec)[:, 0] = infeasible
   col(vec, "iterations", lay_vec)[:, 0] = iterations
+  col(vec, "blocking", lay_vec)[:, 0] = blocking
   return (mat.reshape(batch_shape + mat.shape[1:]).astype(dtype, copy=False),
           vec.reshape(batch_shape + vec.shape[1:]).astype(dtype, copy=False))
 
 
-def working_set_batch(P, q, lb, ub, G, h, bad, *, tol: float, max_iter: int):
+def working_set_batch(P, q, lb, ub, G, h, row_lo, bad, *, tol: float, max_iter: int):
   """:func:`jaxsafe.qp.working_set.working_set` for a batch, in one kernel.
 
   The same computation lane by lane: ``P^{-1}`` by
@@ -146,7 +150,8 @@ def working_set_batch(P, q, lb, ub, G, h, bad, *, tol: float, max_iter: int):
   :func:`jaxsafe.qp.dual_active_set.dual_active_set`.
 
   Args:
-    P: (B, n, n) symmetric. q, lb, ub: (B, n). G: (B, m, n). h: (B, m).
+    P: (B, n, n) symmetric. q, lb, ub: (B, n). G: (B, m, n). h, row_lo: (B, m),
+      the rows ``row_lo <= G x <= h``.
     bad: (B,) bool, lanes whose data failed the layer's screening.
     tol: scaled violation counted as satisfied. max_iter: most changes.
 
@@ -160,9 +165,9 @@ def working_set_batch(P, q, lb, ub, G, h, bad, *, tol: float, max_iter: int):
   p = n + m
   eps = float(jnp.finfo(dtype).eps)
   _, lay_mat, lay_vec = _layout(n, m)
-  vec_in = jnp.concatenate([q, lb, ub, h, bad.astype(dtype)[:, None]], axis=1)
+  vec_in = jnp.concatenate([q, lb, ub, h, row_lo, bad.astype(dtype)[:, None]], axis=1)
   shapes = (jax.ShapeDtypeStruct((B, n * n + p * p), dtype),
-            jax.ShapeDtypeStruct((B, 4 * p + 3), dtype))
+            jax.ShapeDtypeStruct((B, 4 * p + 5), dtype))
   host = functools.partial(_solve_host, tol=float(tol), max_iter=int(max_iter), eps=eps,
                            dep_tol=10 * p * eps)
   mat, vec = jax.pure_callback(host, shapes, P, G, vec_in, vmap_method="broadcast_all")
@@ -175,4 +180,6 @@ def working_set_batch(P, q, lb, ub, G, h, bad, *, tol: float, max_iter: int):
       active=col(vec, "active", lay_vec) != 0, side=col(vec, "side", lay_vec),
       infeasible=flag("infeasible"),
       iterations=col(vec, "iterations", lay_vec)[:, 0].astype(jnp.int32),
-      values=col(vec, "values", lay_vec))
+      values=col(vec, "values", lay_vec),
+      blocking=col(vec, "blocking", lay_vec)[:, 0].astype(jnp.int32),
+      blocking_side=col(vec, "blocking_side", lay_vec)[:, 0])

@@ -5,7 +5,9 @@ same choices in the same order as the XLA path: ``P^{-1}`` as
 :func:`jaxsafe.qp.linalg.spd_inverse`, the constraint-space data as
 :mod:`jaxsafe.qp.working_set` builds it, the dummy problem of
 :func:`jaxsafe.qp.lane.sanitize`, then the steps of
-:mod:`jaxsafe.qp.dual_active_set`. Compiled on first use for each size
+:mod:`jaxsafe.qp.dual_active_set` (rows ``row_lo <= G x <= h``, equality
+rows never dropped; the blocking row of an infeasible verdict is returned
+for the Farkas ray of :mod:`jaxsafe.qp.certificate`). Compiled on first use for each size
 ``(n, m)`` and cached on disk by numba where it can write.
 """
 
@@ -33,8 +35,9 @@ def compiled_kernel(n: int, m: int):
   """Compiled ``solve_lanes`` for problems with ``n`` variables and ``m`` rows."""
   p = n + m
 
-  def solve_lanes(start, stop, P, q, lb, ub, G, h, bad, eps, tol, max_iter, dep_tol,
-                  Pinv, H, pd, u, active, side, v, infeasible, iterations):
+  def solve_lanes(start, stop, P, q, lb, ub, G, h, hl, bad, eps, tol, max_iter, dep_tol,
+                  Pinv, H, pd, u, active, side, v, infeasible, iterations, blocking,
+                  blocking_side):
     """Lanes start..stop: P^{-1} as linalg.spd_inverse, the constraint-space
     data as working_set._working_set_xla builds it, then the iterations."""
     row = np.empty(n)
@@ -92,6 +95,7 @@ def compiled_kernel(n: int, m: int):
             W[a, b] = 1.0 if a == b else 0.0
         for i in range(m):
           up[n + i] = DUMMY_H
+          lo[n + i] = -np.inf
           for b in range(n):
             Gs[i, b] = 0.0
       else:
@@ -101,6 +105,7 @@ def compiled_kernel(n: int, m: int):
           up[a] = ub[k, a]
         for i in range(m):
           up[n + i] = h[k, i]
+          lo[n + i] = hl[k, i]
           for b in range(n):
             Gs[i, b] = G[k, i, b]
       for a in range(n):
@@ -132,10 +137,9 @@ def compiled_kernel(n: int, m: int):
           acc += Gs[i, b] * v0[b]
           sq += Gs[i, b] * Gs[i, b]
         v0[n + i] = acc               # G x0
-        lo[n + i] = -np.inf
         norm = np.sqrt(sq)
         rn[n + i] = norm if norm > 0 else 1.0
-        eq[n + i] = False
+        eq[n + i] = lo[n + i] == up[n + i]
       for i in range(p):
         mag = abs(up[i]) if np.isfinite(up[i]) else (abs(lo[i]) if np.isfinite(lo[i]) else 0.0)
         thr[i] = tol * (rn[i] + mag)
@@ -148,6 +152,8 @@ def compiled_kernel(n: int, m: int):
         for b in range(p):
           H[k, a, b] = 0.0
       infeasible[k] = False
+      blocking[k] = -1
+      blocking_side[k] = 1.0
       it = 0
       j = -1
       sj = 1.0
@@ -205,6 +211,8 @@ def compiled_kernel(n: int, m: int):
               drop = a
         if t_full == np.inf and t_part == np.inf:
           infeasible[k] = True   # j depends on the working set, no partial step
+          blocking[k] = j
+          blocking_side[k] = sj
           break
         partial = t_part < t_full
         t = min(t_full, t_part)

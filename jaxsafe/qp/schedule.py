@@ -15,10 +15,12 @@ speed differs (:mod:`jaxsafe.qp.working_set`):
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 
 from jaxsafe.qp import native
 
-__all__ = ["SCHEDULES", "XLA_SCHEDULES", "COMPACT_SLOTS", "batch_schedule", "xla_schedule"]
+__all__ = ["SCHEDULES", "XLA_SCHEDULES", "COMPACT_SLOTS", "NATIVE_MIN_BATCH", "batch_schedule",
+           "xla_schedule", "any_lane"]
 
 SCHEDULES = ("auto", "lockstep", "compact", "native")
 XLA_SCHEDULES = ("auto", "lockstep", "compact")
@@ -65,3 +67,22 @@ def batch_schedule(schedule: str, batch: int) -> str:
       and native.available()):
     return "native"
   return xla_schedule(schedule, batch)
+
+
+@jax.custom_batching.custom_vmap
+def any_lane(flag):
+  """``flag`` for one problem; under ``jax.vmap``, whether ANY lane's flag is set.
+
+  The batched result is one unbatched bool, so a ``lax.cond`` on it stays a
+  branch instead of becoming a select that runs both sides on every lane:
+  work that few lanes need (the proximal lanes' tangent) is skipped
+  when none does. Not differentiable (a bool).
+  """
+  return flag
+
+
+@any_lane.def_vmap
+def _any_lane_batched(axis_size, in_batched, flag):
+  del axis_size
+  (batched,) = in_batched
+  return (jnp.any(flag) if batched else flag), False

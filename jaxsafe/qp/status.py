@@ -18,28 +18,37 @@ class QPStatus(enum.IntEnum):
   """
 
   SOLVED = 0
-  """KKT conditions hold within tolerance; ``x`` is the unique minimizer."""
+  """The KKT conditions hold on the original data within ``kkt_tol``
+  (scaled primal and dual residuals, multiplier signs): ``x`` is a
+  minimizer (the unique one when P is positive definite on the free
+  variables)."""
   INFEASIBLE_BOUNDS = 1
   """Some ``lb_i > ub_i``, ``lb_i = +inf`` or ``ub_i = -inf``: the box is empty."""
   INFEASIBLE = 2
-  """The box and the rows ``G x <= h`` have no common point (a row with
-  ``h_k = -inf`` counts as such)."""
+  """The box and the rows have no common point, certified: a row with
+  ``h_k = -inf``, or a Farkas dual ray ``y`` whose weighted row ``y^T G``
+  is impossible over the box, checked on the original data
+  (:mod:`jaxsafe.qp.certificate`). Never for a problem without rows."""
   NOT_CONVERGED = 3
-  """The iteration budget ran out or the final KKT check failed."""
+  """Neither SOLVED nor INFEASIBLE could be certified within the work
+  budget (``max_iter`` changes per inner solve, ``max_outer`` proximal
+  iterations)."""
   NONFINITE_INPUT = 4
   """NaN in any input, or +-inf in P, q or G (bounds and h may be infinite)."""
   NOT_POSITIVE_DEFINITE = 5
-  """P is not numerically positive definite (e.g. a singular A with zero
-  damping): the minimizer is not unique, or not defined."""
+  """P is not positive semidefinite: ``P + eps I`` (``eps = rho max P_ii``,
+  rho 1e-7 in float64) has a non-positive pivot; the problem is not convex.
+  (A singular but semidefinite P, e.g. least squares with zero damping, is
+  solved.)"""
 
 
 _MESSAGES = {
     QPStatus.SOLVED: "solved",
     QPStatus.INFEASIBLE_BOUNDS: "infeasible: empty box (lb > ub)",
     QPStatus.INFEASIBLE: "infeasible: the box and G x <= h have no common point",
-    QPStatus.NOT_CONVERGED: "not converged: iteration budget exhausted or KKT check failed",
+    QPStatus.NOT_CONVERGED: "not converged: work budget exhausted before a certified answer",
     QPStatus.NONFINITE_INPUT: "non-finite input (NaN, or inf in P, q or G)",
-    QPStatus.NOT_POSITIVE_DEFINITE: "P is not positive definite (singular least squares?)",
+    QPStatus.NOT_POSITIVE_DEFINITE: "P is not positive semidefinite (not convex)",
 }
 
 
@@ -64,7 +73,9 @@ class QPSolution(NamedTuple):
     primal_residual: scalar, largest scaled violation of a constraint.
     dual_residual: scalar, largest scaled violation of stationarity or of
       a multiplier sign.
-    iterations: int32 scalar, active-set changes made.
+    iterations: int32 scalar, active-set changes made (all inner solves).
+    equality_multipliers: (m_eq,) multipliers of ``A_eq x = b_eq`` (any
+      sign), with ``P x + q + G^T mu + A_eq^T nu + z = 0``.
   """
 
   x: jax.Array
@@ -76,3 +87,4 @@ class QPSolution(NamedTuple):
   primal_residual: jax.Array
   dual_residual: jax.Array
   iterations: jax.Array
+  equality_multipliers: jax.Array

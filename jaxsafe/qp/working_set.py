@@ -28,7 +28,7 @@ from jaxsafe.qp.schedule import SCHEDULES, batch_schedule
 
 __all__ = ["WorkingSet", "working_set", "batch_schedule", "sanitize", "SCHEDULES"]
 
-def _working_set_xla(P, q, lb, ub, G, h, bad, tol, max_iter, schedule):
+def _working_set_xla(P, q, lb, ub, G, h, row_lo, bad, tol, max_iter, schedule):
   n = P.shape[0]
   m = G.shape[0]
   dtype = P.dtype
@@ -37,7 +37,7 @@ def _working_set_xla(P, q, lb, ub, G, h, bad, tol, max_iter, schedule):
   Pinv, pd = linalg.spd_inverse(P, 100 * n * eps * diag_max)
   pd = pd & (diag_max > 0)
   dummy = bad | ~pd
-  q, lb, ub, G, h = sanitize(dummy, q, lb, ub, G, h)
+  q, lb, ub, G, h, row_lo = sanitize(dummy, q, lb, ub, G, h, row_lo)
   Pinv = jnp.where(dummy, jnp.eye(n, dtype=dtype), Pinv)
   x0 = -Pinv @ q
   if m:
@@ -46,22 +46,25 @@ def _working_set_xla(P, q, lb, ub, G, h, bad, tol, max_iter, schedule):
   else:
     W = Pinv
   v0 = jnp.concatenate([x0, G @ x0])
-  lo = jnp.concatenate([lb, jnp.full((m,), -jnp.inf, dtype)])
+  lo = jnp.concatenate([lb, row_lo])
   up = jnp.concatenate([ub, h])
   g_norm = jnp.sqrt(jnp.sum(G * G, axis=1))
   row_norm = jnp.concatenate([jnp.ones((n,), dtype), jnp.where(g_norm > 0, g_norm, 1)])
-  equality = jnp.concatenate([lb == ub, jnp.zeros((m,), bool)])
+  equality = lo == up
   ws = dual_active_set(W, v0, lo, up, row_norm, equality, tol, max_iter, n, schedule)
   return WorkingSet(inverse=Pinv, H=ws.H, positive_definite=pd,
                     u=ws.u, active=ws.active, side=ws.side, infeasible=ws.infeasible,
-                    iterations=ws.iterations, values=ws.values)
+                    iterations=ws.iterations, values=ws.values, blocking=ws.blocking,
+                    blocking_side=ws.blocking_side)
 
 
-def working_set(P, q, lb, ub, G, h, bad, *, tol: float, max_iter: int, schedule: str = "auto"):
+def working_set(P, q, lb, ub, G, h, row_lo, bad, *, tol: float, max_iter: int,
+                schedule: str = "auto"):
   """``P^{-1}``, positive definiteness and the final working set of one problem.
 
   Args:
-    P: (n, n) symmetric. q, lb, ub: (n,). G: (m, n). h: (m,).
+    P: (n, n) symmetric. q, lb, ub: (n,). G: (m, n). h, row_lo: (m,), the
+      rows ``row_lo <= G x <= h`` (``row_lo = -inf`` for ``G x <= h``).
     bad: bool, the problem failed screening (non-finite data, empty box, a
       row with ``h = -inf``): it runs on a harmless dummy problem.
     tol, max_iter: as for :func:`jaxsafe.qp.dual_active_set.dual_active_set`.
@@ -74,8 +77,8 @@ def working_set(P, q, lb, ub, G, h, bad, *, tol: float, max_iter: int, schedule:
   max_iter = int(max_iter)
 
   @jax.custom_batching.custom_vmap
-  def run(P, q, lb, ub, G, h, bad):
-    return _working_set_xla(P, q, lb, ub, G, h, bad, tol, max_iter, "auto")
+  def run(P, q, lb, ub, G, h, row_lo, bad):
+    return _working_set_xla(P, q, lb, ub, G, h, row_lo, bad, tol, max_iter, "auto")
 
   @run.def_vmap
   def _run_batched(axis_size, in_batched, *args):
@@ -89,4 +92,4 @@ def working_set(P, q, lb, ub, G, h, bad, *, tol: float, max_iter: int, schedule:
                                        schedule=how))(*args)
     return out, jax.tree_util.tree_map(lambda _: True, out)
 
-  return run(P, q, lb, ub, G, h, bad)
+  return run(P, q, lb, ub, G, h, row_lo, bad)

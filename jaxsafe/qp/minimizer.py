@@ -1,0 +1,126 @@
+"""The minimizer on a working set, from the original data.
+
+A working set (variables held at a bound, rows held at a side) turns the QP
+into an equality-constrained one whose minimizer solves the reduced KKT
+system (:mod:`jaxsafe.qp.kkt`). Held bounds are set exactly, so
+``lb <= x <= ub`` holds to the last bit where a bound is active. Two ways:
+
+* :func:`direct_minimizer`: the first try, for a positive definite P whose
+  iterations ran on P itself; box only it reads the iterations' last values
+  (no new factorization), with rows it solves the reduced system with one
+  refinement step.
+* :func:`refined_minimizer`: for any positive semidefinite P (the proximal
+  path of :mod:`jaxsafe.qp.proximal`): a regularized factorization refined
+  against P (:func:`jaxsafe.qp.kkt.refined_kkt_solve`), backward stable
+  whatever the conditioning, least-norm over a singular free subspace.
+
+Both return the multipliers from the stationarity of the original data, so
+the KKT check judges the result, not the way it was found.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxsafe.qp import kkt
+
+__all__ = ["WorkingSetView", "Candidate", "view", "direct_minimizer", "refined_minimizer",
+           "refinement_delta", "REFINEMENT_STEPS"]
+
+# Refinement steps against P of the regularized factorization: a direction
+# of P_FF with eigenvalue lambda keeps (delta / (delta + lambda))^steps of its
+# error, so the stationarity residual is at most ~0.1 delta |x| (module kkt).
+REFINEMENT_STEPS = 4
+
+
+def refinement_delta(P):
+  """Regularization of :func:`refined_minimizer`: ``eps^(2/3) max_i P_ii``.
+
+  Large enough that the factorization of ``P_FF + delta I`` is accurate to
+  ``eps / eps^(2/3)`` per step, small enough that four steps leave a residual
+  ~``0.1 eps^(2/3)`` of P's scale, below the KKT tolerance.
+  """
+  eps = jnp.finfo(P.dtype).eps
+  return eps ** (2.0 / 3.0) * jnp.max(jnp.abs(jnp.diagonal(P)))
+
+
+class WorkingSetView(NamedTuple):
+  """A working set as the minimizer reads it."""
+
+  at_bound: jax.Array   # (n,) int32, -1 held at lb, +1 at ub, 0 free
+  rows: jax.Array       # (m,) bool, rows held
+  row_side: jax.Array   # (m,) +1 held at h, -1 at row_lo
+
+
+class Candidate(NamedTuple):
+  """A candidate solution with its multipliers (original data)."""
+
+  x: jax.Array          # (n,)
+  z: jax.Array          # (n,) bound multipliers, 0 where free
+  mu: jax.Array         # (m,) row multipliers, 0 off the working set
+  ok: jax.Array         # bool, the reduced system was solvable
+
+
+def view(active, side, n: int) -> WorkingSetView:
+  """Splits the iterations' (p,) working set into bounds and rows."""
+  at_bound = jnp.where(active[:n], side[:n], 0).astype(jnp.int32)
+  return WorkingSetView(at_bound, active[n:], side[n:])
+
+
+def _held_values(w: WorkingSetView, lb, ub, G, h, row_lo):
+  x_b = jnp.where(w.at_bound > 0, ub, jnp.where(w.at_bound < 0, lb, 0))
+  row_value = jnp.where(w.row_side > 0, h, row_lo)
+  return x_b, row_value
+
+
+def direct_minimizer(P, q, lb, ub, G, h, row_lo, w: WorkingSetView, u, values) -> Candidate:
+  """Minimizer on the working set for a positive definite P (the first try).
+
+  Args:
+    P, q, lb, ub, G, h, row_lo: the problem (rows ``row_lo <= G x <= h``).
+    w: the working set.
+    u: (p,) the iterations' signed multipliers (box part used box only).
+    values: (p,) the iterations' constraint values (box part used box only).
+  """
+  n = P.shape[0]
+  m = G.shape[0]
+  x_b, row_value = _held_values(w, lb, ub, G, h, row_lo)
+  if not m:
+    # Box only: C = I, so the iterations' last values v0 - W u (computed from
+    # the multipliers, no drift) are x.
+    x = jnp.where(w.at_bound != 0, x_b, values[:n])
+    return Candidate(x, u[:n], u[n:], jnp.asarray(True))
+  # With rows, W mixes P^{-1} and G: recompute the minimizer on the working
+  # set from the reduced KKT system (backward stable; matters in float32).
+  r1 = -(q + P @ x_b)
+  r2 = jnp.where(w.rows, row_value - G @ x_b, 0)
+  free = w.at_bound == 0
+  x_f, mu, solve_ok = kkt.reduced_kkt_solve(P, G, free, w.rows, r1, r2)
+  # One step of iterative refinement: the Schur complement is formed as a
+  # product (its condition is squared), which costs digits in float32.
+  e1 = jnp.where(free, r1 - P @ x_f - G.T @ mu, 0)
+  e2 = jnp.where(w.rows, r2 - G @ x_f, 0)
+  dx, dmu, _ = kkt.reduced_kkt_solve(P, G, free, w.rows, e1, e2)
+  x_f, mu = x_f + dx, mu + dmu
+  x = x_b + x_f
+  z = jnp.where(w.at_bound == 0, 0, -(P @ x + q + G.T @ mu))
+  return Candidate(x, z, mu, solve_ok)
+
+
+def refined_minimizer(P, q, lb, ub, G, h, row_lo, w: WorkingSetView, delta) -> Candidate:
+  """Minimizer on the working set for a positive SEMIdefinite P.
+
+  Where ``P_FF`` is singular on the free variables, the least-norm minimizer
+  over them (:func:`jaxsafe.qp.kkt.refined_kkt_solve`).
+  """
+  x_b, row_value = _held_values(w, lb, ub, G, h, row_lo)
+  free = w.at_bound == 0
+  r1 = -(q + P @ x_b)
+  r2 = jnp.where(w.rows, row_value - G @ x_b, 0)
+  x_f, mu, ok = kkt.refined_kkt_solve(P, G, free, w.rows, r1, r2, delta, REFINEMENT_STEPS)
+  x = x_b + x_f
+  z = jnp.where(w.at_bound == 0, 0, -(P @ x + q + G.T @ mu))
+  return Candidate(x, z, mu, ok)

@@ -1,0 +1,129 @@
+"""Proximal-point outer iterations: ill-conditioned and semidefinite P.
+
+A lane that the first try (the dual active set on P itself) did not settle
+runs here, as daqp does (Arnstrom, Bemporad, Axehill 2022): each outer
+iteration solves the strictly convex problem::
+
+    min 1/2 x^T (P + eps I) x + (q - eps c)^T x   s.t. the same constraints
+
+around a centre ``c`` (``c = 0`` first), with ``eps = rho max_i P_ii``, so
+the inner iterations (:mod:`jaxsafe.qp.working_set`) always see a matrix of
+condition at most ~``1 / rho``. On the working set it finds, the minimizer
+of the ORIGINAL problem is computed (:func:`jaxsafe.qp.minimizer.refined_minimizer`,
+backward stable) and KKT-checked on the original data: a pass is SOLVED.
+Otherwise that minimizer is the next centre (a regularized Newton step from
+a point stationary on its working set) and the loop goes on.
+
+Infeasibility: when the inner iterations find a dependent blocking row, the
+dual ray is checked as a Farkas certificate on the original data
+(:mod:`jaxsafe.qp.certificate`). If the check fails (rounding in an
+ill-conditioned ``H``), the next outer iteration solves the projection
+``min 1/2 |x - c|^2`` instead, whose constraint-space matrix ``C C^T`` is as
+well conditioned as the rows themselves: it either finds a feasible point
+(the next centre) or a ray that the check accepts.
+
+The loop is a ``while_loop`` over outer iterations (no unrolling); under
+``vmap`` settled lanes run the inner iterations on the harmless dummy
+problem (:func:`jaxsafe.qp.lane.sanitize`), which costs no steps.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxsafe.qp import certificate, kkt, minimizer, working_set
+
+__all__ = ["ProximalResult", "proximal_solve", "default_rho"]
+
+
+def default_rho(dtype) -> float:
+  """Relative proximal weight: the inner condition number is at most ~1 / rho."""
+  return 1e-7 if jnp.finfo(dtype).bits >= 64 else 1e-3
+
+
+class ProximalResult(NamedTuple):
+  """Outcome of the outer iterations for one lane."""
+
+  x: jax.Array            # (n,) last polished minimizer
+  z: jax.Array            # (n,)
+  mu: jax.Array           # (m,)
+  view: minimizer.WorkingSetView
+  solved: jax.Array       # bool, passed the KKT check on the original data
+  infeasible: jax.Array   # bool, a Farkas certificate was checked
+  not_convex: jax.Array   # bool, P + eps I is not positive definite
+  iterations: jax.Array   # int32, inner working-set changes, all outer iterations
+  outer: jax.Array        # int32, outer iterations run
+
+
+class _State(NamedTuple):
+  k: jax.Array
+  centre: jax.Array
+  probe: jax.Array
+  done: jax.Array
+  res: ProximalResult
+
+
+def proximal_solve(P, q, lb, ub, G, h, row_lo, settled, *, tol: float, kkt_tol: float,
+                   max_iter: int, max_outer: int, rho: float, schedule: str) -> ProximalResult:
+  """Outer proximal iterations for one (screened, convex-by-assumption) problem.
+
+  Args:
+    P: (n, n) symmetric positive semidefinite. q, lb, ub: (n,). G: (m, n).
+    h, row_lo: (m,) rows ``row_lo <= G x <= h``.
+    settled: bool, the lane needs no outer iteration (runs the dummy).
+    tol, max_iter: inner iterations (:func:`jaxsafe.qp.working_set.working_set`).
+    kkt_tol: KKT tolerance of SOLVED. max_outer: static, most outer iterations.
+    rho: relative proximal weight. schedule: inner batch schedule.
+  """
+  n = P.shape[0]
+  m = G.shape[0]
+  dtype = P.dtype
+  eye = jnp.eye(n, dtype=dtype)
+  diag_max = jnp.max(jnp.abs(jnp.diagonal(P)))
+  scale = jnp.where(diag_max > 0, diag_max, 1)
+  eps = rho * scale
+  delta = jnp.maximum(minimizer.refinement_delta(P), jnp.finfo(dtype).tiny)
+
+  def body(s: _State) -> _State:
+    P_k = jnp.where(s.probe, scale * eye, P + eps * eye)
+    q_k = jnp.where(s.probe, -scale * s.centre, q - eps * s.centre)
+    ws = working_set.working_set(P_k, q_k, lb, ub, G, h, row_lo, s.done, tol=tol,
+                                 max_iter=max_iter, schedule=schedule)
+    w = minimizer.view(ws.active, ws.side, n)
+    cand = minimizer.refined_minimizer(P, q, lb, ub, G, h, row_lo, w, delta)
+    res = kkt.kkt_residuals(P, q, lb, ub, G, h, cand.x, cand.z, cand.mu, w.at_bound,
+                            row_lo, w.row_side)
+    live = ~s.done
+    solved = (live & ~s.probe & ws.positive_definite & ~ws.infeasible & cand.ok
+              & (res.primal <= kkt_tol) & (res.dual <= kkt_tol))
+    ray = certificate.dual_ray(ws.inverse, ws.H, ws.blocking, ws.blocking_side, G)
+    infeasible = live & ws.infeasible & certificate.certifies_infeasible(
+        ray, lb, ub, G, h, row_lo, kkt_tol)
+    not_convex = live & ~s.probe & ~ws.positive_definite
+    finite = jnp.all(jnp.isfinite(cand.x))
+    # Next centre: the polished minimizer (or, after a projection that found
+    # the constraints feasible, the projected point); unchanged after an
+    # uncertified infeasible verdict, which the projection settles next.
+    x_sub = jnp.where(w.at_bound != 0, jnp.where(w.at_bound > 0, ub, lb), ws.values[:n])
+    centre = jnp.where(ws.infeasible, s.centre,
+                       jnp.where(s.probe | ~finite, x_sub, cand.x))
+    probe = ws.infeasible & ~infeasible
+    new = ProximalResult(cand.x, cand.z, cand.mu, w, solved, infeasible, not_convex,
+                         s.res.iterations + ws.iterations, s.res.outer + 1)
+    res_out = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, s.res)
+    return _State(s.k + 1, jnp.where(live, centre, s.centre), jnp.where(live, probe, s.probe),
+                  s.done | solved | infeasible | not_convex, res_out)
+
+  zero_n = jnp.zeros((n,), dtype)
+  init_res = ProximalResult(
+      zero_n, zero_n, jnp.zeros((m,), dtype),
+      minimizer.WorkingSetView(jnp.zeros((n,), jnp.int32), jnp.zeros((m,), bool),
+                               jnp.ones((m,), dtype)),
+      jnp.asarray(False), jnp.asarray(False), jnp.asarray(False),
+      jnp.asarray(0, jnp.int32), jnp.asarray(0, jnp.int32))
+  init = _State(jnp.asarray(0, jnp.int32), zero_n, jnp.asarray(False), settled, init_res)
+  final = jax.lax.while_loop(lambda s: ~s.done & (s.k < max_outer), body, init)
+  return final.res
