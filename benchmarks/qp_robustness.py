@@ -31,7 +31,7 @@ import jax.numpy as jnp  # noqa: E402
 
 from jaxsafe.qp import QPStatus, solve_least_squares, solve_qp  # noqa: E402
 from test_qp_problems import (CLASSES, arm_least_squares, daqp_solve,  # noqa: E402
-                              lsq_reference, objective, random_class)
+                              lsq_reference, objective, pad_equalities, random_class)
 
 
 def run_lsq(count, seed, schedules):
@@ -70,7 +70,7 @@ def run_classes(count, seed, schedules):
   out = {}
   jitted = {s: jax.jit(jax.vmap(lambda *a, s=s: solve_qp(*a, schedule=s))) for s in schedules}
   for name in CLASSES:
-    pb = random_class(name, np.random.default_rng(seed), count)
+    pb = pad_equalities(random_class(name, np.random.default_rng(seed), count))
     args = [jnp.asarray(pb[k]) for k in ("P", "q", "lb", "ub", "G", "h", "A_eq", "b_eq")]
     entry = {}
     statuses = {}

@@ -137,9 +137,11 @@ def test_schedules_agree(problem_sets, float64_results):
       for field in ("status", "active_bounds", "active_rows", "iterations"):
         np.testing.assert_array_equal(np.asarray(getattr(other, field)),
                                       np.asarray(getattr(sol, field)), err_msg=f"{name}: {field}")
-      for field in ("x", "bound_multipliers", "row_multipliers"):
+      # Multipliers come from the stationarity of a refined solve whose
+      # start (the iterations' point) differs at rounding level: 1e-8.
+      for field, atol in (("x", 1e-10), ("bound_multipliers", 1e-8), ("row_multipliers", 1e-8)):
         np.testing.assert_allclose(np.asarray(getattr(other, field)), np.asarray(getattr(sol, field)),
-                                   rtol=0, atol=1e-10, err_msg=f"{name}: {field}")
+                                   rtol=0, atol=atol, err_msg=f"{name}: {field}")
     # Gradients agree to rounding amplified by the conditioning of the
     # working set (the two XLA schedules differ as much on the row sets).
     for g_native, g_lock in zip(grads[kernel](*args), grads["lockstep"](*args)):

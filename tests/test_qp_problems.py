@@ -125,6 +125,17 @@ def random_class(name, rng, count, n=N, m=M):
   return dict(P=P, q=q, lb=lb, ub=ub, G=G, h=h, A_eq=A_eq, b_eq=b_eq, feasible=feasible)
 
 
+def pad_equalities(pb, rows=M_EQ):
+  """``pb`` with its equality rows padded to ``rows`` by zero rows ``0 = 0``
+  (never held, they change nothing): every class then has one shape, one
+  compile."""
+  count, have, n = pb["A_eq"].shape
+  if have < rows:
+    pb["A_eq"] = np.concatenate([pb["A_eq"], np.zeros((count, rows - have, n))], axis=1)
+    pb["b_eq"] = np.concatenate([pb["b_eq"], np.zeros((count, rows - have))], axis=1)
+  return pb
+
+
 def quadprog_feasible(pb, i):
   """Feasibility by quadprog on the projection problem min |x|^2."""
   n = pb["q"].shape[1]

@@ -6,10 +6,12 @@ held as equalities, free variables ``F``) the minimizer solves::
     [P_FF    G_RF^T] [x_F ]   [-q_F - P_FB x_B]
     [G_RF    0     ] [mu_R] = [h_R  - G_RB x_B]
 
-:func:`reduced_kkt_solve` solves it with a Cholesky of ``P_FF`` and one of
-the Schur complement ``G_RF P_FF^{-1} G_RF^T``, both masked to static shapes.
-The matrix is symmetric, so the same solve gives the adjoint used by
-implicit differentiation.
+:func:`reduced_kkt_factor` inverts ``P_FF`` and the Schur complement
+``S = G_RF P_FF^{-1} G_RF^T`` by Gauss-Jordan (:func:`jaxsafe.qp.linalg.spd_inverse`,
+masked to static shapes: two rolled loops whatever n and m), so that a solve
+is matrix products only; the callers refine against the original data, which
+makes the result backward stable. The matrix is symmetric, so the same solve
+gives the adjoint used by implicit differentiation.
 """
 
 from __future__ import annotations
@@ -26,14 +28,14 @@ __all__ = ["KKTResiduals", "ReducedKKTFactor", "reduced_kkt_factor", "reduced_kk
 
 
 class ReducedKKTFactor(NamedTuple):
-  """Factors of the reduced KKT matrix on one working set (see the module)."""
+  """Inverses of the reduced KKT blocks on one working set (see the module)."""
 
-  L: jax.Array       # (n, n) Cholesky factor of P_FF (identity off F)
-  Y: jax.Array       # (n, m) L^{-1} G_RF^T
-  Ls: jax.Array      # (m, m) Cholesky factor of the Schur complement Y^T Y
+  Pinv: jax.Array    # (n, n) P_FF^{-1}, zero off F
+  Y: jax.Array       # (n, m) P_FF^{-1} G_RF^T
+  Sinv: jax.Array    # (m, m) S^{-1}, zero off R
   free: jax.Array    # (n,) bool
   rows: jax.Array    # (m,) bool
-  ok: jax.Array      # bool, both factorizations had positive pivots
+  ok: jax.Array      # bool, both inversions had positive pivots
 
 
 def reduced_kkt_factor(P, G, free, rows):
@@ -53,32 +55,34 @@ def reduced_kkt_factor(P, G, free, rows):
   m = G.shape[0]
   eps = jnp.finfo(P.dtype).eps
   floor = eps * n * jnp.max(jnp.abs(jnp.diagonal(P)))
-  L, ok = linalg.cholesky(linalg.masked_matrix(P, free), floor)
+  Pinv, ok = linalg.spd_inverse(linalg.masked_matrix(P, free), floor)
+  Pinv = jnp.where(free[:, None] & free[None, :], Pinv, 0)
   if m == 0:
-    empty = jnp.zeros((n, 0), P.dtype)
-    return ReducedKKTFactor(L, empty, jnp.zeros((0, 0), P.dtype), free, rows, ok)
+    return ReducedKKTFactor(Pinv, jnp.zeros((n, 0), P.dtype), jnp.zeros((0, 0), P.dtype),
+                            free, rows, ok)
   Gm = jnp.where(rows[:, None] & free[None, :], G, 0)
-  Y = linalg.solve_lower(L, Gm.T)                      # (n, m) L^{-1} G_RF^T
-  S = Y.T @ Y
+  Y = Pinv @ Gm.T                                      # (n, m) P_FF^{-1} G_RF^T
+  S = 0.5 * (Gm @ Y + (Gm @ Y).T)
   floor_s = eps * (n + m) * jnp.max(jnp.abs(jnp.diagonal(S)))
-  Ls, ok_s = linalg.cholesky(linalg.masked_matrix(S, rows), floor_s)
-  return ReducedKKTFactor(L, Y, Ls, free, rows, ok & ok_s)
+  Sinv, ok_s = linalg.spd_inverse(linalg.masked_matrix(S, rows), floor_s)
+  Sinv = jnp.where(rows[:, None] & rows[None, :], Sinv, 0)
+  return ReducedKKTFactor(Pinv, Y, Sinv, free, rows, ok & ok_s)
 
 
 def reduced_kkt_apply(f: ReducedKKTFactor, r1, r2):
   """Solves the reduced KKT system with factors ``f`` for right-hand side (r1, r2).
 
+  ``mu = S^{-1} (Y^T r1 - r2)``, ``x = P_FF^{-1} r1 - Y mu`` (matrix products).
+
   Returns:
     (x, mu): x (n,) zero off F; mu (m,) zero off R. Linear in (r1, r2).
   """
-  w = linalg.solve_lower(f.L, jnp.where(f.free, r1, 0))
+  r1 = jnp.where(f.free, r1, 0)
+  w = f.Pinv @ r1
   if f.rows.shape[0] == 0:
-    x = linalg.solve_upper_transposed(f.L, w)
-    return jnp.where(f.free, x, 0), jnp.zeros((0,), r1.dtype)
-  mu = linalg.cho_solve(f.Ls, jnp.where(f.rows, f.Y.T @ w - r2, 0))
-  mu = jnp.where(f.rows, mu, 0)
-  x = linalg.solve_upper_transposed(f.L, w - f.Y @ mu)
-  return jnp.where(f.free, x, 0), mu
+    return w, jnp.zeros((0,), r1.dtype)
+  mu = f.Sinv @ jnp.where(f.rows, f.Y.T @ r1 - r2, 0)
+  return w - f.Y @ mu, mu
 
 
 def reduced_kkt_solve(P, G, free, rows, r1, r2):
@@ -94,24 +98,26 @@ def reduced_kkt_solve(P, G, free, rows, r1, r2):
 
   Returns:
     (x, mu, ok): x (n,) zero off F; mu (m,) zero off R; ok, both
-    factorizations had positive pivots (``G_RF`` of full row rank).
+    inversions had positive pivots (``G_RF`` of full row rank).
   """
   f = reduced_kkt_factor(P, G, free, rows)
   x, mu = reduced_kkt_apply(f, r1, r2)
   return x, mu, f.ok
 
 
-def refined_kkt_solve(P, G, free, rows, r1, r2, delta, steps: int):
+def refined_kkt_solve(P, G, free, rows, r1, r2, delta, steps: int, x_start=None):
   """The reduced KKT system of a positive SEMIdefinite P, by regularized refinement.
 
   Factors ``P + delta I`` once and runs ``steps`` refinement steps against
-  ``P`` from zero (proximal-point iterations on the working set): directions
-  of ``P_FF`` with eigenvalue ``lambda >> delta`` converge at once, the
-  others by ``delta / (delta + lambda)`` a step, and a null direction keeps
-  its zero: for a singular ``P_FF`` the result is the least-norm solution
-  over the free variables, up to rounding amplified by ``|P| / delta`` in
-  the null space (~1e-6 relative in float64). The residuals are those of ``P``, so a KKT check
-  on the original data judges the result.
+  ``P`` from ``x_start`` (zero by default; proximal-point iterations on the
+  working set): directions of ``P_FF`` with eigenvalue ``lambda >> delta``
+  converge at once, the others by ``delta / (delta + lambda)`` a step, and a
+  null direction keeps its start: from zero, for a singular ``P_FF``, the
+  result is the least-norm solution over the free variables, up to rounding
+  amplified by ``|P| / delta`` in the null space (~1e-6 relative in
+  float64); from a point near the solution set, the solution nearest to it.
+  The residuals are those of ``P``, so a KKT check on the original data
+  judges the result.
 
   Returns:
     (x, mu, ok) as :func:`reduced_kkt_solve`; ok: ``G_RF`` has full row rank.
@@ -126,8 +132,8 @@ def refined_kkt_solve(P, G, free, rows, r1, r2, delta, steps: int):
     dx, dmu = reduced_kkt_apply(f, e1, e2)
     return x + dx, mu + dmu
 
-  zero = (jnp.zeros_like(r1), jnp.zeros_like(r2))
-  x, mu = jax.lax.fori_loop(0, steps, refine, zero)
+  x0 = jnp.zeros_like(r1) if x_start is None else jnp.where(free, x_start, 0)
+  x, mu = jax.lax.fori_loop(0, steps, refine, (x0, jnp.zeros_like(r2)))
   return x, mu, f.ok
 
 

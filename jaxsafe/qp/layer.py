@@ -11,10 +11,11 @@ law (2)-(3) of Rubrecht et al. (2012): ``P = A^T A + lambda I``,
 
 Method (:mod:`jaxsafe.qp.forward`). (1) Input screening: non-finite data, an
 empty box or an impossible row (``h = -inf``) is reported before any
-iteration (the lane then runs on a harmless dummy problem). (2)-(3) First
-try: ``P^{-1}`` by Gauss-Jordan (its pivots decide positive definiteness) and
-Goldfarb-Idnani dual active-set iterations (:mod:`jaxsafe.qp.dual_active_set`)
-on P itself; in XLA or, on CPU by default, in one compiled kernel
+iteration (the lane then runs on a harmless dummy problem). Then one loop of
+attempts (:mod:`jaxsafe.qp.proximal`): (2)-(3) the first try: ``P^{-1}`` by
+Gauss-Jordan (its pivots decide positive definiteness) and Goldfarb-Idnani
+dual active-set iterations (:mod:`jaxsafe.qp.dual_active_set`) on P itself;
+in XLA or, on CPU by default, in one compiled kernel
 (:mod:`jaxsafe.qp.working_set`, :mod:`jaxsafe.qp.native`). (4) The minimizer
 on that working set, from the original data (:mod:`jaxsafe.qp.minimizer`):
 held bounds are set exactly, so ``lb <= x <= ub`` holds to the last bit
@@ -22,13 +23,15 @@ where a bound is active. (5) A KKT check on the original data decides
 SOLVED; a reported infeasibility counts only with a checked Farkas
 certificate (:mod:`jaxsafe.qp.certificate`). (6) A lane that (5) did not
 settle (ill-conditioned or singular P, rounding-misled working set, an
-uncertified infeasibility) goes through proximal outer iterations
-(:mod:`jaxsafe.qp.proximal`, as daqp): inner solves with ``P + eps I``
-around a moving centre, the minimizer of the original problem on each
-working set (a regularized factorization refined against P: backward stable,
-never forming an inverse of P), the same KKT check and certificate. Statuses
+uncertified infeasibility) goes on with proximal outer iterations (as
+daqp): inner solves with ``P + eps I`` around a moving centre, the
+minimizer of the original problem on each working set (a regularized
+inverse of the reduced KKT system refined against P from the inner point,
+so that its residuals are P's), the same KKT check and certificate. Statuses
 are decided by these checks on the original data alone, so the schedules and
-jit / eager, which may round differently inside, agree on them.
+jit / eager, which may round differently inside, agree on them. Every loop is
+a ``while_loop`` / ``fori_loop`` (no Python unrolling over sizes or
+iterations), so the compile time hardly grows with n, m or the budgets.
 
 Accuracy (float64): well-conditioned problems against quadprog on 10^4
 random problems, ``|x - x*|_inf <= 1e-8`` (observed ~1e-13); the damped least
@@ -96,8 +99,12 @@ def default_max_iter(n: int, m: int) -> int:
 
 
 def default_max_outer(n: int, m: int) -> int:
-  """Default budget of proximal outer iterations (each one inner solve)."""
-  return 20
+  """Default budget of proximal outer iterations (each one inner solve).
+
+  100: nearly singular P (rank n - 2, 1e-13 I) needed up to ~60 in the
+  robustness classes; settled lanes of a batch cost no inner steps.
+  """
+  return 100
 
 
 def _check_shapes(P, q, lb, ub, G, h, names=("G", "h")):
@@ -155,8 +162,11 @@ def _solve_jvp(m, options, primals, tangents):
   sol = _outputs(f, m)
   dP, dq, dlb, dub, dG, dh, drow_lo = tangents
   n = P.shape[0]
-  P = 0.5 * (P + P.T)
   solved = f.status == QPStatus.SOLVED
+  # An unsolved lane's data may hold NaN: replaced, so that its zero
+  # tangent stays zero through the products below (0 * NaN is NaN).
+  P = jnp.where(solved, 0.5 * (P + P.T), jnp.eye(n, dtype=P.dtype))
+  G = jnp.where(solved, G, 0)
   x = jnp.where(solved, f.x, 0)
   at_bound = f.view.at_bound
   # Held values: a fixed variable (lb == ub) moves with the mean of the two,

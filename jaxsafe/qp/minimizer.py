@@ -5,12 +5,11 @@ into an equality-constrained one whose minimizer solves the reduced KKT
 system (:mod:`jaxsafe.qp.kkt`). Held bounds are set exactly, so
 ``lb <= x <= ub`` holds to the last bit where a bound is active. Two ways:
 
-* :func:`direct_minimizer`: the first try, for a positive definite P whose
-  iterations ran on P itself; box only it reads the iterations' last values
-  (no new factorization), with rows it solves the reduced system with one
-  refinement step.
-* :func:`refined_minimizer`: for any positive semidefinite P (the proximal
-  path of :mod:`jaxsafe.qp.proximal`): a regularized factorization refined
+* :func:`direct_minimizer`: the first try without rows, for a positive
+  definite P whose iterations ran on P itself: it reads the iterations' last
+  values (no new factorization).
+* :func:`refined_minimizer`: for any positive semidefinite P (every other
+  attempt of :mod:`jaxsafe.qp.proximal`): a regularized factorization refined
   against P (:func:`jaxsafe.qp.kkt.refined_kkt_solve`), backward stable
   whatever the conditioning, least-norm over a singular free subspace.
 
@@ -72,55 +71,41 @@ def view(active, side, n: int) -> WorkingSetView:
 
 def _held_values(w: WorkingSetView, lb, ub, G, h, row_lo):
   x_b = jnp.where(w.at_bound > 0, ub, jnp.where(w.at_bound < 0, lb, 0))
-  row_value = jnp.where(w.row_side > 0, h, row_lo)
+  row_value = None if h is None else jnp.where(w.row_side > 0, h, row_lo)
   return x_b, row_value
 
 
-def direct_minimizer(P, q, lb, ub, G, h, row_lo, w: WorkingSetView, u, values) -> Candidate:
-  """Minimizer on the working set for a positive definite P (the first try).
+def direct_minimizer(q, lb, ub, w: WorkingSetView, u, values) -> Candidate:
+  """Box-only minimizer of the first try (P positive definite, iterations on P).
+
+  With ``C = I`` the iterations' last values ``v0 - W u`` (computed from the
+  multipliers, no drift) are x; held bounds are set exactly.
 
   Args:
-    P, q, lb, ub, G, h, row_lo: the problem (rows ``row_lo <= G x <= h``).
+    q, lb, ub: the problem (no rows).
     w: the working set.
-    u: (p,) the iterations' signed multipliers (box part used box only).
-    values: (p,) the iterations' constraint values (box part used box only).
+    u: (n,) the iterations' signed multipliers (the bound multipliers).
+    values: (n,) the iterations' constraint values.
   """
-  n = P.shape[0]
-  m = G.shape[0]
-  x_b, row_value = _held_values(w, lb, ub, G, h, row_lo)
-  if not m:
-    # Box only: C = I, so the iterations' last values v0 - W u (computed from
-    # the multipliers, no drift) are x.
-    x = jnp.where(w.at_bound != 0, x_b, values[:n])
-    return Candidate(x, u[:n], u[n:], jnp.asarray(True))
-  # With rows, W mixes P^{-1} and G: recompute the minimizer on the working
-  # set from the reduced KKT system (backward stable; matters in float32).
-  r1 = -(q + P @ x_b)
-  r2 = jnp.where(w.rows, row_value - G @ x_b, 0)
-  free = w.at_bound == 0
-  x_f, mu, solve_ok = kkt.reduced_kkt_solve(P, G, free, w.rows, r1, r2)
-  # One step of iterative refinement: the Schur complement is formed as a
-  # product (its condition is squared), which costs digits in float32.
-  e1 = jnp.where(free, r1 - P @ x_f - G.T @ mu, 0)
-  e2 = jnp.where(w.rows, r2 - G @ x_f, 0)
-  dx, dmu, _ = kkt.reduced_kkt_solve(P, G, free, w.rows, e1, e2)
-  x_f, mu = x_f + dx, mu + dmu
-  x = x_b + x_f
-  z = jnp.where(w.at_bound == 0, 0, -(P @ x + q + G.T @ mu))
-  return Candidate(x, z, mu, solve_ok)
+  x_b, _ = _held_values(w, lb, ub, None, None, None)
+  x = jnp.where(w.at_bound != 0, x_b, values)
+  return Candidate(x, u, jnp.zeros((0,), q.dtype), jnp.asarray(True))
 
 
-def refined_minimizer(P, q, lb, ub, G, h, row_lo, w: WorkingSetView, delta) -> Candidate:
+def refined_minimizer(P, q, lb, ub, G, h, row_lo, w: WorkingSetView, delta, x_start) -> Candidate:
   """Minimizer on the working set for a positive SEMIdefinite P.
 
-  Where ``P_FF`` is singular on the free variables, the least-norm minimizer
-  over them (:func:`jaxsafe.qp.kkt.refined_kkt_solve`).
+  Refined from ``x_start`` (n,), the inner iterations' point: where ``P_FF``
+  is singular on the free variables, the minimizer nearest to it in the null
+  directions (:func:`jaxsafe.qp.kkt.refined_kkt_solve`), so that the outer
+  iterations' centres move along the solution set instead of back to 0.
   """
   x_b, row_value = _held_values(w, lb, ub, G, h, row_lo)
   free = w.at_bound == 0
   r1 = -(q + P @ x_b)
   r2 = jnp.where(w.rows, row_value - G @ x_b, 0)
-  x_f, mu, ok = kkt.refined_kkt_solve(P, G, free, w.rows, r1, r2, delta, REFINEMENT_STEPS)
+  x_f, mu, ok = kkt.refined_kkt_solve(P, G, free, w.rows, r1, r2, delta, REFINEMENT_STEPS,
+                                      x_start)
   x = x_b + x_f
   z = jnp.where(w.at_bound == 0, 0, -(P @ x + q + G.T @ mu))
   return Candidate(x, z, mu, ok)

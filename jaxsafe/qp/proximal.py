@@ -1,8 +1,10 @@
-"""Proximal-point outer iterations: ill-conditioned and semidefinite P.
+"""The attempts of one solve: the first try on P, then proximal-point outer iterations.
 
-A lane that the first try (the dual active set on P itself) did not settle
-runs here, as daqp does (Arnstrom, Bemporad, Axehill 2022): each outer
-iteration solves the strictly convex problem::
+Attempt 0 runs the dual active set on P itself (the first try of
+:mod:`jaxsafe.qp.layer`). A lane that it does not settle (ill-conditioned or
+singular P, rounding-misled working set, an uncertified infeasibility) goes
+on, as daqp does (Arnstrom, Bemporad, Axehill 2022): each outer iteration
+solves the strictly convex problem::
 
     min 1/2 x^T (P + eps I) x + (q - eps c)^T x   s.t. the same constraints
 
@@ -22,9 +24,12 @@ ill-conditioned ``H``), the next outer iteration solves the projection
 well conditioned as the rows themselves: it either finds a feasible point
 (the next centre) or a ray that the check accepts.
 
-The loop is a ``while_loop`` over outer iterations (no unrolling); under
-``vmap`` settled lanes run the inner iterations on the harmless dummy
-problem (:func:`jaxsafe.qp.lane.sanitize`), which costs no steps.
+One ``while_loop`` over the attempts holds every one of them (one copy of the
+inner solve, minimizer, KKT check and certificate in the program, so the
+compile time does not grow with the budget); its trip count is the batch's
+(:func:`jaxsafe.qp.schedule.any_lane`), and settled lanes run the inner
+iterations on the harmless dummy problem (:func:`jaxsafe.qp.lane.sanitize`),
+which costs no steps.
 """
 
 from __future__ import annotations
@@ -35,27 +40,33 @@ import jax
 import jax.numpy as jnp
 
 from jaxsafe.qp import certificate, kkt, minimizer, working_set
+from jaxsafe.qp.schedule import any_lane
 
 __all__ = ["ProximalResult", "proximal_solve", "default_rho"]
 
 
 def default_rho(dtype) -> float:
   """Relative proximal weight: the inner condition number is at most ~1 / rho."""
-  return 1e-7 if jnp.finfo(dtype).bits >= 64 else 1e-3
+  return 1e-6 if jnp.finfo(dtype).bits >= 64 else 1e-3
 
 
 class ProximalResult(NamedTuple):
-  """Outcome of the outer iterations for one lane."""
+  """Outcome of the attempts for one lane."""
 
-  x: jax.Array            # (n,) last polished minimizer
+  x: jax.Array            # (n,) last candidate minimizer
   z: jax.Array            # (n,)
   mu: jax.Array           # (m,)
   view: minimizer.WorkingSetView
   solved: jax.Array       # bool, passed the KKT check on the original data
   infeasible: jax.Array   # bool, a Farkas certificate was checked
   not_convex: jax.Array   # bool, P + eps I is not positive definite
-  iterations: jax.Array   # int32, inner working-set changes, all outer iterations
-  outer: jax.Array        # int32, outer iterations run
+  iterations: jax.Array   # int32, inner working-set changes, all attempts
+  outer: jax.Array        # int32, attempts run
+  primal: jax.Array       # scaled KKT residuals of the last candidate
+  dual: jax.Array
+  direct: jax.Array       # bool, settled by attempt 0 (its inverse, H are P's)
+  inverse: jax.Array      # (n, n) P^{-1} of attempt 0
+  H: jax.Array            # (p, p) its (W_AA)^{-1}
 
 
 class _State(NamedTuple):
@@ -68,15 +79,16 @@ class _State(NamedTuple):
 
 def proximal_solve(P, q, lb, ub, G, h, row_lo, settled, *, tol: float, kkt_tol: float,
                    max_iter: int, max_outer: int, rho: float, schedule: str) -> ProximalResult:
-  """Outer proximal iterations for one (screened, convex-by-assumption) problem.
+  """The first try and up to ``max_outer`` outer iterations for one problem.
 
   Args:
-    P: (n, n) symmetric positive semidefinite. q, lb, ub: (n,). G: (m, n).
+    P: (n, n) symmetric. q, lb, ub: (n,). G: (m, n).
     h, row_lo: (m,) rows ``row_lo <= G x <= h``.
-    settled: bool, the lane needs no outer iteration (runs the dummy).
+    settled: bool, the lane needs no attempt (failed screening: runs the dummy).
     tol, max_iter: inner iterations (:func:`jaxsafe.qp.working_set.working_set`).
-    kkt_tol: KKT tolerance of SOLVED. max_outer: static, most outer iterations.
-    rho: relative proximal weight. schedule: inner batch schedule.
+    kkt_tol: KKT tolerance of SOLVED. max_outer: static, most outer iterations
+      after the first try. rho: relative proximal weight. schedule: inner
+      batch schedule.
   """
   n = P.shape[0]
   m = G.shape[0]
@@ -88,12 +100,21 @@ def proximal_solve(P, q, lb, ub, G, h, row_lo, settled, *, tol: float, kkt_tol: 
   delta = jnp.maximum(minimizer.refinement_delta(P), jnp.finfo(dtype).tiny)
 
   def body(s: _State) -> _State:
-    P_k = jnp.where(s.probe, scale * eye, P + eps * eye)
-    q_k = jnp.where(s.probe, -scale * s.centre, q - eps * s.centre)
+    first = s.k == 0                      # unbatched: the loop counter of the batch
+    P_k = jnp.where(s.probe, scale * eye, jnp.where(first, P, P + eps * eye))
+    q_k = jnp.where(s.probe, -scale * s.centre, q - jnp.where(first, 0, eps) * s.centre)
     ws = working_set.working_set(P_k, q_k, lb, ub, G, h, row_lo, s.done, tol=tol,
                                  max_iter=max_iter, schedule=schedule)
     w = minimizer.view(ws.active, ws.side, n)
-    cand = minimizer.refined_minimizer(P, q, lb, ub, G, h, row_lo, w, delta)
+    if m:
+      cand = minimizer.refined_minimizer(P, q, lb, ub, G, h, row_lo, w, delta, ws.values[:n])
+    else:
+      # Box only, first try: the iterations ran on P itself and their last
+      # values are x (no factorization); later attempts refine against P.
+      cand = jax.lax.cond(
+          first, lambda: minimizer.direct_minimizer(q, lb, ub, w, jnp.where(ws.active, ws.u, 0),
+                                                   ws.values),
+          lambda: minimizer.refined_minimizer(P, q, lb, ub, G, h, row_lo, w, delta, ws.values[:n]))
     res = kkt.kkt_residuals(P, q, lb, ub, G, h, cand.x, cand.z, cand.mu, w.at_bound,
                             row_lo, w.row_side)
     live = ~s.done
@@ -102,28 +123,38 @@ def proximal_solve(P, q, lb, ub, G, h, row_lo, settled, *, tol: float, kkt_tol: 
     ray = certificate.dual_ray(ws.inverse, ws.H, ws.blocking, ws.blocking_side, G)
     infeasible = live & ws.infeasible & certificate.certifies_infeasible(
         ray, lb, ub, G, h, row_lo, kkt_tol)
-    not_convex = live & ~s.probe & ~ws.positive_definite
+    # P itself may be singular (the first try says nothing then); P + eps I not.
+    not_convex = live & ~first & ~s.probe & ~ws.positive_definite
     finite = jnp.all(jnp.isfinite(cand.x))
-    # Next centre: the polished minimizer (or, after a projection that found
-    # the constraints feasible, the projected point); unchanged after an
+    # Next centre: 0 after the first try (the outer iterations start there),
+    # then the polished minimizer (or, after a projection that found the
+    # constraints feasible, the projected point); unchanged after an
     # uncertified infeasible verdict, which the projection settles next.
     x_sub = jnp.where(w.at_bound != 0, jnp.where(w.at_bound > 0, ub, lb), ws.values[:n])
     centre = jnp.where(ws.infeasible, s.centre,
                        jnp.where(s.probe | ~finite, x_sub, cand.x))
+    centre = jnp.where(first, 0, centre)
     probe = ws.infeasible & ~infeasible
     new = ProximalResult(cand.x, cand.z, cand.mu, w, solved, infeasible, not_convex,
-                         s.res.iterations + ws.iterations, s.res.outer + 1)
+                         s.res.iterations + ws.iterations, s.res.outer + 1, res.primal, res.dual,
+                         first & (solved | infeasible), jnp.where(first, ws.inverse, s.res.inverse),
+                         jnp.where(first, ws.H, s.res.H))
     res_out = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, s.res)
     return _State(s.k + 1, jnp.where(live, centre, s.centre), jnp.where(live, probe, s.probe),
                   s.done | solved | infeasible | not_convex, res_out)
 
   zero_n = jnp.zeros((n,), dtype)
+  p = n + m
   init_res = ProximalResult(
       zero_n, zero_n, jnp.zeros((m,), dtype),
       minimizer.WorkingSetView(jnp.zeros((n,), jnp.int32), jnp.zeros((m,), bool),
                                jnp.ones((m,), dtype)),
       jnp.asarray(False), jnp.asarray(False), jnp.asarray(False),
-      jnp.asarray(0, jnp.int32), jnp.asarray(0, jnp.int32))
+      jnp.asarray(0, jnp.int32), jnp.asarray(0, jnp.int32), jnp.asarray(jnp.inf, dtype),
+      jnp.asarray(jnp.inf, dtype), jnp.asarray(False), eye, jnp.zeros((p, p), dtype))
   init = _State(jnp.asarray(0, jnp.int32), zero_n, jnp.asarray(False), settled, init_res)
-  final = jax.lax.while_loop(lambda s: ~s.done & (s.k < max_outer), body, init)
+  # The predicate is one bool for the whole batch (any lane still running),
+  # so that the counter k stays unbatched and the first try's box-only
+  # shortcut above is a branch, not a select.
+  final = jax.lax.while_loop(lambda s: any_lane(~s.done) & (s.k <= max_outer), body, init)
   return final.res

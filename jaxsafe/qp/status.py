@@ -37,7 +37,7 @@ class QPStatus(enum.IntEnum):
   """NaN in any input, or +-inf in P, q or G (bounds and h may be infinite)."""
   NOT_POSITIVE_DEFINITE = 5
   """P is not positive semidefinite: ``P + eps I`` (``eps = rho max P_ii``,
-  rho 1e-7 in float64) has a non-positive pivot; the problem is not convex.
+  rho 1e-6 in float64) has a non-positive pivot; the problem is not convex.
   (A singular but semidefinite P, e.g. least squares with zero damping, is
   solved.)"""
 

@@ -1,6 +1,7 @@
 """Regenerates tests/data/pinned.npz: results of jaxsafe pinned before a refactor.
 
-Run from the repository root: ``python tests/data/make_pinned.py``. The arrays
+Run from the repository root: ``python tests/data/make_pinned.py`` (all groups)
+or ``python tests/data/make_pinned.py qp`` (one group, the others kept). The arrays
 are compared bitwise by tests/test_pinned.py, so a change that alters any
 verdict, distance, QP solution or sweep label must say why and regenerate them.
 Each entry is computed through the public API only.
@@ -140,11 +141,17 @@ def joint_entries(out):
   out["joint_loop/q"], out["joint_loop/infeasible"] = np.asarray(tr.q), np.asarray(tr.infeasible)
 
 
-def main():
+def main(argv=None):
+  """``make_pinned.py`` regenerates every group; ``make_pinned.py qp`` (or
+  ``joint``, ``scenes``) only that group's arrays, keeping the others."""
+  groups = {"joint": joint_entries, "qp": qp_entries, "scenes": scene_entries}
+  argv = sys.argv[1:] if argv is None else argv
   out = {}
-  joint_entries(out)
-  qp_entries(out)
-  scene_entries(out)
+  if argv:
+    with np.load(OUT) as data:
+      out = {k: data[k] for k in data.files}
+  for name in argv or groups:
+    groups[name](out)
   np.savez_compressed(OUT, **out)
   print(f"wrote {len(out)} arrays to {OUT} ({os.path.getsize(OUT) / 1e3:.0f} kB)")
 
