@@ -137,9 +137,11 @@ def test_schedules_agree(problem_sets, float64_results):
       for field in ("status", "active_bounds", "active_rows", "iterations"):
         np.testing.assert_array_equal(np.asarray(getattr(other, field)),
                                       np.asarray(getattr(sol, field)), err_msg=f"{name}: {field}")
-      for field in ("x", "bound_multipliers", "row_multipliers"):
+      # Multipliers come from the stationarity of a refined solve whose
+      # start (the iterations' point) differs at rounding level: 1e-8.
+      for field, atol in (("x", 1e-10), ("bound_multipliers", 1e-8), ("row_multipliers", 1e-8)):
         np.testing.assert_allclose(np.asarray(getattr(other, field)), np.asarray(getattr(sol, field)),
-                                   rtol=0, atol=1e-10, err_msg=f"{name}: {field}")
+                                   rtol=0, atol=atol, err_msg=f"{name}: {field}")
     # Gradients agree to rounding amplified by the conditioning of the
     # working set (the two XLA schedules differ as much on the row sets).
     for g_native, g_lock in zip(grads[kernel](*args), grads["lockstep"](*args)):
@@ -327,12 +329,20 @@ def test_fixed_variable_lb_equals_ub():
 
 
 def test_singular_least_squares_without_damping():
+  """Rank-deficient A, damping 0: the least-norm minimizer (no bound active)."""
   A = jnp.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0]])   # rank 2 < 3
   sol = solve_least_squares(A, jnp.ones(2), -jnp.ones(3), jnp.ones(3), damping=0.0)
-  assert sol.status == QPStatus.NOT_POSITIVE_DEFINITE
-  assert np.all(np.isnan(np.asarray(sol.x)))
+  assert sol.status == QPStatus.SOLVED
+  np.testing.assert_allclose(np.asarray(sol.x), [1 / 3, 2 / 3, 1 / 3], atol=1e-10)
   sol = solve_least_squares(A, jnp.ones(2), -jnp.ones(3), jnp.ones(3), damping=1e-3)
   assert sol.status == QPStatus.SOLVED
+
+
+def test_indefinite_P_is_reported():
+  P = jnp.array([[1.0, 0.0], [0.0, -1.0]])
+  sol = solve_qp(P, jnp.zeros(2), -jnp.ones(2), jnp.ones(2))
+  assert sol.status == QPStatus.NOT_POSITIVE_DEFINITE
+  assert np.all(np.isnan(np.asarray(sol.x)))
 
 
 @pytest.mark.parametrize("field", ["P", "q", "lb", "ub", "G", "h"])

@@ -1,10 +1,13 @@
-"""Small dense linear algebra for one matrix, unrolled over its static size.
+"""Small dense linear algebra for one matrix, as column operations.
 
-The QP layer factors matrices of size 1..~24 a few times per solve. XLA's
+The QP layer factors matrices of size 1..~70 a few times per solve. XLA's
 LAPACK calls on CPU cost about a microsecond per matrix however small, so a
 batch of thousands of tiny factorizations would be all call overhead. Written
-as ``p`` column operations (``p`` static), the same code vectorizes across the
-batch under ``jax.vmap`` on CPU and GPU.
+as ``p`` column operations, the same code vectorizes across the batch under
+``jax.vmap`` on CPU and GPU. Each function is one ``fori_loop`` over the
+columns at every size, so that the compile time does not grow with the size
+(unrolled, a Cholesky of 7 columns is 28 column operations, of 40 columns
+800, and the layer factors several times per solve).
 
 Functions take ONE matrix; ``jax.vmap`` the caller. No pivoting: they are for
 symmetric positive definite matrices. A masked matrix (identity on the rows
@@ -13,9 +16,10 @@ and columns switched off) stays positive definite.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
-__all__ = ["masked_matrix", "spd_inverse", "cholesky", "solve_lower", "solve_upper_transposed", "cho_solve"]
+__all__ = ["masked_matrix", "spd_inverse"]
 
 
 def masked_matrix(M, mask):
@@ -31,64 +35,6 @@ def masked_matrix(M, mask):
   both = mask[:, None] & mask[None, :]
   eye = jnp.eye(M.shape[-1], dtype=bool)
   return jnp.where(both, M, jnp.where(eye, 1, 0).astype(M.dtype))
-
-
-def cholesky(M, pivot_floor):
-  """Lower Cholesky factor ``M = L L^T`` with a definiteness test.
-
-  Args:
-    M: (p, p) symmetric matrix.
-    pivot_floor: scalar; a pivot ``M_jj - sum_k L_jk^2`` at or below it marks
-      M as not (numerically) positive definite; it is replaced by 1 so that L
-      stays finite.
-
-  Returns:
-    (L, ok): L (p, p) lower triangular; ok, bool, all pivots > pivot_floor.
-  """
-  p = M.shape[-1]
-  cols = []
-  ok = jnp.asarray(True)
-  rows = jnp.arange(p)
-  for j in range(p):
-    acc = M[:, j]
-    for k in range(j):
-      acc = acc - cols[k] * cols[k][j]
-    d = acc[j]
-    good = d > pivot_floor
-    ok = ok & good
-    root = jnp.sqrt(jnp.where(good, d, jnp.ones_like(d)))
-    col = jnp.where(rows > j, acc / root, jnp.where(rows == j, root, 0)).astype(M.dtype)
-    cols.append(col)
-  return jnp.stack(cols, axis=1), ok
-
-
-def solve_lower(L, b):
-  """Solves ``L y = b`` by forward substitution; b is (p,) or (p, k)."""
-  p = L.shape[-1]
-  ys = []
-  for i in range(p):
-    acc = b[i]
-    for k in range(i):
-      acc = acc - L[i, k] * ys[k]
-    ys.append(acc / L[i, i])
-  return jnp.stack(ys, axis=0)
-
-
-def solve_upper_transposed(L, y):
-  """Solves ``L^T x = y`` by back substitution; y is (p,) or (p, k)."""
-  p = L.shape[-1]
-  xs = [None] * p
-  for i in reversed(range(p)):
-    acc = y[i]
-    for k in range(i + 1, p):
-      acc = acc - L[k, i] * xs[k]
-    xs[i] = acc / L[i, i]
-  return jnp.stack(xs, axis=0)
-
-
-def cho_solve(L, b):
-  """Solves ``L L^T x = b``; b is (p,) or (p, k)."""
-  return solve_upper_transposed(L, solve_lower(L, b))
 
 
 def spd_inverse(M, pivot_floor):
@@ -110,15 +56,15 @@ def spd_inverse(M, pivot_floor):
   """
   p = M.shape[-1]
   idx = jnp.arange(p)
-  ok = jnp.asarray(True)
-  A = M
-  for k in range(p):
+
+  def pivot_step(k, carry):
+    A, ok = carry
     piv = A[k, k]
     good = piv > pivot_floor
-    ok = ok & good
     piv = jnp.where(good, piv, jnp.ones_like(piv))
     ek = idx == k
     row = jnp.where(ek, 1, A[k, :]) / piv
     col = jnp.where(ek, -1, A[:, k])
-    A = jnp.where(ek[:, None] | ek[None, :], 0, A) - jnp.outer(col, row)
-  return A, ok
+    return jnp.where(ek[:, None] | ek[None, :], 0, A) - jnp.outer(col, row), ok & good
+
+  return jax.lax.fori_loop(0, p, pivot_step, (M, jnp.asarray(True)))
