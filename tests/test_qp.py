@@ -22,7 +22,9 @@ solve_qp = jax.jit(_solve_qp, static_argnames=("max_iter", "tol", "kkt_tol", "th
 solve_least_squares = jax.jit(_solve_least_squares,
                               static_argnames=("max_iter", "tol", "kkt_tol", "throw"))
 
-SIZES = list(range(2, 13))
+# Each problem shape is one XLA compile (tens of seconds on 2 cores): four sizes,
+# many problems each.
+SIZES = [2, 5, 7, 12]
 # float32 accuracy (stated in jaxsafe.qp.layer): |x - x*|_inf <= bound (1 + |x*|_inf)
 # with bound 1e-4 for box-only problems and 5e-3 with rows G x <= h, for
 # cond(P) <= ~1e3 (the rounding of the data to float32 alone moves x* by
@@ -88,10 +90,10 @@ def run_batch(pb, dtype):
 def problem_sets():
   rng = np.random.default_rng(20260101)
   sets = []
-  for n in SIZES:                       # 11 sizes x 800 = 8800 box-only problems
-    sets.append(random_problems(rng, n, 0, 800))
-  for n, m in ((4, 3), (7, 6), (12, 6)):  # 3 x 600 = 1800 with rows G x <= h
-    sets.append(random_problems(rng, n, m, 600))
+  for n in SIZES:                       # 4 sizes x 2000 = 8000 box-only problems
+    sets.append(random_problems(rng, n, 0, 2000))
+  for n, m in ((4, 3), (7, 6), (12, 6)):  # 3 x 800 = 2400 with rows G x <= h
+    sets.append(random_problems(rng, n, m, 800))
   return sets
 
 
@@ -115,6 +117,7 @@ def test_matches_quadprog_float64(problem_sets, float64_results):
   assert total >= 10_000
 
 
+@pytest.mark.slow  # 16 more compiles; test_qp_robust compares the schedules in the fast set
 def test_schedules_agree(problem_sets, float64_results):
   """The three batch schedules take the same iterations: the compiled kernel
   (CPU default, the one the quadprog comparison above ran), compacted lanes
@@ -178,7 +181,7 @@ def test_agrees_with_daqp_on_rows():
 
 def test_float32_error_bound(problem_sets):
   # Sizes 2, 7, 12 box-only and 7 variables with 6 rows (first 400 of each).
-  for pb in (problem_sets[0], problem_sets[5], problem_sets[10], problem_sets[12]):
+  for pb in (problem_sets[0], problem_sets[2], problem_sets[3], problem_sets[5]):
     pb = {k: v[:400] for k, v in pb.items()}
     sol = run_batch(pb, jnp.float32)
     assert sol.x.dtype == jnp.float32
@@ -249,7 +252,7 @@ def test_least_squares_gradients():
                                atol=2e-7, rtol=1e-6)
 
 
-@pytest.mark.parametrize("n,m,seed", [(5, 0, 11), (6, 4, 12)])
+@pytest.mark.parametrize("n,m,seed", [(5, 0, 11), pytest.param(6, 4, 12, marks=pytest.mark.slow)])
 def test_forward_mode_matches_reverse_mode_and_finite_differences(n, m, seed):
   # jvp and jacfwd come from the same custom_jvp rule whose transpose gives
   # grad: both must agree with each other and with central differences.
