@@ -18,8 +18,13 @@ def add_parser(sub):
   p.add_argument("--experiment", type=int, choices=(1, 2, 3), required=True)
   p.add_argument("--mode", choices=("naive", "compatible", "alg1", "alg2"), default=None,
                  help="default: the paper's (1: naive and compatible, 2: alg1, 3: alg2 and alg1)")
-  p.add_argument("--execution", choices=("exact",), default="exact",
-                 help="exact execution q(k+1) = q(k) + dt qdot(k+1) (MJX dynamics: not yet)")
+  p.add_argument("--execution", choices=("exact", "mjx"), default="exact",
+                 help="exact: q(k+1) = q(k) + dt qdot(k+1); mjx: MJX dynamics, the command as "
+                 "the setpoint of joint velocity servos (mjx.step, --substeps per period)")
+  p.add_argument("--servo-time-constant", type=float, default=0.02,
+                 help="--execution mjx: time constant tau of each joint's velocity servo [s]")
+  p.add_argument("--substeps", type=int, default=4,
+                 help="--execution mjx: physics steps per control period")
   p.add_argument("--dt", type=float, default=None, help="control period [s]")
   p.add_argument("--duration", type=float, default=None, help="length of the run [s]")
   p.add_argument("--out", required=True, help="output directory")
@@ -37,11 +42,15 @@ def run(args) -> int:
   import matplotlib.pyplot as plt
   import numpy as np
 
-  from jaxsafe.controller.experiments import experiment, run_experiment, trace_metrics
+  from jaxsafe.controller.experiments import (experiment, run_experiment, run_experiment_mjx,
+                                              trace_metrics)
+  from jaxsafe.controller.servo import predicted_joint_envelope
   from jaxsafe.controller.figures import plot_run
 
   if args.dt is not None and not (args.dt > 0 and np.isfinite(args.dt)):
     raise ValueError(f"--dt must be a finite number > 0, got {args.dt}")
+  if not (args.servo_time_constant > 0 and args.substeps >= 1):
+    raise ValueError("--servo-time-constant must be > 0 and --substeps >= 1")
   if args.duration is not None and not args.duration > 0:
     raise ValueError(f"--duration must be > 0, got {args.duration}")
   os.makedirs(args.out, exist_ok=True)
@@ -50,8 +59,17 @@ def run(args) -> int:
   for mode in modes:
     exp = experiment(args.experiment, mode, dt=args.dt, duration=args.duration)
     t0 = time.perf_counter()
-    trace = run_experiment(exp)
+    if args.execution == "mjx":
+      trace, tracking = run_experiment_mjx(exp, args.servo_time_constant, args.substeps)
+    else:
+      trace = run_experiment(exp)
     metrics = trace_metrics(exp, trace)
+    if args.execution == "mjx":
+      metrics["servo_time_constant_s"] = args.servo_time_constant
+      metrics["max_tracking_error_rad"] = float(np.abs(np.asarray(tracking.tracking_error)).max())
+      metrics["predicted_joint_envelope_rad"] = float(np.max(np.asarray(
+          predicted_joint_envelope(exp.limits, args.servo_time_constant))))
+      metrics["joint_envelope_rad"] = float(np.max(np.asarray(exp.limits.envelope)))
     metrics["seconds_including_compile"] = time.perf_counter() - t0
     distance = metrics.pop("_distance")
     fig = plot_run(exp, trace, distance, title=f"experiment {args.experiment}, mode {mode}")

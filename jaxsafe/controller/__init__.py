@@ -5,12 +5,16 @@ Modules:
   segment: the certified check of an executed step and the stop after it.
   step: the optax-style ``init`` / ``step`` pair (:func:`make_controller`).
   loop: exact-execution closed loops (``lax.scan``) and the batched safety filter.
+  servo: closed loops in MJX dynamics on joint velocity servos; the envelope they need.
+  campaign: the safety campaign's harness (random / adversarial commands, verdicts).
   experiments: the three experiments of Sect. 5 and their metrics.
 """
 
 from jaxsafe.controller.config import MODES, ControllerConfig
 from jaxsafe.controller.loop import LoopTrace, closed_loop, closed_loop_batch, filter_batch
 from jaxsafe.controller.segment import segment_and_stop_check, virtual_predecessor_velocity
+from jaxsafe.controller.servo import (MjxTrace, mjx_closed_loop, mjx_closed_loop_batch,
+                                      predicted_joint_envelope, servo_model)
 from jaxsafe.controller.step import (STEP_REASON_NAMES, Controller, ControllerState, StepInfo,
                                      StepReason, make_controller, site_jacobian,
                                      smooth_avoidance_rows)
@@ -18,4 +22,6 @@ from jaxsafe.controller.step import (STEP_REASON_NAMES, Controller, ControllerSt
 __all__ = ["MODES", "ControllerConfig", "Controller", "ControllerState", "StepInfo",
            "StepReason", "STEP_REASON_NAMES", "make_controller", "site_jacobian",
            "smooth_avoidance_rows", "segment_and_stop_check", "virtual_predecessor_velocity",
-           "LoopTrace", "closed_loop", "closed_loop_batch", "filter_batch"]
+           "LoopTrace", "closed_loop", "closed_loop_batch", "filter_batch",
+           "MjxTrace", "mjx_closed_loop", "mjx_closed_loop_batch", "predicted_joint_envelope",
+           "servo_model"]

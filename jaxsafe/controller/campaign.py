@@ -9,7 +9,7 @@ executed step the campaign counts: positions outside the controller limits
 (q_min + e_j, q_max - e_j), executed segments (and the stop after them) that
 the certified continuous-time ASB check does not clear of e_c, and steps
 whose verdict was not OK but whose command was not exactly the stop (32).
-Used by ``benchmarks/controller_campaign.py`` and the tests.
+Used by ``benchmarks/controller_campaign.py``.
 """
 
 from __future__ import annotations

@@ -29,7 +29,8 @@ from jaxsafe.controller.step import StepReason, make_controller
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import load_bundled_scene
 
-__all__ = ["Experiment", "experiment", "run_experiment", "trace_metrics", "PAPER"]
+__all__ = ["Experiment", "experiment", "run_experiment", "run_experiment_mjx", "trace_metrics",
+           "PAPER"]
 
 PLANAR_JOINTS = ("j2_shoulder", "j3_elbow", "j5_pitch")
 
@@ -130,6 +131,25 @@ def run_experiment(exp: Experiment) -> LoopTrace:
   fn = jax.jit(lambda q0: closed_loop(controller, q0, jnp.zeros_like(q0), desired_function(exp),
                                       exp.num_steps))
   return jax.block_until_ready(fn(jnp.asarray(exp.q0, exp.limits.dtype)))
+
+
+def run_experiment_mjx(exp: Experiment, time_constant: float = 0.02, substeps: int = 4):
+  """The experiment in MJX dynamics on velocity servos (:mod:`jaxsafe.controller.servo`).
+
+  Returns:
+    (trace, tracking): ``trace`` a :class:`LoopTrace` of the measured positions
+    and the commands sent (for :func:`trace_metrics` and the figures);
+    ``tracking`` the :class:`~jaxsafe.controller.servo.MjxTrace`.
+  """
+  from jaxsafe.controller.servo import mjx_closed_loop, servo_model
+  controller = make_controller(exp.scene, exp.limits, exp.config)
+  model = servo_model(exp.scene.source, time_constant, exp.config.dt, substeps)
+  fn = jax.jit(lambda q0: mjx_closed_loop(controller, exp.scene, model, q0,
+                                          desired_function(exp), exp.num_steps, substeps))
+  tr = jax.block_until_ready(fn(jnp.asarray(exp.q0, exp.limits.dtype)))
+  zero = jnp.zeros_like(tr.command[:1])
+  desired = jnp.zeros((exp.num_steps, 3), tr.q.dtype)  # not recorded in MJX runs
+  return LoopTrace(tr.q, jnp.concatenate([zero, tr.command]), desired, tr.info), tr
 
 
 def trace_metrics(exp: Experiment, trace: LoopTrace) -> dict:
