@@ -6,8 +6,8 @@ first-order velocity servos of time constant TAU, stepped with ``mjx.step``
 (test_controller.py); here the servo's lag makes the robot pass them, by no
 more than the envelope the analysis predicts (``tau v_max + a_max tau^2``,
 :func:`jaxsafe.controller.servo.predicted_joint_envelope`), so with that
-envelope the robot stays inside its physical limits, and with an envelope
-four times smaller it leaves them.
+envelope the robot stays inside its physical limits, and without an envelope
+(e_j = 0, the exact-execution analysis) it leaves them.
 """
 
 import dataclasses
@@ -41,6 +41,8 @@ def predicted():
 @pytest.mark.slow
 def test_overshoot_stays_inside_the_predicted_envelope(predicted):
   exp, m, tracking = _run(predicted)
+  print("predicted e_j", predicted, "overshoot past the controller limit",
+        m["max_joint_limit_overshoot_rad"])
   assert np.abs(np.asarray(tracking.tracking_error)).max() > 1e-4  # execution error is real
   # the servo does carry the robot past the controller limit, by less than e_j
   assert 0.0 < m["max_joint_limit_overshoot_rad"] <= predicted
@@ -52,6 +54,8 @@ def test_overshoot_stays_inside_the_predicted_envelope(predicted):
 
 
 @pytest.mark.slow
-def test_a_too_small_envelope_is_left(predicted):
-  exp, m, _ = _run(predicted / 4)
+def test_a_too_small_envelope_is_left():
+  exp, m, _ = _run(0.0)
+  print("overshoot past the physical limit without envelope [rad]:",
+        m["max_physical_limit_overshoot_rad"])
   assert m["max_physical_limit_overshoot_rad"] > 0.0

@@ -14,7 +14,7 @@ def test_there_are_notebooks():
 
 
 # notebooks that compile the full scene ASB check run in the slow set (CI: -m slow)
-SLOW_NOTEBOOKS = {"asb_cutterhead.ipynb"}
+SLOW_NOTEBOOKS = {"asb_cutterhead.ipynb", "paper_experiments.ipynb"}
 
 
 @pytest.mark.parametrize("path", [

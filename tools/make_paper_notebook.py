@@ -1,0 +1,68 @@
+"""Writes notebooks/paper_experiments.ipynb (no outputs). Rerun after editing the cells here."""
+
+import nbformat as nbf
+
+cells = []
+md = lambda s: cells.append(nbf.v4.new_markdown_cell(s))
+code = lambda s: cells.append(nbf.v4.new_code_cell(s))
+
+md("""# The three experiments of Rubrecht et al. (2012), Sect. 5, in closed loop
+
+Exact execution (Sect. 2: `q(k+1) = q(k) + dt qdot(k+1)`), the paper's limits and envelopes, short
+durations so that the notebook runs on a CPU (the CLI `jaxsafe simulate --experiment 1|2|3 --out DIR`
+runs them at full length). Each run gives the counterparts of Figs. 10, 11 and 13 and the numbers of
+`results.json`; the table at the end puts them next to the paper's.
+
+1. fold-up to the joint limits: ±1.0 rad, ±1.5 rad/s, ±2.0 rad/s², 3 joints, naive F_P vs compatible F_P';
+2. cutter-head clutter with Algorithm 1: a = 1.0 rad/s², ASB deceleration 0.9, e_j = 0.1 rad, e_c = 0.1 m;
+3. plane with Algorithm 2 and SAT: d_i = 0.15 m, d_s = 0.07 m, e_c = 0.05 m, chatter against Algorithm 1.""")
+code("""import jax
+jax.config.update("jax_enable_x64", True)
+import matplotlib.pyplot as plt
+from jaxsafe.controller.experiments import experiment, run_experiment, trace_metrics
+from jaxsafe.controller.figures import plot_run
+
+rows = {}
+def run(number, mode, duration):
+    exp = experiment(number, mode, duration=duration)
+    trace = run_experiment(exp)
+    metrics = trace_metrics(exp, trace)
+    distance = metrics.pop("_distance")
+    plot_run(exp, trace, distance, title=f"experiment {number}, {mode}, {duration:g} s")
+    rows[(number, mode)] = metrics
+    return metrics""")
+md("""## Experiment 1: naive F_P (18)-(19) against compatible F_P' (26)-(29)
+
+The paper: the naive constraints could overshoot the position limit by up to `1.5² / (2·2) = 0.56` rad
+(the stop from the velocity limit); the compatible ones never do in exact execution (the real robot
+showed 0.03 rad, an execution error).""")
+code("""for mode in ("naive", "compatible"):
+    m = run(1, mode, 3.0)
+    print(mode, "overshoot past the controller limit:", round(m["max_joint_limit_overshoot_rad"], 4), "rad")""")
+md("""## Experiment 2: cutter head, Algorithm 1
+
+The approaches end inside e_c's neighbourhood without collision; the ASB takes over at the arrivals,
+which makes the accelerations chatter.""")
+code("""m = run(2, "alg1", 4.0)
+print("min distance", round(m["min_distance_m"], 4), "m; collisions", m["collisions"],
+      "; ASB take-overs", m["asb_takeovers"])""")
+md("""## Experiment 3: plane, Algorithm 2 with SAT against Algorithm 1
+
+Chatter: total variation of the commanded acceleration per second [rad/s³] and ASB take-overs per second.""")
+code("""for mode in ("alg2", "alg1"):
+    m = run(3, mode, 3.0)
+    print(mode, "min distance", round(m["min_distance_m"], 4), "m; chatter", m["chatter"])""")
+md("""## Results against the paper""")
+code("""keys = ("max_joint_limit_overshoot_rad", "min_distance_m", "collisions", "infeasible_steps", "asb_takeovers")
+print(f"{'run':18s}" + "".join(f"{k[:22]:>24s}" for k in keys) + f"{'chatter TV/s':>16s}")
+for (number, mode), m in rows.items():
+    print(f"{f'exp {number} {mode}':18s}" + "".join(f"{m[k]:24.4g}" for k in keys)
+          + f"{m['chatter']['acceleration_total_variation_per_s']:16.4g}")
+print()
+for number in (1, 2, 3):
+    print(f"paper, experiment {number}:", rows[next(k for k in rows if k[0] == number)]["paper"])""")
+
+nb = nbf.v4.new_notebook()
+nb.cells = cells
+nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+nbf.write(nb, "notebooks/paper_experiments.ipynb")
