@@ -159,8 +159,9 @@ def bench_filter(mode, batch, steps, repeats):
       _, stops = jax.block_until_ready(exe(data, states, key))
       ts.append(time.perf_counter() - t0)
     t = float(np.median(ts))
-    out[name] = {"lower_s": lower_s, "compile_s": compile_s, "run_s": t,
+    out[name] = {"lower_s": lower_s, "compile_s": compile_s, "run_s": t, "runs_s": ts,
                  "control_steps_per_s": batch * steps / t, "stops_sent": int(stops)}
+    print(name, json.dumps(out[name]), flush=True)
   out["cost_of_safety_ratio"] = out["filter"]["run_s"] / out["plain"]["run_s"]
   return out
 
