@@ -118,11 +118,12 @@ def test_naive_mode_violates_in_the_same_harness():
 
 
 def test_experiment1_overshoot_naive_vs_compatible():
-  naive = experiment(1, "naive", duration=2.5)
+  # the elbow crosses its limit near its velocity limit at ~1.5 s; its stop ends before 3 s
+  naive = experiment(1, "naive", duration=3.0)
   m_naive = trace_metrics(naive, run_experiment(naive))
   # the paper: up to 1.5^2 / (2 * 2) = 0.5625 rad past the limit with naive F_P
-  assert 0.4 < m_naive["max_joint_limit_overshoot_rad"] <= 0.5625
-  compatible = experiment(1, "compatible", duration=2.5)
+  assert 0.55 < m_naive["max_joint_limit_overshoot_rad"] <= 0.5625
+  compatible = experiment(1, "compatible", duration=3.0)
   m_comp = trace_metrics(compatible, run_experiment(compatible))
   assert m_comp["max_joint_limit_overshoot_rad"] == 0.0
   assert m_comp["infeasible_steps"] == 0
