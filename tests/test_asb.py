@@ -406,6 +406,7 @@ def test_float32_joint_limit_verdict_is_conservative_at_the_limit(sweep_cases):
   assert not np.any(np.asarray(r.safe) & past)
 
 
+@pytest.mark.slow  # four programs (two budgets, compacted and lockstep); test_lanes checks the compaction
 def test_verdict_does_not_depend_on_the_batch(reference_scene):
   """Each candidate gets its whole budget whatever the batch holds: the
   compacted batch (few slots, many refills) equals a lockstep vmap of the

@@ -55,7 +55,8 @@ def test_command_matches_equation_32():
     np.testing.assert_allclose(got, want, atol=1e-15)
 
 
-@pytest.mark.parametrize("alpha", [1.0, 0.9])
+# ASB2 (alpha < 1) compiles the same loop again: slow set (CI: -m slow).
+@pytest.mark.parametrize("alpha", [1.0, pytest.param(0.9, marks=pytest.mark.slow)])
 def test_closed_form_equals_step_by_step_loop(alpha):
   rng = np.random.default_rng(1)
   limits = JointLimits.create(-np.ones(3), np.ones(3), 2.0, [2.0, 1.0, 3.0],

@@ -293,6 +293,7 @@ def test_derivatives_zero_for_unsolved_lanes():
     assert np.all(np.asarray(g) == 0)
 
 
+@pytest.mark.slow  # gradients through vmap are also checked in test_qp_native and test_qp_robust
 def test_vmap_of_grad_works():
   rng = np.random.default_rng(8)
   pb = random_problems(rng, 4, 2, 16)

@@ -118,6 +118,7 @@ def test_results_do_not_depend_on_how_the_batch_is_split_over_threads(monkeypatc
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow  # four more compiles of the kernel path
 def test_nested_vmap_and_gradients_through_the_kernel():
   pb = random_problems(np.random.default_rng(7), 4, 3, 128)
   args = _args(pb)

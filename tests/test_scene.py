@@ -341,6 +341,7 @@ def grazing(scenes):
   return {k: _grazing_configs(s, k) for k in ("box_edge", "cyl_side")}
 
 
+@pytest.mark.slow  # MuJoCo C searches for grazing cutter-head configurations (tens of seconds)
 @pytest.mark.parametrize("kind", ["box_edge", "cyl_side"])
 def test_grazing_box_edge_and_cylinder_side(kind, grazing, dist_fns):
   scene, fn = dist_fns["cutterhead"]
@@ -400,6 +401,7 @@ def _check_rows_by_fd(scene, pair_fn, q, rows, body_pair, bodies):
   return checked
 
 
+@pytest.mark.slow  # a second cutter-head program (the screened path)
 def test_screened_distances_are_lower_bounds(dist_fns):
   """Cylinder pairs bounded by boxes: d <= exact everywhere, == where exact."""
   scene, fn = dist_fns["cutterhead"]
