@@ -5,6 +5,16 @@ with ``-m slow`` after the README command) are left out of a plain
 ``python -m pytest`` run. They run whenever the command line selects tests
 itself: ``-m`` (``-m slow``, ``-m ""`` for everything), ``-k`` or test ids
 (``tests/test_pinned.py::test_scenes_and_asb_pinned``).
+
+The plain run (the README's test command) compiles with XLA's backend
+optimization level 0 (``--xla_backend_optimization_level=0``): LLVM's code
+generation is most of a test's compile time on 2 cores, and the suite runs
+each program a few times only (the whole set: 9.0 -> 5.7 min on the 2-core
+VM). The HLO passes (fusion, simplification) are the same; results may differ
+in the last bits where a sum is fused or reassociated differently, which no
+test may depend on. Runs that select tests themselves (the slow set, a test id)
+keep XLA's default level, so CI compiles at both. An ``XLA_FLAGS`` that names
+a level itself is left alone.
 """
 
 import os
@@ -18,13 +28,21 @@ import uuid  # noqa: E402
 
 import jax  # noqa: E402
 
+FAST_COMPILE_FLAG = "--xla_backend_optimization_level=0"
+
 jax.config.update("jax_enable_x64", True)
 
 
 def pytest_configure(config):
-  """A compilation cache for this run only (fresh each run; pytest-xdist's workers
-  share it through the run's id): tests that build the same program through new
-  jit wrappers compile it once."""
+  """The plain run's optimization level (module docstring), and a compilation
+  cache for this run only (fresh each run; pytest-xdist's workers share it
+  through the run's id): tests that build the same program through new jit
+  wrappers compile it once."""
+  # before any backend exists (test modules are imported later); xdist's
+  # workers, started after this, inherit the environment
+  if (not hasattr(config, "workerinput") and not _selects_itself(config)
+      and "xla_backend_optimization_level" not in os.environ["XLA_FLAGS"]):
+    os.environ["XLA_FLAGS"] += " " + FAST_COMPILE_FLAG
   if hasattr(config, "workerinput"):
     run_id = config.workerinput["testrunuid"]
   elif getattr(config.option, "numprocesses", None):
@@ -61,6 +79,8 @@ def pytest_unconfigure(config):
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
+  if FAST_COMPILE_FLAG in os.environ.get("XLA_FLAGS", ""):
+    terminalreporter.write_line(f"compiled with {FAST_COMPILE_FLAG} (tests/conftest.py says why)")
   n = getattr(config, "_jaxsafe_slow_deselected", 0)
   if n:
     terminalreporter.write_line(f"{n} slow tests left out; run them with: python -m pytest -m slow")

@@ -2,9 +2,12 @@
 
 ``tests/data/pinned.npz`` was written by ``tests/data/make_pinned.py`` on the
 code before the reshaping (issue 10). Each group below recomputes its arrays
-through the public API with that same script and requires them to be equal bit
-for bit: verdicts, distances, QP solutions, control-law commands and sweep
-labels. A deliberate change of results regenerates the file and says why.
+through the public API with that same script: integer and boolean arrays
+(verdicts, reasons, statuses, sweep labels) must be equal, floating-point ones
+(distances, QP solutions, control-law commands, margins) equal up to a few units
+in the last place -- the rounding that XLA's code generation may change with
+its optimization level or the CPU's vector width, never a change of method. A
+deliberate change of results regenerates the file and says why.
 """
 
 import importlib.util
@@ -33,7 +36,17 @@ def _compare(pinned, fresh, prefix=""):
     assert key in pinned, f"{key} is not pinned"
     old = pinned[key]
     assert old.shape == value.shape and old.dtype == value.dtype, (key, old.shape, value.shape)
-    np.testing.assert_array_equal(value, old, err_msg=key)
+    if np.issubdtype(old.dtype, np.inexact):
+      # a few ulps of the array's scale (1-ulp differences of fused or reassociated sums seen)
+      tol = 16 * np.finfo(old.dtype).eps
+      finite = np.isfinite(old)
+      scale = float(np.max(np.abs(old[finite]), initial=1.0))
+      np.testing.assert_array_equal(np.isfinite(value), finite, err_msg=key)
+      np.testing.assert_array_equal(value[~finite], old[~finite], err_msg=key)
+      np.testing.assert_allclose(value[finite], old[finite], rtol=tol, atol=tol * scale,
+                                 err_msg=key)
+    else:
+      np.testing.assert_array_equal(value, old, err_msg=key)
 
 
 def test_joint_constraints_and_sweeps_pinned(pinned):

@@ -337,7 +337,11 @@ def test_singular_least_squares_without_damping():
   A = jnp.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0]])   # rank 2 < 3
   sol = solve_least_squares(A, jnp.ones(2), -jnp.ones(3), jnp.ones(3), damping=0.0)
   assert sol.status == QPStatus.SOLVED
-  np.testing.assert_allclose(np.asarray(sol.x), [1 / 3, 2 / 3, 1 / 3], atol=1e-10)
+  x = np.asarray(sol.x)
+  np.testing.assert_allclose(np.asarray(A) @ x, [1.0, 1.0], atol=1e-12)   # a minimizer
+  # the least-norm one, up to rounding amplified in the null space (1, -1, 1) by
+  # |P| / delta of the regularized refinement (jaxsafe.qp.kkt.refined_kkt_solve: ~1e-6)
+  np.testing.assert_allclose(x, [1 / 3, 2 / 3, 1 / 3], atol=1e-5)
   sol = solve_least_squares(A, jnp.ones(2), -jnp.ones(3), jnp.ones(3), damping=1e-3)
   assert sol.status == QPStatus.SOLVED
 

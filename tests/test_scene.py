@@ -479,8 +479,9 @@ def test_obstacle_constraints_rows_envelope_and_fd(which, scenes, other_arm):
     for b in range(len(scene.robot_bodies)):
       mine = np.flatnonzero(scene.pair_body == b)
       p = mine[np.argmin(d_pairs[mine])]
-      assert int(bc.pair[b]) == p and float(bc.distance[b]) == d_pairs[p]
-    # the same kernels in two compiled programs: equal up to XLA's fusion rounding (1 ulp seen)
+      assert int(bc.pair[b]) == p
+    # the same kernels in two compiled programs: equal up to XLA's fusion rounding (1-2 ulp seen)
+    np.testing.assert_allclose(bc.distance, d_pairs[np.asarray(bc.pair)], rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(bc.pair_distance, d_pairs, rtol=1e-14, atol=1e-15)
     # h = (d - e_c) / dt; no box
     nb = len(scene.robot_bodies)
@@ -533,7 +534,8 @@ def test_obstacle_constraints_run_the_kinematics_once(scenes, monkeypatch):
   q = jnp.zeros(scene.n)
   jax.make_jaxpr(lambda q: scene.obstacle_constraints(q, DT))(q)
   assert len(calls) == 1
-  jax.make_jaxpr(scene.body_clearances)(q)
+  # a new function, so that no earlier test's trace of body_clearances is reused
+  jax.make_jaxpr(lambda q: scene.body_clearances(q))(q)
   assert len(calls) == 2
 
 
