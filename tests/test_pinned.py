@@ -6,8 +6,12 @@ through the public API with that same script: integer and boolean arrays
 (verdicts, reasons, statuses, sweep labels) must be equal, floating-point ones
 (distances, QP solutions, control-law commands, margins) equal up to a few units
 in the last place -- the rounding that XLA's code generation may change with
-its optimization level or the CPU's vector width, never a change of method. A
-deliberate change of results regenerates the file and says why.
+its optimization level or the CPU's vector width, never a change of method.
+Witness points, normals and the F_O rows built on them get 1e-6 (m, or unit
+vectors): where the closest features are not unique (a capsule parallel to a
+cylinder's side) the iterative convex solver's witnesses slide along them with
+the rounding (4e-8 seen between two CPUs) while the distance stays within an
+ulp. A deliberate change of results regenerates the file and says why.
 """
 
 import importlib.util
@@ -28,6 +32,11 @@ def pinned():
     return {k: data[k] for k in data.files}
 
 
+# keys whose values are witness points or built on them (tolerance: module docstring)
+WITNESS_KEYS = ("/point_a", "/point_b", "/normal", "/obstacle_rows/J")
+WITNESS_TOLERANCE = 1e-6
+
+
 def _compare(pinned, fresh, prefix=""):
   assert fresh, "no arrays were recomputed"
   for key, value in fresh.items():
@@ -43,8 +52,8 @@ def _compare(pinned, fresh, prefix=""):
       scale = float(np.max(np.abs(old[finite]), initial=1.0))
       np.testing.assert_array_equal(np.isfinite(value), finite, err_msg=key)
       np.testing.assert_array_equal(value[~finite], old[~finite], err_msg=key)
-      np.testing.assert_allclose(value[finite], old[finite], rtol=tol, atol=tol * scale,
-                                 err_msg=key)
+      atol = WITNESS_TOLERANCE if key.endswith(WITNESS_KEYS) else tol * scale
+      np.testing.assert_allclose(value[finite], old[finite], rtol=tol, atol=atol, err_msg=key)
     else:
       np.testing.assert_array_equal(value, old, err_msg=key)
 
