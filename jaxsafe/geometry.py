@@ -58,6 +58,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 
 from jaxsafe.distance import closed_form as cf
 from jaxsafe.distance import convex, polytope
@@ -72,6 +73,8 @@ __all__ = [
     "geom_distance",
     "geom_clearance",
     "is_fast_clearance_pair",
+    "kernel_types",
+    "kernel_sizes",
     "check_supported",
     "is_supported_pair",
 ]
@@ -186,6 +189,40 @@ _CLEARANCE_KERNELS: dict[tuple[int, int], Callable[..., GeomDistance]] = {
     (_CAPSULE, _CYLINDER): _capsule_cylinder_clearance,
     (_CAPSULE, _BOX): _capsule_box_clearance,
 }
+
+
+# A sphere is a capsule of half-length 0. Against these partners the capsule
+# kernels are closed form on both paths (geom_distance and geom_clearance),
+# exact for a zero-length axis (closest_segment_params accepts points) and
+# about as cheap as the sphere's, so one kernel serves the sphere and capsule
+# pairs alike. Not against a box (the capsule's kernels cost several times the
+# sphere's point-box closed form), a cylinder or an ellipsoid (closed forms
+# that the capsule lacks).
+_SPHERE_AS_CAPSULE_PARTNERS = frozenset({_PLANE, _SPHERE, _CAPSULE})
+
+
+def kernel_types(type_a: int, type_b: int) -> tuple[int, int]:
+  """The geom types whose kernel evaluates a ``(type_a, type_b)`` pair.
+
+  Equal to the pair's own types except that a sphere counts as a capsule
+  where its partner is a plane, sphere or capsule (same distance:
+  the capsule's axis has length 0; evaluate with :func:`kernel_sizes`).
+  Batched callers group pairs by these types: fewer distinct kernels to
+  compile (a scene of spheres and capsules needs one, not four).
+  """
+  ta, tb = int(type_a), int(type_b)
+  if ta == _SPHERE and tb in _SPHERE_AS_CAPSULE_PARTNERS:
+    ta = _CAPSULE
+  if tb == _SPHERE and ta in _SPHERE_AS_CAPSULE_PARTNERS:
+    tb = _CAPSULE
+  return ta, tb
+
+
+def kernel_sizes(geom_type, geom_size) -> np.ndarray:
+  """``geom_size`` rows for :func:`kernel_types`: a sphere's half-length (size[1]) set to 0."""
+  size = np.array(geom_size, dtype=float)
+  size[np.asarray(geom_type) == _SPHERE, 1:] = 0.0
+  return size
 
 
 def is_fast_clearance_pair(type_a: int, type_b: int) -> bool:

@@ -407,10 +407,13 @@ def test_float32_joint_limit_verdict_is_conservative_at_the_limit(sweep_cases):
 
 
 @pytest.mark.slow  # four programs (two budgets, compacted and lockstep); test_lanes checks the compaction
-def test_verdict_does_not_depend_on_the_batch(reference_scene):
+@pytest.mark.parametrize("two_phases", [True, False], ids=["two_phases", "one_phase"])
+def test_verdict_does_not_depend_on_the_batch(reference_scene, two_phases, monkeypatch):
   """Each candidate gets its whole budget whatever the batch holds: the
   compacted batch (few slots, many refills) equals a lockstep vmap of the
-  one-candidate check, field by field."""
+  one-candidate check, field by field, with the tail in a second phase
+  (GPU, small CPU batches) or not (large CPU batches): ``tail_phase`` forced."""
+  monkeypatch.setattr(certified, "tail_phase", lambda *args, **kwargs: two_phases)
   scene, lim = reference_scene
   dt = 0.01
   q, qdot = asb.random_candidates(scene, lim, 48, seed=11, speed_fraction=1.0)
@@ -420,7 +423,7 @@ def test_verdict_does_not_depend_on_the_batch(reference_scene):
   alone = one(q, qdot)
   assert len(set(np.asarray(alone.reason).tolist())) >= 3     # a mix of outcomes
   assert np.asarray(alone.evaluations).max() > 2 * np.median(np.asarray(alone.evaluations))
-  # some candidates need the second phase of the compacted driver
+  # some candidates need more than the first phase of the two-phase driver
   assert np.sum(np.asarray(alone.evaluations) > certified.FIRST_PHASE_EVALUATIONS) >= 2
   for field in ("safe", "reason", "evaluations", "violation_pair"):
     np.testing.assert_array_equal(np.asarray(getattr(few_slots, field)),

@@ -31,6 +31,7 @@ __all__ = [
     "certify_one",
     "certify_batch",
     "default_slots",
+    "tail_phase",
     "FIRST_PHASE_EVALUATIONS",
 ]
 
@@ -182,21 +183,25 @@ def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget
 
 
 def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slots: int,
-                  budget: int, advance: float, exact_per_group: int) -> PairOutcome:
+                  budget: int, advance: float, exact_per_group: int,
+                  backend: str | None = None) -> PairOutcome:
   """Runs the certifier on a batch (leading axis of ``ctx``), compacted into slots.
 
   Each candidate gets up to ``budget`` evaluations, whatever the rest of the
   batch does; one still running after them ends UNDECIDED. Candidates that
   finish leave their slot to a waiting one (:func:`jaxsafe.lanes.compacted_while`),
   so the work follows the evaluations the candidates need, not the batch size
-  times the slowest candidate. Two phases: every candidate gets up to
-  ``FIRST_PHASE_EVALUATIONS`` in ``slots`` slots; the few still running
-  continue in ``slots // 8`` slots (at least 32, at most ``slots``), so that
-  a long tail of hard candidates does not keep all slots stepping.
+  times the slowest candidate. Where :func:`tail_phase` says so (GPU), two
+  phases: every candidate gets up to ``FIRST_PHASE_EVALUATIONS`` in ``slots``
+  slots; the few still running continue in ``slots // 8`` slots (at least 32,
+  at most ``slots``), so that a long tail of hard candidates does not keep all
+  slots stepping. The verdicts are the same either way.
   """
   cert = Certifier(scene, limits, advance, exact_per_group, budget=budget)
   done = cert.done
-  first = min(budget, FIRST_PHASE_EVALUATIONS)
+  num_lanes = jax.tree_util.tree_leaves(ctx)[0].shape[0]
+  two_phases = tail_phase(num_lanes, min(slots, num_lanes), backend)
+  first = min(budget, FIRST_PHASE_EVALUATIONS) if two_phases else budget
   st = lanes.compacted_while(cert.step, lambda c: done(c) | (c["evals"] >= first),
                              cert.init, ctx, slots=slots)
   if first < budget:
@@ -214,6 +219,26 @@ def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slot
         tail, st_sorted)
     st = jax.tree_util.tree_map(lambda full, m: full.at[order].set(m), st, merged)
   return jax.vmap(cert.outcome)(ctx, st)
+
+
+# On CPU one phase when the batch holds at least this many slots' worth of candidates.
+_ONE_PHASE_BATCH_PER_SLOT = 16
+
+
+def tail_phase(batch: int, slots: int, backend: str | None = None) -> bool:
+  """Whether :func:`certify_batch` runs the hard tail in a second, narrower phase.
+
+  The second phase costs a second compiled copy of the certifier step (twice
+  the compile time) and saves the steps of idle slots while the last, hard
+  candidates finish. On a GPU always (wide slots freed). On CPU only for
+  batches under 16 x ``slots``, where that tail is a large share of the
+  work. Measured on the 2-core VM, cutter-head scene, certified, float32:
+  B = 10^4 (512 slots): one phase 0.95 x the run time of two, compile 6.0 s
+  instead of 15.8 s; B = 1,000 (128 slots): one phase 1.4 x slower.
+  The verdicts are the same either way.
+  """
+  backend = jax.default_backend() if backend is None else backend
+  return backend != "cpu" or batch < _ONE_PHASE_BATCH_PER_SLOT * slots
 
 
 def default_slots(batch: int, backend: str | None = None) -> int:

@@ -2,7 +2,8 @@
 
 Every query runs the robot forward kinematics once
 (:func:`jaxsafe.scene.kinematics.robot_kinematics`) and then :func:`pair_values`,
-the one batched loop over the pair type groups, with one of two kernels:
+the one batched loop over the pairs grouped by kernel
+(``jaxsafe.geometry.kernel_types``), with one of two kernel families:
 
 * ``geom_distance`` -- the exact signed distance (:func:`distances`,
   :func:`pair_distance_values`, :func:`obstacle_rows`);
@@ -32,7 +33,8 @@ import mujoco
 import numpy as np
 
 from jaxsafe.constraints import ControlConstraints
-from jaxsafe.geometry import GeomDistance, geom_clearance, geom_distance, is_fast_clearance_pair
+from jaxsafe.geometry import (GeomDistance, geom_clearance, geom_distance, is_fast_clearance_pair,
+                              kernel_sizes, kernel_types)
 from jaxsafe.scene import kinematics
 
 if TYPE_CHECKING:
@@ -154,9 +156,30 @@ def _vmapped(kernel, ta, tb):
   return jax.vmap(lambda sa, pa, ma, sb, pb, mb: kernel(ta, sa, pa, ma, tb, sb, pb, mb))
 
 
+def _kernel_groups(scene: Scene, clearance: bool, exact_per_group: int | None):
+  """Static plan of :func:`pair_values`: (screened env groups, merged groups).
+
+  Pairs are evaluated by kernel (``jaxsafe.geometry.kernel_types``), not by
+  their own types: environment and self pairs of one kernel share one
+  vmapped call (one compiled kernel). Screened environment groups keep their
+  own path (box bounds, then the closest few exactly).
+  """
+  screened, merged = [], {}
+  for ta, tb, idx in scene.pair_groups:
+    if (exact_per_group is not None and is_screened(ta, tb, clearance)
+        and exact_per_group < len(idx)):
+      screened.append((ta, tb, idx))
+    else:
+      merged.setdefault(kernel_types(ta, tb), []).append(np.asarray(idx))
+  for ta, tb, idx in scene.self_pair_groups:
+    merged.setdefault(kernel_types(ta, tb), []).append(np.asarray(idx))
+  return screened, [(ka, kb, np.sort(np.concatenate(parts)))
+                    for (ka, kb), parts in sorted(merged.items())]
+
+
 def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
                 exact_per_group: int | None = None):
-  """All pairs from the robot geom poses: the one batched loop over type groups.
+  """All pairs from the robot geom poses: the one batched loop over kernels.
 
   Args:
     scene: the scene (static).
@@ -175,43 +198,46 @@ def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
   dtype = gpos.dtype
   m = scene.mj_model
   P = scene.num_pairs
+  size = kernel_sizes(m.geom_type, m.geom_size)
   out = GeomDistance(jnp.zeros((P,), dtype), jnp.zeros((P, 3), dtype),
                      jnp.zeros((P, 3), dtype), jnp.zeros((P, 3), dtype))
   evaluated = jnp.zeros((P,), bool)
   env_pos, env_mat = scene.kinematics_plan.env_pose
-  for ta, tb, idx in scene.pair_groups:
+  screened, merged = _kernel_groups(scene, clearance, exact_per_group)
+  for ta, tb, idx in screened:
     ra = scene.pair_robot_geom[idx]
     gb = scene.pairs[idx, 1]
-    sa = jnp.asarray(m.geom_size[scene.pairs[idx, 0]], dtype)
+    sa = jnp.asarray(size[scene.pairs[idx, 0]], dtype)
     pa, ma = gpos[ra], gmat[ra]
-    sb = jnp.asarray(m.geom_size[gb], dtype)
+    sb = jnp.asarray(size[gb], dtype)
     pb = jnp.asarray(env_pos[gb], dtype)
     mb = jnp.asarray(env_mat[gb], dtype)
-    fn = _vmapped(kernel, ta, tb)
-    if (exact_per_group is None or not is_screened(ta, tb, clearance)
-        or exact_per_group >= len(idx)):
-      res = fn(sa, pa, ma, sb, pb, mb)
-      sel = idx
-    else:
-      box1, box2, rot2 = _bounding_boxes(tb, m.geom_size[gb], env_mat[gb])
-      box_fn = _vmapped(geom_distance, ta, _BOX)
-      r1 = box_fn(sa, pa, ma, jnp.asarray(box1, dtype), pb, mb)
-      r2 = box_fn(sa, pa, ma, jnp.asarray(box2, dtype), pb, jnp.asarray(rot2, dtype))
-      lb = jnp.maximum(r1.distance, r2.distance)
-      bound = jax.tree.map(
-          lambda x, y: jnp.where((r2.distance > r1.distance).reshape((-1,) + (1,) * (x.ndim - 1)),
-                                 y, x), r1, r2)._replace(distance=lb)
-      out = jax.tree.map(lambda o, v: o.at[idx].set(v), out, bound)
-      _, top = jax.lax.top_k(-lb, exact_per_group)
-      res = fn(sa[top], pa[top], ma[top], sb[top], pb[top], mb[top])
-      sel = jnp.asarray(idx)[top]
+    box1, box2, rot2 = _bounding_boxes(tb, m.geom_size[gb], env_mat[gb])
+    box_fn = _vmapped(geom_distance, ta, _BOX)
+    r1 = box_fn(sa, pa, ma, jnp.asarray(box1, dtype), pb, mb)
+    r2 = box_fn(sa, pa, ma, jnp.asarray(box2, dtype), pb, jnp.asarray(rot2, dtype))
+    lb = jnp.maximum(r1.distance, r2.distance)
+    bound = jax.tree.map(
+        lambda x, y: jnp.where((r2.distance > r1.distance).reshape((-1,) + (1,) * (x.ndim - 1)),
+                               y, x), r1, r2)._replace(distance=lb)
+    out = jax.tree.map(lambda o, v: o.at[idx].set(v), out, bound)
+    _, top = jax.lax.top_k(-lb, exact_per_group)
+    res = _vmapped(kernel, ta, tb)(sa[top], pa[top], ma[top], sb[top], pb[top], mb[top])
+    sel = jnp.asarray(idx)[top]
     out = jax.tree.map(lambda o, v: o.at[sel].set(v), out, res)
     evaluated = evaluated.at[sel].set(True)
-  for ta, tb, idx in scene.self_pair_groups:  # both geoms move: poses from gpos
-    ra, rb = scene.pair_robot_geom[idx], scene.pair_robot_geom_b[idx]
-    sa = jnp.asarray(m.geom_size[scene.pairs[idx, 0]], dtype)
-    sb = jnp.asarray(m.geom_size[scene.pairs[idx, 1]], dtype)
-    res = _vmapped(kernel, ta, tb)(sa, gpos[ra], gmat[ra], sb, gpos[rb], gmat[rb])
+  if merged:
+    # geom b's pose: the robot's (self pairs) or the static environment's
+    pose_pos = jnp.concatenate([gpos, jnp.asarray(env_pos, dtype)])
+    pose_mat = jnp.concatenate([gmat, jnp.asarray(env_mat, dtype)])
+    G = gpos.shape[0]
+    pose_b = np.where(scene.pair_is_self, scene.pair_robot_geom_b, G + scene.pairs[:, 1])
+  for ka, kb, idx in merged:
+    ra = scene.pair_robot_geom[idx]
+    sa = jnp.asarray(size[scene.pairs[idx, 0]], dtype)
+    sb = jnp.asarray(size[scene.pairs[idx, 1]], dtype)
+    res = _vmapped(kernel, ka, kb)(sa, gpos[ra], gmat[ra], sb, pose_pos[pose_b[idx]],
+                                   pose_mat[pose_b[idx]])
     out = jax.tree.map(lambda o, v: o.at[idx].set(v), out, res)
     evaluated = evaluated.at[idx].set(True)
   return out, evaluated
