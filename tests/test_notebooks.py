@@ -14,7 +14,9 @@ def test_there_are_notebooks():
 
 
 # notebooks that compile the full scene ASB check run in the slow set (CI: -m slow)
-SLOW_NOTEBOOKS = {"asb_cutterhead.ipynb", "paper_experiments.ipynb"}
+# (and the two arm notebooks with QP-gradient and arm-map compiles: 45 s of the plain run)
+SLOW_NOTEBOOKS = {"asb_cutterhead.ipynb", "paper_experiments.ipynb", "tune_damping.ipynb",
+                  "ivs_arm.ipynb"}
 
 
 @pytest.mark.parametrize("path", [
