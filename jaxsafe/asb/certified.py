@@ -222,19 +222,21 @@ def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slot
 
 
 # On CPU one phase when the batch holds at least this many slots' worth of candidates.
-_ONE_PHASE_BATCH_PER_SLOT = 16
+_ONE_PHASE_BATCH_PER_SLOT = 64
 
 
 def tail_phase(batch: int, slots: int, backend: str | None = None) -> bool:
   """Whether :func:`certify_batch` runs the hard tail in a second, narrower phase.
 
-  The second phase costs a second compiled copy of the certifier step (twice
-  the compile time) and saves the steps of idle slots while the last, hard
-  candidates finish. On a GPU always (wide slots freed). On CPU only for
-  batches under 16 x ``slots``, where that tail is a large share of the
-  work. Measured on the 2-core VM, cutter-head scene, certified, float32:
-  B = 10^4 (512 slots): one phase 0.95 x the run time of two, compile 6.0 s
-  instead of 15.8 s; B = 1,000 (128 slots): one phase 1.4 x slower.
+  The second phase costs a second compiled copy of the certifier step (about
+  twice the compile time) and saves the steps of idle slots while the last,
+  hard candidates finish. On a GPU always (wide slots freed). On CPU for
+  batches under 64 x ``slots`` (e.g. 32,768 candidates at 512 slots): measured
+  on the 2-core VM, float32, certified, one phase against two: cutter-head
+  scene B = 10^4 (512 slots) 0.95-1.01 x the run time, compile 16 -> 7 s; but
+  the plane scene (cheap evaluations, the tail a larger share) B = 10^4
+  1.2-1.6 x slower, and the cutter head at B = 1,000 1.4 x slower. Very large
+  batches (arm maps, chunked sweeps) compile once and keep the tail small.
   The verdicts are the same either way.
   """
   backend = jax.default_backend() if backend is None else backend
