@@ -857,3 +857,29 @@ def test_point_cylinder_sd_and_slope_sign():
   # the subgradient inequality sd(p + s a) >= sd(p) + s g.a (convexity)
   for s in (-0.05, 0.05):
     assert np.all(np_point_cylinder(p + s * a) >= np_point_cylinder(p) + s * ga - 1e-12)
+
+
+@pytest.mark.parametrize("kernel", [geometry.geom_distance, geometry.geom_clearance],
+                         ids=["distance", "clearance"])
+def test_sphere_as_capsule_kernel_equals_the_sphere_kernel(kernel):
+  """kernel_types / kernel_sizes (the grouping of jaxsafe.scene.clearance.pair_values): a sphere
+  evaluated as a capsule of half-length 0 gives the sphere kernels' distance."""
+  T = mujoco.mjtGeom
+  sphere, capsule, plane = int(T.mjGEOM_SPHERE), int(T.mjGEOM_CAPSULE), int(T.mjGEOM_PLANE)
+  assert geometry.kernel_types(sphere, int(T.mjGEOM_BOX)) == (sphere, int(T.mjGEOM_BOX))
+  assert geometry.kernel_types(sphere, int(T.mjGEOM_CYLINDER))[0] == sphere
+  rng = np.random.default_rng(5)
+  sizes = {sphere: [0.07, 0.3, 0.2], capsule: [0.05, 0.2, 0.0], plane: [0.0, 0.0, 0.01]}
+  for ta, tb in ((sphere, sphere), (sphere, capsule), (capsule, sphere), (plane, sphere)):
+    ka, kb = geometry.kernel_types(ta, tb)
+    assert sphere not in (ka, kb)
+    for _ in range(20):
+      pos = rng.uniform(-0.3, 0.3, (2, 3))
+      mat = Rotation.random(2, random_state=rng).as_matrix()
+      sa, sb = np.array(sizes[ta]), np.array(sizes[tb])
+      own = kernel(ta, sa, pos[0], mat[0], tb, sb, pos[1], mat[1])
+      ka_s = geometry.kernel_sizes([ta], [sa])[0]
+      kb_s = geometry.kernel_sizes([tb], [sb])[0]
+      assert ka_s[1] == 0.0 or ta != sphere   # the stale size[1] of a sphere is not used
+      merged = kernel(ka, ka_s, pos[0], mat[0], kb, kb_s, pos[1], mat[1])
+      np.testing.assert_allclose(float(merged.distance), float(own.distance), atol=1e-12)

@@ -226,12 +226,13 @@ def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
     sel = jnp.asarray(idx)[top]
     out = jax.tree.map(lambda o, v: o.at[sel].set(v), out, res)
     evaluated = evaluated.at[sel].set(True)
-  if merged:
-    # geom b's pose: the robot's (self pairs) or the static environment's
-    pose_pos = jnp.concatenate([gpos, jnp.asarray(env_pos, dtype)])
-    pose_mat = jnp.concatenate([gmat, jnp.asarray(env_mat, dtype)])
-    G = gpos.shape[0]
-    pose_b = np.where(scene.pair_is_self, scene.pair_robot_geom_b, G + scene.pairs[:, 1])
+  # geom b's pose: the robot's (self pairs) or the static environment's, one
+  # table of the robot geoms and the environment geoms that are in pairs
+  env_geoms = np.unique(scene.pairs[~scene.pair_is_self, 1])
+  pose_pos = jnp.concatenate([gpos, jnp.asarray(env_pos[env_geoms], dtype)])
+  pose_mat = jnp.concatenate([gmat, jnp.asarray(env_mat[env_geoms], dtype)])
+  pose_b = np.where(scene.pair_is_self, scene.pair_robot_geom_b,
+                    gpos.shape[0] + np.searchsorted(env_geoms, scene.pairs[:, 1]))
   for ka, kb, idx in merged:
     ra = scene.pair_robot_geom[idx]
     sa = jnp.asarray(size[scene.pairs[idx, 0]], dtype)
