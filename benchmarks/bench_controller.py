@@ -1,6 +1,7 @@
 """Benchmark of the safe reactive controller (jaxsafe.controller), JSON out.
 
-1. Latency of ONE step of Algorithm 2 (6 DOF arm, cutter-head scene, float64,
+1. Latency of ONE step of Algorithm 2 (``--latency-modes``: also other modes)
+   (6 DOF arm, cutter-head scene, float64,
    ``jax.jit``, one robot): compile time apart (``lower().compile()``), then
    median and 99th percentile of ``--latency-steps`` calls along a closed loop
    in exact execution (desired site velocity toward the cutter head, so the
@@ -169,8 +170,12 @@ def bench_filter(mode, batch, steps, repeats):
 def main():
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--mode", default="alg2", choices=("naive", "compatible", "alg1", "alg2"),
-                 help="mode of the batched filter (the latency is always Algorithm 2's)")
+                 help="mode of the batched filter")
   p.add_argument("--latency-steps", type=int, default=1000)
+  p.add_argument("--latency-modes", nargs="+", default=["alg2"],
+                 choices=("naive", "compatible", "alg1", "alg2"),
+                 help="modes whose one-step latency is measured (the issue's is alg2; "
+                 "compatible and alg1 show what the QP part and ASB1 cost)")
   p.add_argument("--batches", type=int, nargs="*", default=[4096, 65536])
   p.add_argument("--rollout-steps", type=int, default=10)
   p.add_argument("--repeats", type=int, default=5)
@@ -187,8 +192,12 @@ def main():
       json.dump(result, f, indent=2)
 
   if not args.skip_latency:
-    result["latency"] = bench_latency("alg2", args.latency_steps)
-    print(json.dumps(result["latency"], indent=2))
+    result["latency_by_mode"] = {}
+    for mode in args.latency_modes:
+      result["latency_by_mode"][mode] = bench_latency(mode, args.latency_steps)
+      print(json.dumps(result["latency_by_mode"][mode], indent=2))
+      save()
+    result["latency"] = result["latency_by_mode"][args.latency_modes[0]]
     save()
   result["filter"] = []
   for b in args.batches:

@@ -12,7 +12,8 @@ control constraints::
 The box comes from :func:`jaxsafe.constraints.joint_command_bounds`. Following
 Algorithm 2 (Sect. 4.5.2), the smooth-avoidance rows F_C are a desired
 behaviour, not a safety constraint: when the maximum-deceleration command
-(32) violates them they are dropped for this step. When the QP has no
+(32) violates them they are dropped for this step (or, on request, loosened
+just enough to stay compatible: :func:`smooth_rows_for_step`). When the QP has no
 solution the command is the maximum-deceleration command (32), clipped to
 the box; the status says so. The returned command is always inside
 ``[lb, ub]`` unless the box itself is empty (status ``INCOMPATIBLE_BOX``:
@@ -25,6 +26,7 @@ Written for ONE state; ``jax.vmap`` it over batches of states.
 from __future__ import annotations
 
 import enum
+import functools
 from typing import NamedTuple
 
 import jax
@@ -39,7 +41,8 @@ from jaxsafe.fallback import command_or_stop
 from jaxsafe.limits import JointLimits
 from jaxsafe.qp import QPSolution, QPStatus, solve_least_squares
 
-__all__ = ["CommandStatus", "CommandResult", "project_command"]
+__all__ = ["CommandStatus", "CommandResult", "SOLVED_STATUSES", "SMOOTH_POLICIES", "command_solved",
+           "smooth_rows_for_step", "project_command"]
 
 
 class CommandStatus(enum.IntEnum):
@@ -58,6 +61,21 @@ class CommandStatus(enum.IntEnum):
   """Some joint has an empty box (``lb > ub``) or a non-finite bound: no
   admissible command exists, the state is NOT safe. The command is the
   maximum-deceleration command (32), unclipped (NaN for non-finite input)."""
+  SOLVED_WITH_RELAXED_SMOOTH_ROWS = 4
+  """``smooth_policy="relax"``: the maximum-deceleration command violated some
+  F_C rows, so those were loosened to what an admissible witness command
+  reaches (:func:`smooth_rows_for_step`) and the QP was solved with them."""
+
+
+SOLVED_STATUSES = (CommandStatus.SOLVED, CommandStatus.SOLVED_WITHOUT_SMOOTH_ROWS,
+                   CommandStatus.SOLVED_WITH_RELAXED_SMOOTH_ROWS)
+SMOOTH_POLICIES = ("drop", "relax")
+
+
+def command_solved(status) -> jax.Array:
+  """bool: ``status`` says the command is the QP's solution (not a fallback)."""
+  status = jnp.asarray(status)
+  return functools.reduce(jnp.logical_or, [status == s for s in SOLVED_STATUSES])
 
 
 class CommandResult(NamedTuple):
@@ -71,7 +89,8 @@ class CommandResult(NamedTuple):
     rows_satisfied: bool, the command satisfies the obstacle rows F_O (22)
       (always True without them); a fallback command need not, since F_O and
       F_A can be incompatible (Proposition 5): the caller's ASB must act.
-    smooth_rows_used: bool, the F_C rows were part of the QP.
+    smooth_rows_used: bool, the F_C rows were part of the QP (as given, or
+      loosened under ``smooth_policy="relax"``).
   """
 
   command: jax.Array
@@ -81,6 +100,44 @@ class CommandResult(NamedTuple):
   ub: jax.Array
   rows_satisfied: jax.Array
   smooth_rows_used: jax.Array
+
+
+def smooth_rows_for_step(G_c, h_c, qdec, qdot, lb, ub, policy: str = "drop"):
+  """The F_C rows (36) this step's QP uses, and whether (32) satisfies them as given.
+
+  Algorithm 2 keeps F_C only when the maximum-deceleration command ``qdec``
+  (32) satisfies every row: a sufficient test of compatibility with the joint
+  box (Sect. 4.5.2). ``policy``:
+
+  * ``"drop"`` (the paper): otherwise every row gets ``h = +inf`` for this step.
+  * ``"relax"``: otherwise each row is loosened only as far as one admissible
+    witness command ``w`` needs, ``h' = max(h, G w)``. ``w`` is ``qdec`` or the
+    current velocity ``qdot(k)`` (when it lies in the box), whichever violates
+    the rows less. ``w`` is in the box and satisfies every loosened row, so
+    F_C stays compatible with the box by construction; a row that either
+    witness satisfies is unchanged; and the approach speed along a loosened
+    row can never exceed both the braking command's and the current one's.
+    Dropping lets the task spend the ASB2 margin approaching until the
+    envelope e_c, where the controller alternates between the task and the
+    stop at every step (experiment 3 chatter); loosening keeps the SAT
+    shaping the arrival and the robot settles near d_s instead.
+
+  Returns:
+    ``(h, compatible)``: the row bounds to use, and the paper's test (bool).
+  """
+  if policy not in SMOOTH_POLICIES:
+    raise ValueError(f"smooth_policy must be one of {SMOOTH_POLICIES}, got {policy!r}")
+  if G_c.shape[0] == 0:
+    return h_c, jnp.asarray(True)
+  compatible = jnp.all(G_c @ qdec <= h_c)
+  if policy == "drop":
+    return jnp.where(compatible, h_c, jnp.inf), compatible
+  qdot = jnp.asarray(qdot, h_c.dtype)
+  now_admissible = jnp.all((qdot >= lb) & (qdot <= ub))
+  excess_dec = jnp.max(G_c @ qdec - h_c)
+  excess_now = jnp.where(now_admissible, jnp.max(G_c @ qdot - h_c), jnp.inf)
+  witness = jnp.where(excess_now < excess_dec, qdot, qdec)
+  return jnp.maximum(h_c, G_c @ witness), compatible
 
 
 def _rows(rows, n, dtype, name):
@@ -121,6 +178,7 @@ def project_command(
     past_limit: str = "infeasible",
     alpha: float = 1.0,
     max_iter: int | None = None,
+    smooth_policy: str = "drop",
 ) -> CommandResult:
   """One step of the control law (2)-(3): the safe command closest to the task.
 
@@ -138,11 +196,13 @@ def project_command(
       (22) rows ``J_AB qdot <= d_AB / dt``, one per robot body; ``h = +inf``
       disables a row. Hard constraints.
     smooth_rows: optional ``(G, h)`` or rows-only ControlConstraints: F_C (36)
-      rows (SAT), dropped for this step when the maximum-deceleration command
-      violates one of them.
+      rows (SAT), dropped (``smooth_policy="drop"``, Algorithm 2) or loosened
+      (``"relax"``) for this step when the maximum-deceleration command
+      violates one of them: :func:`smooth_rows_for_step`.
     position, past_limit: passed to :func:`jaxsafe.constraints.joint_command_bounds`.
     alpha: deceleration scale of the fallback command (32) (1 for ASB1).
     max_iter: iteration budget of the QP (default of :func:`jaxsafe.qp.solve_qp`).
+    smooth_policy: ``"drop"`` or ``"relax"``, see :func:`smooth_rows_for_step`.
 
   Returns:
     :class:`CommandResult`. ``command`` is differentiable (with respect to
@@ -162,9 +222,7 @@ def project_command(
   lb, ub = joint_command_bounds(limits, q, qdot, dt, position=position, past_limit=past_limit)
   qdec = max_deceleration_command(limits, qdot, dt, alpha)
 
-  # Algorithm 2: keep F_C only if the maximum deceleration satisfies it.
-  smooth_ok = jnp.all(G_c @ qdec <= h_c) if G_c.shape[0] else jnp.asarray(True)
-  h_c = jnp.where(smooth_ok, h_c, jnp.inf)
+  h_c, smooth_ok = smooth_rows_for_step(G_c, h_c, qdec, qdot, lb, ub, smooth_policy)
   G = jnp.concatenate([G_o, G_c], axis=0)
   h = jnp.concatenate([h_o, h_c], axis=0)
   qp = solve_least_squares(J, xdot_des, lb, ub, damping, G, h, max_iter=max_iter)
@@ -180,7 +238,9 @@ def project_command(
       box_empty, CommandStatus.INCOMPATIBLE_BOX,
       jnp.where(~solved, CommandStatus.FALLBACK_DECELERATION,
                 jnp.where(smooth_ok | (G_c.shape[0] == 0), CommandStatus.SOLVED,
-                          CommandStatus.SOLVED_WITHOUT_SMOOTH_ROWS))).astype(jnp.int32)
+                          CommandStatus.SOLVED_WITH_RELAXED_SMOOTH_ROWS
+                          if smooth_policy == "relax"
+                          else CommandStatus.SOLVED_WITHOUT_SMOOTH_ROWS))).astype(jnp.int32)
   if G_o.shape[0]:
     # A check tolerance, not a safety margin: an active row holds with
     # equality up to the rounding of G x (n products), so a strict test would
@@ -192,4 +252,5 @@ def project_command(
     rows_satisfied = jnp.asarray(True)
   return CommandResult(command=command, status=status, qp=qp, lb=lb, ub=ub,
                        rows_satisfied=rows_satisfied,
-                       smooth_rows_used=smooth_ok & (G_c.shape[0] > 0))
+                       smooth_rows_used=((smooth_ok | (smooth_policy == "relax"))
+                                         & (G_c.shape[0] > 0)))

@@ -190,3 +190,30 @@ def test_quiet_drops_only_the_warp_import_lines():
                        timeout=120, check=True, cwd=pathlib.Path(__file__).parents[1])
   assert "Failed to import" not in out.stdout + out.stderr
   assert "still printed" in out.stdout
+
+
+def test_simulate_writes_results_figures_and_refuses_bad_input(tmp_path, capsys):
+  """``jaxsafe simulate`` (experiment 1, compatible F_P', 0.3 s): results.json with
+  the issue's keys and the paper's figures, a PNG and the trace per mode; bad
+  options are refused in one line."""
+  out = tmp_path / "sim"
+  rc = cli.main(["simulate", "--experiment", "1", "--mode", "compatible", "--duration", "0.3",
+                 "--out", str(out)])
+  assert rc == 0
+  results = json.loads((out / "results.json").read_text())
+  for key in ("max_joint_limit_overshoot_rad", "min_distance_m", "collisions",
+              "infeasible_steps", "asb_takeovers", "chatter", "paper"):
+    assert key in results, key
+  assert results["mode"] == "compatible" and results["experiment"] == 1
+  assert results["max_joint_limit_overshoot_rad"] == 0.0 and results["collisions"] == 0
+  assert set(results["chatter"]) == {"acceleration_total_variation_per_s",
+                                     "asb_takeovers_per_s", "task_stop_switches_per_s"}
+  assert (out / "experiment1_compatible.png").stat().st_size > 10_000
+  trace = np.load(out / "experiment1_compatible.npz")
+  assert trace["q"].shape == (151, 3) and trace["self_distance"].shape == (151,)
+  capsys.readouterr()
+  for argv, word in ((["--dt", "-1"], "--dt"), (["--duration", "0"], "--duration"),
+                     (["--substeps", "0"], "--substeps")):
+    rc = cli.main(["simulate", "--experiment", "1", "--out", str(tmp_path / "bad")] + argv)
+    err = capsys.readouterr().err
+    assert rc == 2 and "Traceback" not in err and word in err, err

@@ -8,8 +8,9 @@ import jax.numpy as jnp
 import optax
 import quadprog
 
-from jaxsafe.constraints import velocity_bounds
-from jaxsafe.control_law import CommandStatus, project_command
+from jaxsafe.constraints import joint_command_bounds, velocity_bounds
+from jaxsafe.control_law import (CommandStatus, command_solved, project_command,
+                                 smooth_rows_for_step)
 from jaxsafe.deceleration import max_deceleration_command
 from jaxsafe.limits import JointLimits
 from jaxsafe.qp import QPStatus
@@ -97,6 +98,80 @@ def test_smooth_rows_dropped_when_deceleration_violates_them(limits):
   res = f(G_c, jnp.array([0.9]))
   assert res.status == CommandStatus.SOLVED and bool(res.smooth_rows_used)
   assert float(res.command[0]) == pytest.approx(0.9, abs=1e-12)
+
+
+def test_smooth_rows_relaxed_to_the_braking_or_the_current_command(limits):
+  """smooth_policy="relax": a violated F_C row is loosened to what one admissible
+  witness reaches (the maximum deceleration (32) or the current velocity), and
+  the command is the QP's on the loosened rows (quadprog on the same data)."""
+  q = jnp.zeros(N)
+  J, xd = jnp.eye(2, N), jnp.array([2.0, 0.0])
+  f = jax.jit(lambda qdot, G, h: project_command(limits, q, qdot, DT, J, xd, 0.01,
+                                                 smooth_rows=(G, h), smooth_policy="relax"))
+  # qdot_1 <= 0.5 from qdot_1 = 1: (32) gives 0.84, the current 1.0 -> h' = 0.84
+  qdot = jnp.array([1.0, 0.0, 0.0])
+  res = f(qdot, jnp.array([[1.0, 0.0, 0.0]]), jnp.array([0.5]))
+  assert res.status == CommandStatus.SOLVED_WITH_RELAXED_SMOOTH_ROWS
+  assert bool(res.smooth_rows_used) and bool(command_solved(res.status))
+  assert float(res.command[0]) == pytest.approx(0.84, abs=1e-12)
+  # qdot_1 - 2 qdot_2 <= -0.1 from (1, 0.5): current 0 < braking 0.16 -> h' = 0
+  qdot = jnp.array([1.0, 0.5, 0.0])
+  G, h = np.array([[1.0, -2.0, 0.0]]), np.array([-0.1])
+  res = f(qdot, jnp.asarray(G), jnp.asarray(h))
+  assert res.status == CommandStatus.SOLVED_WITH_RELAXED_SMOOTH_ROWS
+  ref = _quadprog_lsq(np.eye(2, N), np.asarray(xd), 0.01, np.asarray(res.lb), np.asarray(res.ub),
+                      G, np.array([0.0]))
+  np.testing.assert_allclose(np.asarray(res.command), ref, atol=1e-9)
+  assert float(G[0] @ np.asarray(res.command)) <= 1e-12
+  # a row that (32) satisfies is kept as given: same command as "drop"
+  G_ok, h_ok = jnp.array([[1.0, 0.0, 0.0]]), jnp.array([0.9])
+  kept = f(jnp.array([1.0, 0.0, 0.0]), G_ok, h_ok)
+  assert kept.status == CommandStatus.SOLVED
+  assert float(kept.command[0]) == pytest.approx(0.9, abs=1e-12)
+  with pytest.raises(ValueError, match="smooth_policy"):
+    project_command(limits, q, qdot, DT, J, xd, 0.01, smooth_rows=(G_ok, h_ok),
+                    smooth_policy="soften")
+
+
+def test_relaxed_rows_are_compatible_by_construction(limits):
+  """Random states and rows: h' >= h; rows unchanged where a witness satisfies all of
+  them; some witness in the box satisfies every loosened row, so the QP on the box and
+  F_C alone is always solved (quadprog, on the rows loosened by 1e-10 because the
+  feasible set may be a single vertex, gives the same command)."""
+  rng = np.random.default_rng(3)
+  count = 200
+  lo, hi = np.asarray(limits.q_min), np.asarray(limits.q_max)
+  q = rng.uniform(0.5 * lo, 0.5 * hi, size=(count, N))
+  qdot = rng.uniform(-1.2, 1.2, size=(count, N))
+  G = rng.normal(size=(count, 4, N))
+  h = rng.normal(scale=0.3, size=(count, 4))
+  J, xd = np.eye(2, N), np.array([1.0, -1.0])
+
+  def one(q, qdot, G, h):
+    lb, ub = joint_command_bounds(limits, q, qdot, DT)
+    qdec = max_deceleration_command(limits, qdot, DT)
+    h2, compatible = smooth_rows_for_step(G, h, qdec, qdot, lb, ub, "relax")
+    res = project_command(limits, q, qdot, DT, J, xd, 0.01, smooth_rows=(G, h),
+                          smooth_policy="relax")
+    return lb, ub, qdec, h2, compatible, res
+
+  lb, ub, qdec, h2, compatible, res = jax.tree.map(
+      np.asarray, jax.jit(jax.vmap(one))(*map(jnp.asarray, (q, qdot, G, h))))
+  assert np.all(h2 >= h)
+  assert set(res.status.tolist()) <= {CommandStatus.SOLVED, CommandStatus.SOLVED_WITH_RELAXED_SMOOTH_ROWS}
+  for b in range(count):
+    Gb, hb = G[b], h[b]
+    now_in_box = np.all((qdot[b] >= lb[b]) & (qdot[b] <= ub[b]))
+    if np.all(Gb @ qdec[b] <= hb) or (now_in_box and np.all(Gb @ qdot[b] <= hb)):
+      np.testing.assert_array_equal(h2[b], hb)
+    assert bool(compatible[b]) == bool(np.all(Gb @ qdec[b] <= hb))
+    assert (res.status[b] == CommandStatus.SOLVED) == bool(compatible[b])
+    witnesses = [qdec[b]] + ([qdot[b]] if now_in_box else [])
+    # (h2 is G w as JAX rounds it: allow the last bits of the product)
+    assert any(np.all(Gb @ w <= h2[b] + 1e-12) and np.all(w >= lb[b]) and np.all(w <= ub[b])
+               for w in witnesses)
+    ref = _quadprog_lsq(J, xd, 0.01, lb[b], ub[b], Gb, h2[b] + 1e-10)
+    np.testing.assert_allclose(res.command[b], ref, atol=1e-6)
 
 
 def test_past_limit_and_nan_state_are_not_safe(limits):

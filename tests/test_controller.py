@@ -17,6 +17,7 @@ import pytest
 
 from jaxsafe.controller import (ControllerConfig, StepReason, closed_loop_batch,
                                 make_controller, segment_and_stop_check)
+from jaxsafe.control_law import CommandStatus
 from jaxsafe.controller.experiments import experiment, run_experiment, trace_metrics
 from jaxsafe.deceleration import max_deceleration_command
 from jaxsafe.limits import JointLimits
@@ -127,3 +128,45 @@ def test_experiment1_overshoot_naive_vs_compatible():
   m_comp = trace_metrics(compatible, run_experiment(compatible))
   assert m_comp["max_joint_limit_overshoot_rad"] == 0.0
   assert m_comp["infeasible_steps"] == 0
+
+
+@functools.lru_cache(maxsize=None)
+def _experiment3(mode, smooth_policy):
+  # 3 s: the arrival on the plane ends at ~1.6 s, the slide along it follows
+  exp = experiment(3, mode, duration=3.0, smooth_policy=smooth_policy)
+  trace = run_experiment(exp)
+  return exp, trace, trace_metrics(exp, trace)
+
+
+def test_experiment3_sat_never_enters_the_envelope():
+  """Sect. 5.4: Algorithm 2 with SAT never enters e_c (area III); the SAT shapes
+  the arrival and the robot settles at d_s while it slides, without ASB take-overs."""
+  exp, trace, m = _experiment3("alg2", "relax")
+  c = exp.config
+  assert m["collisions"] == 0 and m["envelope_entries"] == 0
+  assert c.clearance < c.security_distance - 0.015
+  assert m["min_distance_m"] >= c.security_distance - 1e-3
+  assert m["asb_takeovers"] == 0 and m["infeasible_steps"] == 0
+  status = np.asarray(trace.info.command_status)
+  # the arrival is faster than the SAT allows: its rows were loosened, then held as given
+  assert np.sum(status == CommandStatus.SOLVED_WITH_RELAXED_SMOOTH_ROWS) > 10
+  distance = m["_distance"][:-1]
+  used = np.asarray(trace.info.smooth_rows_used)
+  assert np.all(used[distance <= c.influence_distance])
+  assert np.any(np.asarray(trace.info.active_smooth_rows).any(axis=1))
+
+
+@pytest.mark.slow
+def test_experiment3_chatter_alg2_against_alg1_and_dropped_sat():
+  """On the same task, Algorithm 1 and Algorithm 2 with the SAT dropped as printed reach
+  e_c and then send the stop at most steps (chatter / deadlock); the loosened SAT does not."""
+  _, _, relaxed = _experiment3("alg2", "relax")
+  for mode, policy in (("alg1", "relax"), ("alg2", "drop")):
+    exp, _, m = _experiment3(mode, policy)
+    assert m["collisions"] == 0 and m["envelope_entries"] == 0       # safe, but at e_c
+    assert m["min_distance_m"] < exp.config.clearance + 1e-3
+    assert m["chatter"]["asb_takeovers_per_s"] > 50.0
+    assert m["chatter"]["asb_takeovers_per_s"] > 20 * relaxed["chatter"]["asb_takeovers_per_s"] + 50
+  _, _, dropped = _experiment3("alg2", "drop")
+  assert dropped["chatter"]["task_stop_switches_per_s"] > 50.0
+  assert relaxed["chatter"]["task_stop_switches_per_s"] == 0.0

@@ -225,6 +225,45 @@ def test_kinematics_match_mujoco_and_mjx(which, scenes, other_arm):
     np.testing.assert_allclose(xpos[g], d.geom_xpos[g], atol=1e-9)
 
 
+SITED_ARM = (OTHER_ARM
+             .replace('<geom name="floor"', '<site name="world_mark" pos="0.2 0 0.5"/>\n    <geom name="floor"')
+             .replace('<geom name="lower_geom"', '<site name="elbow_mark" pos="0.1 0.02 -0.01" euler="0.3 0 1"/>'
+                      '\n            <geom name="lower_geom"')
+             .replace('<geom name="finger"', '<site name="tip" pos="0.14 0.02 0.01"/>\n              <geom name="finger"'))
+
+
+def test_site_kinematics_match_mujoco_jacsite(scenes):
+  """Scene.site_kinematics against MuJoCo C mj_kinematics + mj_comPos + mj_jacSite:
+  a slide and hinges, sites on two bodies, and a scene using 3 of 6 joints (the
+  others held at qpos0: their columns are dropped)."""
+  sited = Scene.from_mjcf(SITED_ARM)
+  planar = load_bundled_scene("plane", joints=("j2_shoulder", "j3_elbow", "j5_pitch"))
+  for scene, sites in ((sited, ("elbow_mark", "tip")), (planar, ("tcp",)),
+                       (scenes["cutterhead"], ("tcp",))):
+    m = scene.mj_model
+    d = mujoco.MjData(m)
+    dofs = m.jnt_dofadr[scene.joint_ids]
+    for name in sites:
+      sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
+      fn = jax.jit(lambda q: scene.site_kinematics(name, q))
+      for q in _random_q(scene, 4, RNG_SEED):
+        d.qpos[:] = m.qpos0
+        d.qpos[scene.qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        jacp = np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jacp, None, sid)
+        pos, jac = fn(jnp.asarray(q))
+        np.testing.assert_allclose(pos, d.site_xpos[sid], atol=1e-12)
+        np.testing.assert_allclose(jac, jacp[:, dofs], atol=1e-12)
+  with pytest.raises(ValueError, match="world_mark.*not on a body"):
+    sited.site_kinematics("world_mark", jnp.zeros(sited.n))
+  with pytest.raises(ValueError, match="no site named 'nope'"):
+    sited.site_kinematics("nope", jnp.zeros(sited.n))
+  with pytest.raises(ValueError, match="q"):
+    sited.site_kinematics("tip", jnp.zeros(sited.n + 1))
+
+
 def test_motion_bound_is_an_upper_bound(other_arm, scenes):
   """Displacement of points of every robot geom <= sum_j L[g, j] |dq_j| (straight line)."""
   rng = np.random.default_rng(RNG_SEED)

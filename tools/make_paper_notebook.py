@@ -23,13 +23,15 @@ from jaxsafe.controller.experiments import experiment, run_experiment, trace_met
 from jaxsafe.controller.figures import plot_run
 
 rows = {}
-def run(number, mode, duration):
-    exp = experiment(number, mode, duration=duration)
+def run(number, mode, duration, smooth_policy="relax"):
+    exp = experiment(number, mode, duration=duration, smooth_policy=smooth_policy)
     trace = run_experiment(exp)
     metrics = trace_metrics(exp, trace)
-    distance = metrics.pop("_distance")
-    plot_run(exp, trace, distance, title=f"experiment {number}, {mode}, {duration:g} s")
-    rows[(number, mode)] = metrics
+    distance, self_distance = metrics.pop("_distance"), metrics.pop("_self_distance")
+    label = mode if mode != "alg2" or number != 3 else f"alg2 {smooth_policy}"
+    plot_run(exp, trace, distance, title=f"experiment {number}, {label}, {duration:g} s",
+             self_distance=self_distance)
+    rows[(number, label)] = metrics
     return metrics""")
 md("""## Experiment 1: naive F_P (18)-(19) against compatible F_P' (26)-(29)
 
@@ -48,16 +50,23 @@ print("min distance", round(m["min_distance_m"], 4), "m; collisions", m["collisi
       "; ASB take-overs", m["asb_takeovers"])""")
 md("""## Experiment 3: plane, Algorithm 2 with SAT against Algorithm 1
 
-Chatter: total variation of the commanded acceleration per second [rad/s³] and ASB take-overs per second.""")
-code("""for mode in ("alg2", "alg1"):
-    m = run(3, mode, 3.0)
-    print(mode, "min distance", round(m["min_distance_m"], 4), "m; chatter", m["chatter"])""")
+Chatter: switches between the task's command and the stop per second, total variation of the
+commanded acceleration per second [rad/s³], and ASB take-overs per second. Algorithm 2 runs twice:
+with the SAT rows loosened when the maximum deceleration violates them (`relax`, jaxsafe's default
+for this experiment) and dropped as Algorithm 2 prints it (`drop`). The arrival at 0.5 m/s is faster
+than the SAT allows: dropping lets the task spend the ASB2 margin down to e_c, where the controller
+then alternates between the task and the stop; loosening keeps the SAT shaping the arrival.""")
+code("""for mode, policy in (("alg2", "relax"), ("alg2", "drop"), ("alg1", "relax")):
+    m = run(3, mode, 3.0, policy)
+    print(mode, policy, "min distance", round(m["min_distance_m"], 4), "m; chatter", m["chatter"])""")
 md("""## Results against the paper""")
 code("""keys = ("max_joint_limit_overshoot_rad", "min_distance_m", "collisions", "infeasible_steps", "asb_takeovers")
-print(f"{'run':18s}" + "".join(f"{k[:22]:>24s}" for k in keys) + f"{'chatter TV/s':>16s}")
-for (number, mode), m in rows.items():
-    print(f"{f'exp {number} {mode}':18s}" + "".join(f"{m[k]:24.4g}" for k in keys)
-          + f"{m['chatter']['acceleration_total_variation_per_s']:16.4g}")
+fmt = lambda v: f"{v:24.4g}" if v is not None else f"{'-':>24s}"
+print(f"{'run':20s}" + "".join(f"{k[:22]:>24s}" for k in keys) + f"{'switches/s':>12s}{'TV/s':>10s}")
+for (number, label), m in rows.items():
+    c = m["chatter"]
+    print(f"{f'exp {number} {label}':20s}" + "".join(fmt(m[k]) for k in keys)
+          + f"{c['task_stop_switches_per_s']:12.4g}{c['acceleration_total_variation_per_s']:10.4g}")
 print()
 for number in (1, 2, 3):
     print(f"paper, experiment {number}:", rows[next(k for k in rows if k[0] == number)]["paper"])""")

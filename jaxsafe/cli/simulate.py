@@ -25,6 +25,10 @@ def add_parser(sub):
                  help="--execution mjx: time constant tau of each joint's velocity servo [s]")
   p.add_argument("--substeps", type=int, default=4,
                  help="--execution mjx: physics steps per control period")
+  p.add_argument("--smooth-policy", choices=("relax", "drop"), default="relax",
+                 help="experiment 3, Algorithm 2: when the maximum deceleration violates the SAT "
+                 "rows F_C, loosen them just enough (relax) or drop them as Algorithm 2 prints "
+                 "(drop)")
   p.add_argument("--dt", type=float, default=None, help="control period [s]")
   p.add_argument("--duration", type=float, default=None, help="length of the run [s]")
   p.add_argument("--out", required=True, help="output directory")
@@ -57,7 +61,8 @@ def run(args) -> int:
   modes = (args.mode,) if args.mode else _DEFAULT_MODES[args.experiment]
   runs = {}
   for mode in modes:
-    exp = experiment(args.experiment, mode, dt=args.dt, duration=args.duration)
+    exp = experiment(args.experiment, mode, dt=args.dt, duration=args.duration,
+                     smooth_policy=args.smooth_policy)
     t0 = time.perf_counter()
     if args.execution == "mjx":
       trace, tracking = run_experiment_mjx(exp, args.servo_time_constant, args.substeps)
@@ -71,12 +76,14 @@ def run(args) -> int:
           predicted_joint_envelope(exp.limits, args.servo_time_constant))))
       metrics["joint_envelope_rad"] = float(np.max(np.asarray(exp.limits.envelope)))
     metrics["seconds_including_compile"] = time.perf_counter() - t0
-    distance = metrics.pop("_distance")
-    fig = plot_run(exp, trace, distance, title=f"experiment {args.experiment}, mode {mode}")
+    distance, self_distance = metrics.pop("_distance"), metrics.pop("_self_distance")
+    fig = plot_run(exp, trace, distance, title=f"experiment {args.experiment}, mode {mode}",
+                   self_distance=self_distance)
     fig.savefig(os.path.join(args.out, f"experiment{args.experiment}_{mode}.png"), dpi=110)
     plt.close(fig)
     np.savez(os.path.join(args.out, f"experiment{args.experiment}_{mode}.npz"),
              q=np.asarray(trace.q), qdot=np.asarray(trace.qdot), distance=distance,
+             self_distance=self_distance,
              asb_took_over=np.asarray(trace.info.asb_took_over),
              reason=np.asarray(trace.info.reason))
     runs[mode] = metrics
@@ -85,6 +92,7 @@ def run(args) -> int:
   first = runs[modes[0]]
   results = {k: first[k] for k in keys}
   results.update(experiment=args.experiment, mode=modes[0], execution=args.execution,
+                 smooth_policy=args.smooth_policy,
                  paper=first["paper"], runs=runs)
   print(json.dumps({m: {k: r[k] for k in keys} for m, r in runs.items()}, indent=2))
   with open(os.path.join(args.out, "results.json"), "w") as f:

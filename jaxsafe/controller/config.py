@@ -14,6 +14,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from jaxsafe.control_law import SMOOTH_POLICIES
+
 __all__ = ["MODES", "ControllerConfig"]
 
 MODES = ("naive", "compatible", "alg1", "alg2")
@@ -48,6 +50,10 @@ class ControllerConfig:
     smooth_retreat: keep (35) below d_s as printed (a demanded retreat);
       default False: the bound is clipped at 0 there (see
       :func:`jaxsafe.controller.smooth_avoidance_rows`).
+    smooth_policy: what Algorithm 2 does with F_C when the maximum-deceleration
+      command violates it: ``"drop"`` the rows for the step (the paper), or
+      ``"relax"`` them just enough to stay compatible
+      (:func:`jaxsafe.control_law.smooth_rows_for_step`; experiment 3).
     position: override of the position rule (None: ``naive`` for the naive
       mode, ``compatible`` otherwise).
     past_limit: see :func:`jaxsafe.constraints.joint_command_bounds`.
@@ -73,6 +79,7 @@ class ControllerConfig:
   security_distance: float = 0.07
   smooth_gain: float = 0.3
   smooth_retreat: bool = False
+  smooth_policy: Literal["drop", "relax"] = "drop"
   position: Literal["compatible", "naive"] | None = None
   past_limit: Literal["infeasible", "deny"] = "infeasible"
   asb_mode: Literal["certified", "sampled"] = "certified"
@@ -92,6 +99,9 @@ class ControllerConfig:
       raise ValueError("ControllerConfig: stop_alpha and alpha must lie in (0, 1]")
     if self.smooth_avoidance and not self.influence_distance > self.security_distance:
       raise ValueError("ControllerConfig: influence_distance d_i must exceed security_distance d_s")
+    if self.smooth_policy not in SMOOTH_POLICIES:
+      raise ValueError(f"ControllerConfig.smooth_policy must be one of {SMOOTH_POLICIES}, "
+                       f"got {self.smooth_policy!r}")
     if self.asb_mode == "sampled" and self.asb_num_steps is None and self.uses_asb:
       raise ValueError("ControllerConfig: asb_mode='sampled' needs asb_num_steps")
 

@@ -7,11 +7,23 @@
    a = 1.0 rad/s^2, ASB deceleration 0.9 (``stop_alpha``), e_j = 0.1 rad,
    e_c = 0.1 m; waypoints including unreachable ones near the obstacles.
 3. Plane with Algorithm 2 + SAT (Sect. 5.4): 3 joints, d_i = 0.15 m,
-   d_s = 0.07 m, e_c = 0.05 m, a setpoint below the plane, then one above.
+   d_s = 0.07 m, e_c = 0.05 m, a setpoint below the plane, then one above;
+   the SAT rows are loosened, not dropped, when the maximum deceleration
+   violates them (``smooth_policy``).
 
-Chatter (the paper's "oscillations on the accelerations"): the total variation
-of the commanded acceleration ``a(k) = (qdot(k+1) - qdot(k)) / dt`` per second,
-``sum_k |a(k+1) - a(k)|_1 / T`` [rad/s^3]; ASB take-overs per second too.
+Chatter (the paper's "oscillations on the accelerations", Sect. 5.3: "the
+control alternates between the trajectory tracking and the alternative
+behavior at nearly each time step"): the number of switches between sending
+the task's command and sending the stop, per second; the total variation of
+the commanded acceleration ``a(k) = (qdot(k+1) - qdot(k)) / dt`` per second,
+``sum_k |a(k+1) - a(k)|_1 / T`` [rad/s^3]; and ASB take-overs per second. (A
+robot held at rest by the stop has a small total variation and no switches,
+but many take-overs: read the three together.)
+
+Distances: ``min_distance_m`` is the distance to the environment (the paper's
+figures), ``min_self_distance_m`` that between robot bodies; ``collisions`` and
+``envelope_entries`` count samples where any pair is below 0, or below its own
+envelope (e_c for the environment, the scene's self clearance for self pairs).
 """
 
 from __future__ import annotations
@@ -68,8 +80,16 @@ class Experiment:
 
 
 def experiment(number: int, mode: str | None = None, dt: float | None = None,
-               duration: float | None = None) -> Experiment:
-  """The set-up of experiment 1, 2 or 3 (``mode`` overrides the paper's mode)."""
+               duration: float | None = None, smooth_policy: str = "relax") -> Experiment:
+  """The set-up of experiment 1, 2 or 3 (``mode`` overrides the paper's mode).
+
+  ``smooth_policy`` (experiment 3): what Algorithm 2 does with the SAT rows
+  when the maximum deceleration violates them, ``"relax"`` (default) or the
+  paper's ``"drop"`` (:func:`jaxsafe.control_law.smooth_rows_for_step`). With
+  ``"drop"`` the arrival (at 0.5 m/s, faster than the SAT allows) drops F_C
+  down to the envelope e_c and the robot then alternates between the task and
+  the stop at every step, the chatter the SAT was meant to remove.
+  """
   if number == 1:
     scene = load_bundled_scene("empty", joints=PLANAR_JOINTS)
     limits = JointLimits.create([-1.0] * scene.n, 1.0, 1.5, 2.0, envelope=0.1, names=scene.joint_names)
@@ -97,15 +117,17 @@ def experiment(number: int, mode: str | None = None, dt: float | None = None,
                                 names=scene.joint_names)
     config = ControllerConfig(mode=mode or "alg2", dt=dt or 0.004, clearance=0.05,
                               smooth_avoidance=True, influence_distance=0.15,
-                              security_distance=0.07, smooth_gain=0.3, alpha=0.9, damping=1e-2)
-    targets = np.array([[1.6, 0.0, -0.6], [1.0, 0.0, 1.5]])
+                              security_distance=0.07, smooth_gain=0.3, alpha=0.9, damping=1e-2,
+                              smooth_policy=smooth_policy)
+    # below the plane, then straight up away from it (Sect. 5.4)
+    targets = np.array([[1.6, 0.0, -0.6], [1.6, 0.0, 1.2]])
     return Experiment(3, scene, limits, config, np.array([0.6, 0.9, 0.6]), duration or 8.0,
                       targets, np.array([0.0, 6.0]), 0.5, "target")
   raise ValueError(f"experiment must be 1, 2 or 3, got {number}")
 
 
 def site_position(scene, site_id, q):
-  return scene.kinematics(q).site_xpos[site_id]
+  return scene.site_kinematics(site_id, q)[0]
 
 
 def desired_function(exp: Experiment):
@@ -162,12 +184,19 @@ def trace_metrics(exp: Experiment, trace: LoopTrace) -> dict:
   over_phys = np.maximum(np.maximum(q - np.asarray(exp.limits.q_max),
                                     np.asarray(exp.limits.q_min) - q), 0.0)
   clearance = exp.scene.clearance if exp.config.clearance is None else exp.config.clearance
-  dist = np.asarray(jax.jit(jax.vmap(lambda x: jnp.min(exp.scene.pair_distance_values(x))))(q))
+  values = np.asarray(jax.jit(jax.vmap(exp.scene.pair_distance_values))(q))   # (T + 1, P)
+  is_self = np.asarray(exp.scene.pair_is_self, bool)
+  # each pair against its own envelope: e_c for the environment, the self clearance for self pairs
+  pair_clearance = np.where(is_self, exp.scene.self_clearance, clearance)
+  dist = values[:, ~is_self].min(axis=1) if (~is_self).any() else np.full(len(q), np.inf)
+  self_dist = values[:, is_self].min(axis=1) if is_self.any() else np.full(len(q), np.inf)
   acc = np.diff(qdot, axis=0) / dt
   duration = (len(q) - 1) * dt
   info = trace.info
   reason = np.asarray(info.reason)
   takeovers = int(np.sum(np.asarray(info.asb_took_over)))
+  sent_stop = np.asarray(info.sent_stop)
+  switches = int(np.sum(sent_stop[1:] != sent_stop[:-1]))
   return {
       "experiment": exp.number,
       "mode": exp.config.mode,
@@ -175,18 +204,26 @@ def trace_metrics(exp: Experiment, trace: LoopTrace) -> dict:
       "steps": int(len(q) - 1),
       "max_joint_limit_overshoot_rad": float(over_ctrl.max()),
       "max_physical_limit_overshoot_rad": float(over_phys.max()),
-      "min_distance_m": float(dist.min()),
+      "min_distance_m": _finite_or_none(dist.min()),
+      "min_self_distance_m": _finite_or_none(self_dist.min()),
       "clearance_m": float(clearance),
-      "collisions": int(np.sum(dist < 0.0)),
-      "envelope_entries": int(np.sum(dist < clearance)),
+      "self_clearance_m": float(exp.scene.self_clearance),
+      "collisions": int(np.sum(np.any(values < 0.0, axis=1))),
+      "envelope_entries": int(np.sum(np.any(values < pair_clearance, axis=1))),
       "infeasible_steps": int(np.sum((reason == StepReason.QP_NOT_SOLVED)
                                      | (reason == StepReason.INCOMPATIBLE_BOX))),
       "asb_takeovers": takeovers,
       "stops_sent": int(np.sum(np.asarray(info.sent_stop))),
       "chatter": {"acceleration_total_variation_per_s": float(np.abs(np.diff(acc, axis=0)).sum()
                                                               / duration),
-                  "asb_takeovers_per_s": takeovers / duration},
+                  "asb_takeovers_per_s": takeovers / duration,
+                  "task_stop_switches_per_s": switches / duration},
       "max_abs_acceleration": float(np.abs(acc).max()),
       "paper": PAPER[exp.number],
       "_distance": dist,
+      "_self_distance": self_dist,
   }
+
+
+def _finite_or_none(x):
+  return float(x) if np.isfinite(x) else None

@@ -8,14 +8,16 @@ import numpy as np
 __all__ = ["plot_run"]
 
 
-def plot_run(exp, trace, distance, title: str = ""):
+def plot_run(exp, trace, distance, title: str = "", self_distance=None):
   """Joint positions, velocities, accelerations with limits and envelopes; distance.
 
   Args:
     exp: the :class:`~jaxsafe.controller.experiments.Experiment`.
     trace: its :class:`~jaxsafe.controller.LoopTrace`.
-    distance: (T + 1,) smallest exact pair distance at each sample [m].
+    distance: (T + 1,) distance to the environment at each sample [m]
+      (+inf: no environment pair).
     title: figure title.
+    self_distance: optional (T + 1,) smallest distance between robot bodies [m].
 
   Returns:
     the matplotlib figure. Red markers: steps where the ASB took over.
@@ -45,9 +47,18 @@ def plot_run(exp, trace, distance, title: str = ""):
   ax[0].legend(loc="upper right", fontsize=8)
   ax[1].set_ylabel("qdot [rad/s]")
   ax[2].set_ylabel("qddot [rad/s^2]")
-  ax[3].plot(t, distance, color="k", label="min distance")
+  distance = np.asarray(distance, float)
+  shown = [distance] if np.isfinite(distance).any() else []
+  if shown:
+    ax[3].plot(t, distance, color="k", label="distance to the environment")
   e_c = exp.scene.clearance if exp.config.clearance is None else exp.config.clearance
-  ax[3].axhline(e_c, color="r", ls="--", label="e_c")
+  if shown:
+    ax[3].axhline(e_c, color="r", ls="--", label="e_c")
+  if self_distance is not None and np.isfinite(self_distance).any():
+    self_distance = np.asarray(self_distance, float)
+    shown.append(self_distance)
+    ax[3].plot(t, self_distance, color="0.5", lw=0.8, label="distance between robot bodies")
+    ax[3].axhline(exp.scene.self_clearance, color="0.5", ls="--", lw=0.8, label="self clearance")
   if exp.config.smooth_avoidance:
     ax[3].axhline(exp.config.influence_distance, color="b", ls=":", label="d_i")
     ax[3].axhline(exp.config.security_distance, color="g", ls=":", label="d_s")
@@ -55,10 +66,12 @@ def plot_run(exp, trace, distance, title: str = ""):
     ts = t[1:][took]
     for a in ax[1:3]:
       a.plot(ts, np.zeros_like(ts), "rs", ms=3, label="ASB took over")
-    ax[3].plot(ts, distance[1:][took], "rs", ms=3, label="ASB took over")
+    if shown:
+      ax[3].plot(ts, np.min(shown, axis=0)[1:][took], "rs", ms=3, label="ASB took over")
   ax[3].set_ylabel("distance [m]")
   ax[3].set_xlabel("t [s]")
-  ax[3].set_ylim(min(0.0, float(np.min(distance))), min(1.0, float(np.max(distance)) + 0.05))
+  if shown:
+    ax[3].set_ylim(min(0.0, float(np.min(shown))), min(1.0, float(np.max(shown)) + 0.05))
   ax[3].legend(loc="upper right", fontsize=8)
   fig.suptitle(title)
   fig.tight_layout()

@@ -35,10 +35,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from jaxsafe.constraints import joint_command_bounds
-from jaxsafe.control_law import CommandStatus, project_command
+from jaxsafe.control_law import CommandStatus, command_solved, project_command
 from jaxsafe.controller.config import ControllerConfig
 from jaxsafe.controller.segment import segment_and_stop_check
 from jaxsafe.deceleration import max_deceleration_command
@@ -77,7 +76,8 @@ class StepInfo(NamedTuple):
       solution, 0 free (locked joints: 0).
     active_obstacle_rows: (nbody + self pairs,) bool, F_O rows active (bodies, then self pairs).
     active_smooth_rows: (nbody,) bool, F_C rows active.
-    smooth_rows_used: bool, F_C was part of the QP (Algorithm 2 test passed).
+    smooth_rows_used: bool, F_C was part of the QP (Algorithm 2's test passed,
+      or the rows were loosened: ``ControllerConfig.smooth_policy``).
     min_distance: smallest body clearance value at q(k) [m].
     asb_evaluations: int32 distance evaluations used by the ASB checks.
   """
@@ -126,18 +126,13 @@ class Controller(NamedTuple):
 
 
 def site_jacobian(scene, site_id: int, q):
-  """(3, n) linear Jacobian of a site w.r.t. the robot joints, from MJX.
+  """(3, n) linear Jacobian of a site w.r.t. the robot joints.
 
-  ``mjx.kinematics`` + ``mjx.com_pos`` + ``mjx.jac`` (the site's world position
-  on its body); columns of the robot joints' dofs.
+  :meth:`jaxsafe.scene.Scene.site_kinematics` (the fast kinematics path, tested
+  against ``mujoco.mj_jacSite``; a third of the cost of ``mjx.kinematics`` +
+  ``mjx.jac`` on the cutter-head arm).
   """
-  d = scene.kinematics(q)
-  m = scene.mjx_model
-  d = mjx.com_pos(m, d)
-  body = int(scene.mj_model.site_bodyid[site_id])
-  jacp, _ = mjx.jac(m, d, d.site_xpos[site_id], body)
-  dofs = np.asarray(scene.mj_model.jnt_dofadr[scene.joint_ids])
-  return jacp[dofs, :].T.astype(q.dtype)
+  return scene.site_kinematics(site_id, q)[1].astype(q.dtype)
 
 
 def smooth_avoidance_rows(jacobian, distance, config: ControllerConfig):
@@ -196,6 +191,9 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     site_id = mujoco.mj_name2id(scene.mj_model, mujoco.mjtObj.mjOBJ_SITE, config.site)
     if site_id < 0:
       raise ValueError(f"no site named {config.site!r} in the scene")
+    if site_id not in scene.kinematics_plan.sites:
+      raise ValueError(f"ControllerConfig.site {config.site!r} is not on a body that the "
+                       "robot joints move")
   asb_options = dict(mode=config.asb_mode, budget=config.asb_budget,
                      exact_per_group=config.exact_per_group)
   if config.asb_mode == "sampled":
@@ -237,10 +235,9 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
                           desired_eval, config.damping, (G_o[:, active], h_o),
                           (G_c[:, active], h_c), position=config.position_rule,
                           past_limit=config.past_limit, alpha=config.stop_alpha,
-                          max_iter=config.qp_max_iter)
+                          max_iter=config.qp_max_iter, smooth_policy=config.smooth_policy)
     candidate = jnp.zeros((n,), dtype).at[active].set(res.command)
-    solved = ((res.status == CommandStatus.SOLVED)
-              | (res.status == CommandStatus.SOLVED_WITHOUT_SMOOTH_ROWS))
+    solved = command_solved(res.status)
     box_ok = res.status != CommandStatus.INCOMPATIBLE_BOX
     if len(locked):
       lb, ub = joint_command_bounds(limits, q_eval, qdot_eval, dt, position=config.position_rule,

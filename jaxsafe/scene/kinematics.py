@@ -25,12 +25,13 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from jaxsafe.scene.pairs import HINGE, SLIDE, object_name
+from jaxsafe.scene.pairs import HINGE, SLIDE, joint_moves_body, object_name
 
 if TYPE_CHECKING:
   from jaxsafe.scene.model import Scene
 
-__all__ = ["KinematicsPlan", "kinematics_plan", "robot_kinematics", "mjx_kinematics",
+__all__ = ["KinematicsPlan", "kinematics_plan", "robot_kinematics", "site_kinematics",
+           "mjx_kinematics",
            "put_mjx_model", "point_jacobian", "point_jacobian_of_geom", "motion_bound",
            "pair_motion_bound", "plane_pair_factors"]
 
@@ -47,12 +48,15 @@ class KinematicsPlan(NamedTuple):
     geoms: ``((body, geom_pos (3,), geom_rot (3, 3)), ...)`` per robot geom.
     env_pose: (geom_xpos (ngeom, 3), geom_xmat (ngeom, 3, 3)) at ``qpos0``
       (used for the environment geoms).
+    sites: ``{site: (body, site_pos (3,), moves (n,) bool)}`` for every site on
+      a robot body (``moves[j]``: robot joint j moves it).
   """
 
   bodies: tuple
   static_pose: dict
   geoms: tuple
   env_pose: tuple
+  sites: dict
 
 
 def _quat_to_mat(quat):
@@ -74,6 +78,8 @@ def kinematics_plan(m: mujoco.MjModel, joint_ids, is_robot, robot_geoms) -> Kine
   needed = set()
   starts = [int(m.geom_bodyid[g]) for g in robot_geoms]
   starts += [int(m.jnt_bodyid[j]) for j in joint_ids]  # for anchors / axes
+  robot_sites = [s for s in range(m.nsite) if is_robot[m.site_bodyid[s]]]
+  starts += [int(m.site_bodyid[s]) for s in robot_sites]
   for b in starts:
     while is_robot[b]:
       needed.add(b)
@@ -98,7 +104,10 @@ def kinematics_plan(m: mujoco.MjModel, joint_ids, is_robot, robot_geoms) -> Kine
   geoms = tuple((int(m.geom_bodyid[g]), m.geom_pos[g].copy(), _quat_to_mat(m.geom_quat[g]))
                 for g in robot_geoms)
   env_pose = (d.geom_xpos.copy(), d.geom_xmat.reshape(-1, 3, 3).copy())
-  return KinematicsPlan(tuple(bodies), static_pose, geoms, env_pose)
+  ancestor = joint_moves_body(m, joint_ids)
+  sites = {s: (int(m.site_bodyid[s]), m.site_pos[s].copy(), ancestor[m.site_bodyid[s]].copy())
+           for s in robot_sites}
+  return KinematicsPlan(tuple(bodies), static_pose, geoms, env_pose, sites)
 
 
 def _axis_angle_matrix(axis, angle):
@@ -119,18 +128,8 @@ def _as_float(q):
   return q
 
 
-def robot_kinematics(scene: Scene, q):
-  """Fast forward kinematics of the robot geoms only (same maths as ``mjx.kinematics``).
-
-  Args:
-    scene: the scene (static).
-    q: (n,) robot joint positions [rad or m].
-
-  Returns:
-    (geom_xpos (G, 3), geom_xmat (G, 3, 3), joint_anchor (n, 3), joint_axis (n, 3))
-    for ``scene.robot_geoms`` and the robot joints, in the dtype of ``q``.
-  """
-  q = _as_float(q)
+def _body_poses(scene: Scene, q):
+  """World poses of the plan's robot bodies, and the robot joints' anchors and axes."""
   dt = q.dtype
   plan = scene.kinematics_plan
   pos, rot = {}, {}
@@ -156,12 +155,57 @@ def robot_kinematics(scene: Scene, q):
       else:
         p = p + axis_w * angle
     pos[b], rot[b] = p, r
-  gpos = jnp.stack([pos[b] + rot[b] @ jnp.asarray(gp, dt) for b, gp, _ in plan.geoms])
-  gmat = jnp.stack([rot[b] @ jnp.asarray(gr, dt) for b, _, gr in plan.geoms])
   zero = jnp.zeros(3, dt)
   anchors = jnp.stack([a if a is not None else zero for a in anchors])
   axes = jnp.stack([a if a is not None else zero for a in axes])
+  return pos, rot, anchors, axes
+
+
+def robot_kinematics(scene: Scene, q):
+  """Fast forward kinematics of the robot geoms only (same maths as ``mjx.kinematics``).
+
+  Args:
+    scene: the scene (static).
+    q: (n,) robot joint positions [rad or m].
+
+  Returns:
+    (geom_xpos (G, 3), geom_xmat (G, 3, 3), joint_anchor (n, 3), joint_axis (n, 3))
+    for ``scene.robot_geoms`` and the robot joints, in the dtype of ``q``.
+  """
+  q = _as_float(q)
+  dt = q.dtype
+  pos, rot, anchors, axes = _body_poses(scene, q)
+  plan = scene.kinematics_plan
+  gpos = jnp.stack([pos[b] + rot[b] @ jnp.asarray(gp, dt) for b, gp, _ in plan.geoms])
+  gmat = jnp.stack([rot[b] @ jnp.asarray(gr, dt) for b, _, gr in plan.geoms])
   return gpos, gmat, anchors, axes
+
+
+def site_kinematics(scene: Scene, site: int, q):
+  """World position of a site on a robot body and its (3, n) linear Jacobian.
+
+  The fast path of :func:`robot_kinematics` (same maths as ``mjx.kinematics``
+  + ``mjx.jac``; tested against ``mujoco.mj_jacSite``).
+
+  Args:
+    scene: the scene (static).
+    site: MuJoCo site id (static), on a body that a robot joint moves.
+    q: (n,) robot joint positions [rad or m].
+
+  Returns:
+    (site_xpos (3,), jacobian (3, n)) in the dtype of ``q``; column j is the
+    site's velocity per unit velocity of robot joint j.
+  """
+  q = _as_float(q)
+  dt = q.dtype
+  sites = scene.kinematics_plan.sites
+  if site not in sites:
+    raise ValueError(f"site {object_name(scene.mj_model, mujoco.mjtObj.mjOBJ_SITE, site)!r} "
+                     "is not on a body that the robot joints move")
+  body, site_pos, moves = sites[site]
+  pos, rot, anchors, axes = _body_poses(scene, q)
+  point = pos[body] + rot[body] @ jnp.asarray(site_pos, dt)
+  return point, _masked_point_jacobian(scene, anchors, axes, point, jnp.asarray(moves))
 
 
 def put_mjx_model(m: mujoco.MjModel):

@@ -247,6 +247,30 @@ class Scene:
     _checks.scene_method_args(self, "Scene.robot_kinematics", q)
     return scene_kinematics.robot_kinematics(self, q)
 
+  def site_kinematics(self, site, q):
+    """World position of a site on a robot body and its (3, n) linear Jacobian.
+
+    The fast kinematics path (:func:`jaxsafe.scene.kinematics.site_kinematics`).
+
+    Args:
+      site: the site's MJCF name or MuJoCo id.
+      q: (n,) robot joint positions.
+
+    Returns:
+      (site_xpos (3,), jacobian (3, n)) in the dtype of ``q``.
+    """
+    _checks.scene_method_args(self, "Scene.site_kinematics", q)
+    if isinstance(site, str):
+      site_id = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_SITE, site)
+      if site_id < 0:
+        raise ValueError(f"Scene.site_kinematics: no site named {site!r} in the scene")
+    else:
+      site_id = int(site)
+      if not 0 <= site_id < self.mj_model.nsite:
+        raise ValueError(f"Scene.site_kinematics: site id {site_id} outside [0, "
+                         f"{self.mj_model.nsite})")
+    return scene_kinematics.site_kinematics(self, site_id, q)
+
   def point_jacobian(self, anchors, axes, point, body_index):
     """(3, n) Jacobian of a world point rigidly attached to robot body ``body_index``.
 
