@@ -44,6 +44,7 @@ jax.config.update("jax_enable_x64", True)
 from jaxsafe.controller import ControllerConfig, filter_batch, make_controller  # noqa: E402
 from jaxsafe.limits import JointLimits  # noqa: E402
 from jaxsafe.scene import load_bundled_scene  # noqa: E402
+from jaxsafe.scene.kinematics import cast_floats  # noqa: E402
 
 DT = 0.004  # experiment 2's control period [s]
 Q0 = np.array([0.0, 0.2, 0.5, 0.0, 0.5, 0.0])  # experiment 2's start [rad]
@@ -103,10 +104,7 @@ def physics_model(scene):
   m.dof_armature[:] = 0.0
   m.geom_contype[:] = 0
   m.geom_conaffinity[:] = 0
-  mx = mjx.put_model(m)
-  return jax.tree_util.tree_map(
-      lambda x: jnp.asarray(x, jnp.float64)
-      if isinstance(x, (jax.Array, np.ndarray)) and jnp.issubdtype(x.dtype, jnp.floating) else x, mx)
+  return cast_floats(mjx.put_model(m), jnp.float64)
 
 
 def rollout_fn(scene, limits, ctrl, steps, with_filter):

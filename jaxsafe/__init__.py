@@ -11,6 +11,7 @@ the F_O rows (22)) -> asb (maximum-deceleration stops (32), certified checks)
 """
 
 import jaxsafe._quiet  # noqa: F401  (first: silences mujoco-mjx's "Failed to import warp" lines)
+from jaxsafe import validation  # noqa: F401  (argument checks shared by the public functions)
 from jaxsafe.limits import JointLimits
 from jaxsafe.constraints import (ESTATE_CONSTRAINTS, ControlConstraints, EStateCheck,
                                  acceleration_bounds, compatible_position_bounds,

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsafe import _checks
+from jaxsafe import validation
 from jaxsafe.limits import JointLimits
 from jaxsafe.rounding import rounding_safe_limits, sum_rounding_bound
 
@@ -104,8 +104,8 @@ def estate_check(limits: JointLimits, q, qdot, qddot=None,
     :class:`EStateCheck`.
   """
   dtype = limits.dtype
-  q = _checks.joint_vector("q", q, limits.n, dtype, batched=True)
-  qdot = _checks.joint_vector("qdot", qdot, limits.n, dtype, batched=True)
+  q = validation.joint_vector("q", q, limits.n, dtype, batched=True)
+  qdot = validation.joint_vector("qdot", qdot, limits.n, dtype, batched=True)
   if use_envelope:
     q_min, q_max = limits.controller_position_limits()
   else:
@@ -113,7 +113,7 @@ def estate_check(limits: JointLimits, q, qdot, qddot=None,
   if qddot is None:
     acc_max = acc_min = jnp.full_like(q, -jnp.inf)
   else:
-    qddot = _checks.joint_vector("qddot", qddot, limits.n, dtype, batched=True)
+    qddot = validation.joint_vector("qddot", qddot, limits.n, dtype, batched=True)
     acc_max, acc_min = qddot - limits.a_max, limits.a_min - qddot
   margin = jnp.stack(jnp.broadcast_arrays(
       q - q_max,
@@ -239,9 +239,9 @@ def joint_command_bounds(
     raise ValueError(
         f"joint_command_bounds: past_limit must be 'infeasible' or 'deny', got {past_limit!r}")
   dtype = limits.dtype
-  dt = _checks.positive_scalar("dt", dt)
-  q = _checks.joint_vector("q", q, limits.n, dtype)
-  qdot = _checks.joint_vector("qdot", qdot, limits.n, dtype)
+  dt = validation.positive_scalar("dt", dt)
+  q = validation.joint_vector("q", q, limits.n, dtype)
+  qdot = validation.joint_vector("qdot", qdot, limits.n, dtype)
   q_min, q_max, v_min, v_max, a_min, a_max = rounding_safe_limits(limits, dt)
   past_max = q > q_max
   past_min = q < q_min

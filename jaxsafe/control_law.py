@@ -34,7 +34,7 @@ import jax.numpy as jnp
 
 import numpy as np
 
-from jaxsafe import _checks
+from jaxsafe import validation
 from jaxsafe.constraints import ControlConstraints, joint_command_bounds
 from jaxsafe.deceleration import max_deceleration_command
 from jaxsafe.fallback import command_or_stop
@@ -147,7 +147,7 @@ def _rows(rows, n, dtype, name):
   if isinstance(rows, ControlConstraints):
     # The joint box comes from the limits; a box here would be dropped unseen.
     box = (rows.lb, rows.ub)
-    if all(_checks.is_concrete(b) for b in box) and (
+    if all(validation.is_concrete(b) for b in box) and (
         np.any(np.isfinite(np.asarray(rows.lb))) or np.any(np.isfinite(np.asarray(rows.ub)))):
       raise ValueError(
           f"project_command: {name} must be rows only (ControlConstraints.from_rows); "

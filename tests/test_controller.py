@@ -18,6 +18,8 @@ import pytest
 from jaxsafe.controller import (ControllerConfig, StepReason, closed_loop_batch,
                                 make_controller, segment_and_stop_check)
 from jaxsafe.control_law import CommandStatus
+from jaxsafe.controller.campaign import (campaign_command, campaign_counts, campaign_params,
+                                         viable_starts)
 from jaxsafe.controller.experiments import experiment, run_experiment, trace_metrics
 from jaxsafe.deceleration import max_deceleration_command
 from jaxsafe.limits import JointLimits
@@ -37,41 +39,17 @@ def _scene():
   return scene, limits
 
 
-def _viable_starts(scene, limits, batch, seed=0):
-  """Random states at rest inside the controller limits, farther than e_c + 2 cm."""
-  rng = np.random.default_rng(seed)
-  lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
-  q = rng.uniform(lo + 0.05, hi - 0.05, size=(8 * batch, scene.n))
-  d = np.asarray(jax.jit(jax.vmap(scene.pair_distance_values))(q))
-  # environment pairs farther than e_c + 2 cm, self pairs farther than their clearance + 2 cm
-  clear = np.where(scene.pair_is_self, scene.self_clearance, E_C) + 0.02
-  q = q[np.all(d > clear, axis=1)][:batch]
-  assert len(q) == batch
-  return q
-
-
-def _desired(k, q, qdot, p):
-  """Adversarial (constant, 3x the velocity limit) or random commands; NaN at one step."""
-  noise = 3.0 * jax.random.uniform(jax.random.fold_in(p["key"], k), q.shape, q.dtype, -1.5, 1.5)
-  cmd = jnp.where(p["adversarial"], 4.5 * p["direction"], noise)
-  return jnp.where(k == p["nan_step"], jnp.nan, cmd)
-
-
 def _harness(mode, batch=8):
+  """The campaign's commands and starts (:mod:`jaxsafe.controller.campaign`), checked
+  here by the test's own verdicts (the campaign's counts are tested against them)."""
   scene, limits = _scene()
   config = ControllerConfig(mode=mode, dt=DT, task="joint", clearance=E_C, damping=1e-6,
                             smooth_avoidance=(mode == "alg2"), alpha=0.9)
   controller = make_controller(scene, limits, config)
-  q0 = _viable_starts(scene, limits, batch)
-  rng = np.random.default_rng(1)
-  params = {
-      "key": jax.vmap(jax.random.PRNGKey)(jnp.arange(batch)),
-      "adversarial": jnp.arange(batch) % 2 == 0,
-      "direction": jnp.asarray(rng.choice([-1.0, 1.0], size=(batch, scene.n))),
-      "nan_step": jnp.asarray(rng.integers(10, STEPS, size=batch)),
-  }
-  run = jax.jit(lambda q0, p: closed_loop_batch(controller, q0, jnp.zeros_like(q0), _desired,
-                                                STEPS, p))
+  q0 = viable_starts(scene, limits, E_C, batch)
+  params = campaign_params(scene.n, batch, STEPS, seed=0)
+  run = jax.jit(lambda q0, p: closed_loop_batch(controller, q0, jnp.zeros_like(q0),
+                                                campaign_command, STEPS, p))
   return scene, limits, jax.block_until_ready(run(jnp.asarray(q0), params)), params
 
 
@@ -107,15 +85,25 @@ def test_algorithms_are_safe_in_batched_closed_loop(mode):
   assert safe.all(), f"{(~safe).sum()} executed segments not certified"
   # the adversarial episodes did push the ASB to act
   assert np.asarray(trace.info.sent_stop).sum() > len(params["nan_step"])
+  # the campaign's counts (benchmarks/controller_campaign.py) agree with these checks
+  counts = campaign_counts(limits, trace, params, DT, certify=lambda a, b: np.asarray(
+      check(jnp.asarray(a), jnp.asarray(b))))
+  assert counts["joint_limit_violations"] == 0 and counts["uncertified_segments"] == 0
+  assert counts["not_ok_not_stop"] == 0 and counts["unsolved_qp"] == 0
+  assert counts["nan_steps_caught"] == len(params["nan_step"])
+  assert counts["stops_sent"] == int(np.asarray(trace.info.sent_stop).sum())
 
 
 def test_naive_mode_violates_in_the_same_harness():
   scene, limits, trace, params = _harness("naive")
   q = np.asarray(trace.q)
   lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
-  overshoot = np.maximum(np.maximum(q - hi, lo - q), 0).max()
-  assert overshoot > 0.05
+  over = np.maximum(np.maximum(q - hi, lo - q), 0)
+  assert over.max() > 0.05
   _check_stop_rule(limits, trace, params)
+  counts = campaign_counts(limits, trace, params, DT)
+  assert counts["joint_limit_violations"] == int(np.sum(np.any(over > 0, axis=-1))) > 0
+  assert counts["max_joint_limit_overshoot_rad"] == over.max()
 
 
 def test_experiment1_overshoot_naive_vs_compatible():

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxsafe import _checks, asb, qp
+from jaxsafe import asb, qp, validation
 from jaxsafe.asb import check as asb_check_module
 from jaxsafe.limits import JointLimits
 from jaxsafe.qp import layer as qp_layer
@@ -188,17 +188,17 @@ def test_sweeps_refuse_bad_arguments_before_compiling(no_work):
 
 
 def test_checks_accept_integers_and_let_traced_values_through():
-  _checks.real_array("q", np.arange(3), (3,))             # integers are cast downstream
-  _checks.real_scalar("dt", 1, low=0.0, low_open=True)
+  validation.real_array("q", np.arange(3), (3,))             # integers are cast downstream
+  validation.real_scalar("dt", 1, low=0.0, low_open=True)
   with pytest.raises(ValueError, match="flag must be an integer"):
-    _checks.integer("flag", True)
+    validation.integer("flag", True)
 
   @jax.jit
   def traced(alpha):
-    _checks.real_scalar("alpha", alpha, low=0.0, high=1.0, low_open=True)  # no value yet
-    assert _checks.is_traced(alpha) and not _checks.is_concrete(alpha)
+    validation.real_scalar("alpha", alpha, low=0.0, high=1.0, low_open=True)  # no value yet
+    assert validation.is_traced(alpha) and not validation.is_concrete(alpha)
     return alpha
   assert float(traced(5.0)) == 5.0
-  assert _checks.is_concrete(np.ones(2)) and not _checks.is_traced(np.ones(2))
+  assert validation.is_concrete(np.ones(2)) and not validation.is_traced(np.ones(2))
   with pytest.raises(ValueError, match=r"alpha must have shape \(\)"):
-    jax.jit(lambda a: _checks.real_scalar("alpha", a))(jnp.ones(2))
+    jax.jit(lambda a: validation.real_scalar("alpha", a))(jnp.ones(2))

@@ -15,7 +15,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from jaxsafe import _checks
+from jaxsafe import validation
 from jaxsafe.asb.certified import certify_batch, certify_one, default_slots
 from jaxsafe.asb.sampled import check_samples
 from jaxsafe.asb.verdict import AsbResult, finalize_result, prepare_candidate
@@ -51,21 +51,21 @@ def _check_arguments(who, scene, limits, q, qdot, dt, alpha, clearance, mode, bu
     raise ValueError(f"{who}: limits have {limits.n} joints, the scene has {scene.n} "
                      f"({scene.joint_names})")
   for name, x in (("q", q), ("qdot", qdot)):
-    _checks.joint_positions(scene, name, x, who, batched=batched)
+    validation.joint_positions(scene, name, x, who, batched=batched)
   if np.shape(q) != np.shape(qdot):
     raise ValueError(f"{who}: q and qdot shapes differ: {np.shape(q)} vs {np.shape(qdot)}")
-  _checks.real_scalar("dt", dt, who, low=0.0, low_open=True)
-  _checks.real_scalar("alpha", alpha, who, low=0.0, high=1.0, low_open=True)
+  validation.real_scalar("dt", dt, who, low=0.0, low_open=True)
+  validation.real_scalar("alpha", alpha, who, low=0.0, high=1.0, low_open=True)
   if clearance is not None:
-    _checks.real_scalar("clearance", clearance, who, low=0.0)
+    validation.real_scalar("clearance", clearance, who, low=0.0)
   if tolerance is not None:
-    _checks.real_scalar("tolerance", tolerance, who, low=0.0)
+    validation.real_scalar("tolerance", tolerance, who, low=0.0)
   _check_mode(mode)
-  _checks.integer("budget", budget, who, low=1)
-  _checks.integer("num_steps", num_steps, who, low=1, optional=True)
-  _checks.integer("slots", slots, who, low=1, optional=True)
-  _checks.integer("exact_per_group", exact_per_group, who, low=0)
-  _checks.real_scalar("advance", advance, who, low=0.0, high=2.0, low_open=True, high_open=True)
+  validation.integer("budget", budget, who, low=1)
+  validation.integer("num_steps", num_steps, who, low=1, optional=True)
+  validation.integer("slots", slots, who, low=1, optional=True)
+  validation.integer("exact_per_group", exact_per_group, who, low=0)
+  validation.real_scalar("advance", advance, who, low=0.0, high=2.0, low_open=True, high_open=True)
 
 
 def stop_horizon_steps(limits: JointLimits, dt: float, alpha: float = 1.0) -> int:
@@ -188,7 +188,7 @@ def asb1_and_asb2_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha,
   Returns:
     :class:`BothStopsResult` ``(asb1, asb2, safe)``.
   """
-  _checks.real_scalar("alpha", alpha, "asb1_and_asb2_check", low=0.0, high=1.0, low_open=True)
+  validation.real_scalar("alpha", alpha, "asb1_and_asb2_check", low=0.0, high=1.0, low_open=True)
   r1 = asb_check(scene, limits, q, qdot, dt, 1.0, clearance, **kwargs)
   r2 = asb_check(scene, limits, q, qdot, dt, alpha, clearance, **kwargs)
   return BothStopsResult(r1, r2, r1.safe & r2.safe)

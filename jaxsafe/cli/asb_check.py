@@ -143,7 +143,7 @@ def _load_states(path, scene):
 
   import numpy as np
 
-  from jaxsafe import _checks
+  from jaxsafe import validation
   try:
     data = np.load(path, allow_pickle=False)
   except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
@@ -162,7 +162,7 @@ def _load_states(path, scene):
       raise InputError(f"--states {path!r}: cannot read its arrays ({e})") from e
   who = f"--states {path!r}"
   for name, x in (("q", q), ("qdot", qdot)):
-    _checks.joint_positions(scene, name, x, who, batched=True)
+    validation.joint_positions(scene, name, x, who, batched=True)
   if q.shape != qdot.shape:
     raise InputError(f"{who}: q and qdot shapes differ: {q.shape} vs {qdot.shape}")
   if q.shape[0] == 0:

@@ -29,6 +29,7 @@ import numpy as np
 from mujoco import mjx
 
 from jaxsafe.controller.step import Controller, StepInfo
+from jaxsafe.scene.kinematics import cast_floats
 
 __all__ = ["servo_model", "predicted_joint_envelope", "MjxTrace", "mjx_closed_loop",
            "mjx_closed_loop_batch"]
@@ -126,10 +127,7 @@ def mjx_closed_loop(controller: Controller, scene, model, q0, desired_fn: Callab
   dt = controller.config.dt
   q0 = jnp.asarray(q0)
   dtype = q0.dtype
-  mx = jax.tree_util.tree_map(
-      lambda x: jnp.asarray(x, dtype)
-      if isinstance(x, (jax.Array, np.ndarray)) and jnp.issubdtype(x.dtype, jnp.floating) else x,
-      mjx.put_model(model))
+  mx = cast_floats(mjx.put_model(model), dtype)
   joint_ids = np.asarray(scene.joint_ids)
   qpos_adr = jnp.asarray(model.jnt_qposadr[joint_ids])
   dof_adr = jnp.asarray(model.jnt_dofadr[joint_ids])

@@ -73,7 +73,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsafe import _checks
+from jaxsafe import validation
 from jaxsafe.qp import forward as forward_mod
 from jaxsafe.qp import kkt, minimizer, proximal
 from jaxsafe.qp.schedule import any_lane, batch_schedule
@@ -271,8 +271,8 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, A_eq=None, b_eq=None, *,
   Raises:
     ValueError: on inconsistent shapes (at trace time).
   """
-  # --- argument checks (issue 12; jaxsafe._checks): dtypes and options before tracing ---
-  _checks.qp_arguments("solve_qp", dict(P=P, q=q, lb=lb, ub=ub, G=G, h=h, A_eq=A_eq, b_eq=b_eq),
+  # --- argument checks (issue 12; jaxsafe.validation): dtypes and options before tracing ---
+  validation.qp_arguments("solve_qp", dict(P=P, q=q, lb=lb, ub=ub, G=G, h=h, A_eq=A_eq, b_eq=b_eq),
                        max_iter=max_iter, tol=tol, kkt_tol=kkt_tol, max_outer=max_outer)
   # --- end of argument checks ---
   P = jnp.asarray(P)
@@ -337,8 +337,8 @@ def solve_least_squares(A, b, lb=None, ub=None, damping=0.0, G=None, h=None, **k
     :class:`QPSolution`, differentiable with respect to A, b, damping, lb,
     ub, G and h.
   """
-  # --- argument checks (issue 12; jaxsafe._checks): dtypes and damping before tracing ---
-  _checks.qp_arguments("solve_least_squares", dict(A=A, b=b, lb=lb, ub=ub, G=G, h=h),
+  # --- argument checks (issue 12; jaxsafe.validation): dtypes and damping before tracing ---
+  validation.qp_arguments("solve_least_squares", dict(A=A, b=b, lb=lb, ub=ub, G=G, h=h),
                        damping=damping)
   # --- end of argument checks ---
   A = jnp.asarray(A)

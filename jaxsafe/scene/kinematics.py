@@ -31,9 +31,8 @@ if TYPE_CHECKING:
   from jaxsafe.scene.model import Scene
 
 __all__ = ["KinematicsPlan", "kinematics_plan", "robot_kinematics", "site_kinematics",
-           "mjx_kinematics",
-           "put_mjx_model", "point_jacobian", "point_jacobian_of_geom", "motion_bound",
-           "pair_motion_bound", "plane_pair_factors"]
+           "mjx_kinematics", "put_mjx_model", "cast_floats", "point_jacobian",
+           "point_jacobian_of_geom", "motion_bound", "pair_motion_bound", "plane_pair_factors"]
 
 
 class KinematicsPlan(NamedTuple):
@@ -223,7 +222,12 @@ def put_mjx_model(m: mujoco.MjModel):
       raise ValueError(f"mujoco.mjx cannot load this model: {e}") from e
 
 
-def _float_leaves(tree, dtype):
+def cast_floats(tree, dtype):
+  """The pytree (an ``mjx.Model`` or ``mjx.Data``) with its floating arrays in ``dtype``.
+
+  ``mjx.put_model`` keeps MuJoCo's float64 arrays only under ``jax_enable_x64``;
+  a float32 (or float64) run needs every float leaf in its own dtype.
+  """
   def cast(x):
     if isinstance(x, (jax.Array, np.ndarray)) and jnp.issubdtype(x.dtype, jnp.floating):
       return jnp.asarray(x, dtype)
@@ -233,12 +237,12 @@ def _float_leaves(tree, dtype):
 
 @functools.lru_cache(maxsize=None)
 def _mjx_model_as(scene: Scene, dtype):
-  return _float_leaves(scene.mjx_model, dtype)
+  return cast_floats(scene.mjx_model, dtype)
 
 
 @functools.lru_cache(maxsize=None)
 def _base_data(scene: Scene, dtype):
-  return _float_leaves(mjx.make_data(_mjx_model_as(scene, dtype)), dtype)
+  return cast_floats(mjx.make_data(_mjx_model_as(scene, dtype)), dtype)
 
 
 def mjx_kinematics(scene: Scene, q):

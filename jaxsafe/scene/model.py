@@ -29,7 +29,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from jaxsafe import _checks
+from jaxsafe import validation
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import clearance as scene_clearance
 from jaxsafe.scene.custom import limits_from_model, self_clearance, self_collision_switch
@@ -227,7 +227,7 @@ class Scene:
   # ---------------------------------------------------------------- kinematics
   def kinematics(self, q):
     """MJX forward kinematics at ``q`` (:func:`jaxsafe.scene.kinematics.mjx_kinematics`)."""
-    _checks.scene_method_args(self, "Scene.kinematics", q)
+    validation.scene_method_args(self, "Scene.kinematics", q)
     return scene_kinematics.mjx_kinematics(self, q)
 
   def robot_kinematics(self, q):
@@ -244,7 +244,7 @@ class Scene:
       (geom_xpos (G, 3), geom_xmat (G, 3, 3), joint_anchor (n, 3), joint_axis (n, 3))
       for ``robot_geoms`` and the robot joints, in the dtype of ``q``.
     """
-    _checks.scene_method_args(self, "Scene.robot_kinematics", q)
+    validation.scene_method_args(self, "Scene.robot_kinematics", q)
     return scene_kinematics.robot_kinematics(self, q)
 
   def site_kinematics(self, site, q):
@@ -259,7 +259,7 @@ class Scene:
     Returns:
       (site_xpos (3,), jacobian (3, n)) in the dtype of ``q``.
     """
-    _checks.scene_method_args(self, "Scene.site_kinematics", q)
+    validation.scene_method_args(self, "Scene.site_kinematics", q)
     if isinstance(site, str):
       site_id = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_SITE, site)
       if site_id < 0:
@@ -289,12 +289,12 @@ class Scene:
     Returns:
       :class:`SceneDistances` (arrays in the dtype of ``q``).
     """
-    _checks.scene_method_args(self, "Scene.distances", q)
+    validation.scene_method_args(self, "Scene.distances", q)
     return scene_clearance.distances(self, q)
 
   def pair_distance_values(self, q):
     """(P,) exact signed pair distances [m] at ``q`` (the cheapest exact query)."""
-    _checks.scene_method_args(self, "Scene.pair_distance_values", q)
+    validation.scene_method_args(self, "Scene.pair_distance_values", q)
     return scene_clearance.pair_distance_values(self, q)
 
   def screened_distance_values(self, q, exact_per_group: int = 2):
@@ -316,7 +316,7 @@ class Scene:
       (d (P,), exact (P,) bool): ``d <= true distance`` everywhere, equal where
       ``exact``.
     """
-    _checks.scene_method_args(self, "Scene.screened_distance_values", q, exact_per_group=exact_per_group)
+    validation.scene_method_args(self, "Scene.screened_distance_values", q, exact_per_group=exact_per_group)
     return scene_clearance.screened_distance_values(self, q, exact_per_group)
 
   def clearance_values(self, q, exact_per_group: int = 2):
@@ -340,7 +340,7 @@ class Scene:
       ``geom_clearance`` value (a lower bound within rounding when ``d > 0``);
       elsewhere a box lower bound of the distance.
     """
-    _checks.scene_method_args(self, "Scene.clearance_values", q, exact_per_group=exact_per_group)
+    validation.scene_method_args(self, "Scene.clearance_values", q, exact_per_group=exact_per_group)
     return scene_clearance.clearance_values(self, q, exact_per_group)
 
   # ----------------------------------------------------------------- F_O (22)
@@ -363,7 +363,7 @@ class Scene:
       (J_AB (nbody + S, n), d (nbody + S,) [m]); bodies are
       ``scene.robot_bodies``, then the S self pairs in ``scene.pairs`` order.
     """
-    _checks.scene_method_args(self, "Scene.obstacle_rows", q)
+    validation.scene_method_args(self, "Scene.obstacle_rows", q)
     return scene_clearance.obstacle_rows(self, q)
 
   def body_clearances(self, q, exact_per_group: int = 2) -> scene_clearance.BodyClearances:
@@ -381,7 +381,7 @@ class Scene:
     Returns:
       :class:`jaxsafe.scene.BodyClearances`.
     """
-    _checks.scene_method_args(self, "Scene.body_clearances", q, exact_per_group=exact_per_group)
+    validation.scene_method_args(self, "Scene.body_clearances", q, exact_per_group=exact_per_group)
     return scene_clearance.body_clearances(self, q, exact_per_group)
 
   def obstacle_constraints(self, q, dt, clearance=None, exact_per_group: int = 2):
@@ -409,5 +409,5 @@ class Scene:
       then one per self pair with ``scene.self_clearance`` as its envelope
       (``ControlConstraints.from_rows``: no box).
     """
-    _checks.scene_method_args(self, "Scene.obstacle_constraints", q, exact_per_group=exact_per_group, dt=dt, clearance=clearance)
+    validation.scene_method_args(self, "Scene.obstacle_constraints", q, exact_per_group=exact_per_group, dt=dt, clearance=clearance)
     return scene_clearance.obstacle_constraints(self, q, dt, clearance, exact_per_group)

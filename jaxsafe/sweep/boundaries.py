@@ -7,7 +7,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsafe import _checks
+from jaxsafe import validation
 from jaxsafe.deceleration import continuous_stop_distance, discrete_stop_distance
 from jaxsafe.limits import JointLimits
 
@@ -34,7 +34,7 @@ class Boundaries(NamedTuple):
 
 def ivs_boundaries(limits: JointLimits, dt, v) -> Boundaries:
   """Continuous (Sect. 1.3) and exact discrete IVS boundaries for one joint."""
-  limits = _checks.single_joint("ivs_boundaries", limits)
+  limits = validation.single_joint("ivs_boundaries", limits)
   v = np.asarray(v, np.float64)
   q_min, q_max = float(limits.q_min[0]), float(limits.q_max[0])
   a_up, a_down = -float(limits.a_min[0]), float(limits.a_max[0])

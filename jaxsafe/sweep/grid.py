@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsafe import _checks
+from jaxsafe import validation
 
 __all__ = ["CheckpointMismatch", "GridResult", "sweep_grid", "grid_fingerprint",
            "grid_output_bytes"]
@@ -252,7 +252,7 @@ def sweep_grid(
   Returns:
     :class:`GridResult`.
   """
-  _checks.integer("rows_per_chunk", rows_per_chunk, "sweep_grid", low=1, optional=True)
+  validation.integer("rows_per_chunk", rows_per_chunk, "sweep_grid", low=1, optional=True)
   if not callable(kernel):
     raise ValueError(f"sweep_grid: kernel must be callable, got {type(kernel).__name__}")
   axes = tuple(np.asarray(a) for a in axes)

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsafe import _checks
+from jaxsafe import validation
 from jaxsafe.constraints import (compatible_position_bounds, estate_check,
                                  is_incompatible, joint_command_bounds)
 from jaxsafe.deceleration import discrete_stop_distance
@@ -63,7 +63,7 @@ def classify_joint_state(limits: JointLimits, q, qdot, dt) -> CellVerdict:
   viable only with a margin above the rounding bound.
   """
   dtype = limits.dtype
-  dt = _checks.positive_scalar("dt", dt)
+  dt = validation.positive_scalar("dt", dt)
   q = jnp.asarray(q, dtype).reshape(1)
   qdot = jnp.asarray(qdot, dtype).reshape(1)
   instant_safe = estate_check(limits, q, qdot).instant_safe
@@ -154,9 +154,9 @@ def sweep_joint(
   Returns:
     :class:`SweepResult`.
   """
-  limits = _checks.single_joint("sweep_joint", limits)
-  dt = _checks.positive_scalar("dt", dt)
-  _checks.integer("rows_per_chunk", rows_per_chunk, "sweep_joint", low=1, optional=True)
+  limits = validation.single_joint("sweep_joint", limits)
+  dt = validation.positive_scalar("dt", dt)
+  validation.integer("rows_per_chunk", rows_per_chunk, "sweep_joint", low=1, optional=True)
   q_axis = _grid_axis("q_grid", q_grid, float(limits.q_min[0]), float(limits.q_max[0]))
   v_axis = _grid_axis("v_grid", v_grid, float(limits.v_min[0]), float(limits.v_max[0]))
   params = {f"limits.{f.name}": getattr(limits, f.name) for f in dataclasses.fields(limits)}
@@ -174,7 +174,7 @@ def sweep_joint_output_bytes(limits: JointLimits, num_q: int, num_v: int) -> int
 
   No compilation and no work (:func:`jaxsafe.sweep.grid.grid_output_bytes`).
   """
-  limits = _checks.single_joint("sweep_joint_output_bytes", limits)
+  limits = validation.single_joint("sweep_joint_output_bytes", limits)
   return grid_output_bytes(_joint_cell, (num_q, num_v), context=(limits, 1.0),
                            dtype=limits.dtype)
 

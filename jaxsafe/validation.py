@@ -1,4 +1,4 @@
-"""Input checks shared by the public functions: clear errors before long work.
+"""Input validation shared by the public functions: clear errors before long work.
 
 Rules (issue 12): shapes and dtypes are known at trace time and always checked;
 values are checked only where they are concrete. A traced value (under
