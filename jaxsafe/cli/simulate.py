@@ -48,7 +48,7 @@ def run(args) -> int:
 
   from jaxsafe.controller.experiments import (experiment, run_experiment, run_experiment_mjx,
                                               trace_metrics)
-  from jaxsafe.controller.servo import predicted_joint_envelope
+  from jaxsafe.controller.servo import predicted_clearance_envelope, predicted_joint_envelope
   from jaxsafe.controller.figures import plot_run
 
   if args.dt is not None and not (args.dt > 0 and np.isfinite(args.dt)):
@@ -75,6 +75,8 @@ def run(args) -> int:
       metrics["predicted_joint_envelope_rad"] = float(np.max(np.asarray(
           predicted_joint_envelope(exp.limits, args.servo_time_constant))))
       metrics["joint_envelope_rad"] = float(np.max(np.asarray(exp.limits.envelope)))
+      metrics["predicted_clearance_envelope_m"] = predicted_clearance_envelope(
+          exp.scene, exp.limits, args.servo_time_constant)
     metrics["seconds_including_compile"] = time.perf_counter() - t0
     distance, self_distance = metrics.pop("_distance"), metrics.pop("_self_distance")
     fig = plot_run(exp, trace, distance, title=f"experiment {args.experiment}, mode {mode}",

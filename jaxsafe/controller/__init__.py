@@ -14,7 +14,8 @@ from jaxsafe.controller.config import MODES, ControllerConfig
 from jaxsafe.controller.loop import LoopTrace, closed_loop, closed_loop_batch, filter_batch
 from jaxsafe.controller.segment import segment_and_stop_check, virtual_predecessor_velocity
 from jaxsafe.controller.servo import (MjxTrace, mjx_closed_loop, mjx_closed_loop_batch,
-                                      predicted_joint_envelope, servo_model)
+                                      predicted_clearance_envelope, predicted_joint_envelope,
+                                      servo_model)
 from jaxsafe.controller.step import (STEP_REASON_NAMES, Controller, ControllerState, StepInfo,
                                      StepReason, make_controller, site_jacobian,
                                      smooth_avoidance_rows)
@@ -24,4 +25,4 @@ __all__ = ["MODES", "ControllerConfig", "Controller", "ControllerState", "StepIn
            "smooth_avoidance_rows", "segment_and_stop_check", "virtual_predecessor_velocity",
            "LoopTrace", "closed_loop", "closed_loop_batch", "filter_batch",
            "MjxTrace", "mjx_closed_loop", "mjx_closed_loop_batch", "predicted_joint_envelope",
-           "servo_model"]
+           "servo_model", "predicted_clearance_envelope"]

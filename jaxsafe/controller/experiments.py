@@ -206,6 +206,9 @@ def trace_metrics(exp: Experiment, trace: LoopTrace) -> dict:
       "max_physical_limit_overshoot_rad": float(over_phys.max()),
       "min_distance_m": _finite_or_none(dist.min()),
       "min_self_distance_m": _finite_or_none(self_dist.min()),
+      # how far the robot entered the envelope e_c (0: never)
+      "max_clearance_overshoot_m": float(max(0.0, clearance - dist.min()))
+      if np.isfinite(dist.min()) else 0.0,
       "clearance_m": float(clearance),
       "self_clearance_m": float(exp.scene.self_clearance),
       "collisions": int(np.sum(np.any(values < 0.0, axis=1))),

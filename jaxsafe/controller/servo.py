@@ -31,7 +31,8 @@ from mujoco import mjx
 from jaxsafe.controller.step import Controller, StepInfo
 from jaxsafe.scene.kinematics import cast_floats
 
-__all__ = ["servo_model", "predicted_joint_envelope", "MjxTrace", "mjx_closed_loop",
+__all__ = ["servo_model", "predicted_joint_envelope", "predicted_clearance_envelope", "MjxTrace",
+           "mjx_closed_loop",
            "mjx_closed_loop_batch"]
 
 
@@ -80,6 +81,22 @@ def predicted_joint_envelope(limits, time_constant: float):
   v = jnp.maximum(limits.v_max, -limits.v_min)
   a = jnp.maximum(limits.a_max, -limits.a_min)
   return time_constant * v + a * time_constant**2
+
+
+def predicted_clearance_envelope(scene, limits, time_constant: float) -> float:
+  """Envelope e_c [m] the same servo needs around the environment.
+
+  The servo keeps each joint within :func:`predicted_joint_envelope` of the
+  exact-execution position, and a pair's distance changes by at most
+  ``sum_j Lp[p, j] |dq_j|`` (``Scene.pair_motion_bound``), so no environment
+  pair comes closer than the controller assumes by more than
+  ``max_p sum_j Lp[p, j] e_j`` (a bound: every joint at its worst at once).
+  """
+  e_j = np.asarray(predicted_joint_envelope(limits, time_constant), float)
+  env = ~np.asarray(scene.pair_is_self, bool)
+  if not env.any():
+    return 0.0
+  return float(np.max(np.asarray(scene.pair_motion_bound, float)[env] @ e_j))
 
 
 class MjxTrace(NamedTuple):
