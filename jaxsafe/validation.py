@@ -101,8 +101,9 @@ def real_scalar(name: str, value, who: str | None = None, *, low=None, high=None
 
 
 def integer(name: str, value, who: str | None = None, *, low: int | None = None,
-            optional: bool = False) -> None:
-  """Raises ValueError unless ``value`` is a Python/NumPy integer (>= ``low``); None if optional."""
+            high: int | None = None, optional: bool = False) -> None:
+  """Raises ValueError unless ``value`` is a Python/NumPy integer in [``low``, ``high``];
+  None if optional."""
   if value is None and optional:
     return
   if isinstance(value, bool) or not isinstance(value, numbers.Integral):
@@ -110,6 +111,8 @@ def integer(name: str, value, who: str | None = None, *, low: int | None = None,
                      f"got {value!r}")
   if low is not None and value < low:
     raise ValueError(f"{_prefix(who)}{name} must be an integer >= {low}, got {value}")
+  if high is not None and value > high:
+    raise ValueError(f"{_prefix(who)}{name} must be an integer <= {high}, got {value}")
 
 
 def positive_scalar(name: str, value):

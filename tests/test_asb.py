@@ -406,6 +406,22 @@ def test_float32_joint_limit_verdict_is_conservative_at_the_limit(sweep_cases):
   assert not np.any(np.asarray(r.safe) & past)
 
 
+def test_tail_phase_only_where_it_narrows():
+  """A second phase costs a second compiled copy of the step: by default only on GPU and
+  for mid-size CPU batches, never where its slots would not be fewer; ``phases`` decides."""
+  assert certified.tail_slots(512) == 64 and certified.tail_slots(125) == 32
+  assert certified.tail_slots(8) == 8
+  for backend in ("cpu", "gpu"):
+    assert not certified.tail_phase(64, 8, backend)        # 8 slots: the tail would be 8 too
+    assert not certified.tail_phase(10, 32, backend)
+    assert not certified.tail_phase(1000, 125, backend, phases=1)
+    assert certified.tail_phase(64, 64, backend, phases=2)
+  assert certified.tail_phase(64, 64, "gpu") and not certified.tail_phase(64, 64, "cpu")
+  assert not certified.tail_phase(256, 128, "cpu") and certified.tail_phase(257, 128, "cpu")
+  assert certified.tail_phase(1000, 125, "cpu") and certified.tail_phase(1000, 125, "gpu")
+  assert not certified.tail_phase(64 * 512, 512, "cpu") and certified.tail_phase(64 * 512, 512, "gpu")
+
+
 @pytest.mark.slow  # four programs (two budgets, compacted and lockstep); test_lanes checks the compaction
 @pytest.mark.parametrize("two_phases", [True, False], ids=["two_phases", "one_phase"])
 def test_verdict_does_not_depend_on_the_batch(reference_scene, two_phases, monkeypatch):

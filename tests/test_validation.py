@@ -122,6 +122,8 @@ GOOD = dict(dt=0.002, alpha=1.0, clearance=0.0)
     (dict(budget=2.5), ("budget must be an integer",)),
     (dict(num_steps=0), ("num_steps",)),
     (dict(slots=0), ("slots",)),
+    (dict(phases=3), ("phases must be an integer <= 2", "3")),
+    (dict(phases=0), ("phases",)),
     (dict(advance=2.0), ("advance",)),
     (dict(tolerance=-1e-3), ("tolerance",)),
     (dict(exact_per_group=-1), ("exact_per_group",)),

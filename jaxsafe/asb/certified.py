@@ -32,6 +32,7 @@ __all__ = [
     "certify_batch",
     "default_slots",
     "tail_phase",
+    "tail_slots",
     "FIRST_PHASE_EVALUATIONS",
 ]
 
@@ -184,7 +185,7 @@ def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget
 
 def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slots: int,
                   budget: int, advance: float, exact_per_group: int,
-                  backend: str | None = None) -> PairOutcome:
+                  backend: str | None = None, phases: int | None = None) -> PairOutcome:
   """Runs the certifier on a batch (leading axis of ``ctx``), compacted into slots.
 
   Each candidate gets up to ``budget`` evaluations, whatever the rest of the
@@ -200,7 +201,7 @@ def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slot
   cert = Certifier(scene, limits, advance, exact_per_group, budget=budget)
   done = cert.done
   num_lanes = jax.tree_util.tree_leaves(ctx)[0].shape[0]
-  two_phases = tail_phase(num_lanes, min(slots, num_lanes), backend)
+  two_phases = tail_phase(num_lanes, min(slots, num_lanes), backend, phases)
   first = min(budget, FIRST_PHASE_EVALUATIONS) if two_phases else budget
   st = lanes.compacted_while(cert.step, lambda c: done(c) | (c["evals"] >= first),
                              cert.init, ctx, slots=slots)
@@ -211,7 +212,7 @@ def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slot
     st_sorted = take(st)
     tail = lanes.compacted_while(
         lambda op, c: cert.step(op[0], c), done, lambda op: op[1], (take(ctx), st_sorted),
-        slots=min(slots, max(slots // 8, 32)), num_active=jnp.sum(running.astype(jnp.int32)))
+        slots=tail_slots(slots), num_active=jnp.sum(running.astype(jnp.int32)))
     # lanes past num_active come back as zeros: keep their phase-1 state
     keep = running[order]
     merged = jax.tree_util.tree_map(
@@ -221,26 +222,45 @@ def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slot
   return jax.vmap(cert.outcome)(ctx, st)
 
 
-# On CPU one phase when the batch holds at least this many slots' worth of candidates.
+# On CPU one phase when the batch holds at least this many slots' worth of candidates,
 _ONE_PHASE_BATCH_PER_SLOT = 64
+# or at most this many candidates (the run is well under the second copy's compile time).
+_ONE_PHASE_SMALL_BATCH = 256
 
 
-def tail_phase(batch: int, slots: int, backend: str | None = None) -> bool:
+def tail_slots(slots: int) -> int:
+  """Slots of :func:`certify_batch`'s second phase: an eighth, at least 32, at most ``slots``."""
+  return min(slots, max(slots // 8, 32))
+
+
+def tail_phase(batch: int, slots: int, backend: str | None = None,
+               phases: int | None = None) -> bool:
   """Whether :func:`certify_batch` runs the hard tail in a second, narrower phase.
 
   The second phase costs a second compiled copy of the certifier step (about
-  twice the compile time) and saves the steps of idle slots while the last,
-  hard candidates finish. On a GPU always (wide slots freed). On CPU for
-  batches under 64 x ``slots`` (e.g. 32,768 candidates at 512 slots): measured
-  on the 2-core VM, float32, certified, one phase against two: cutter-head
-  scene B = 10^4 (512 slots) 0.95-1.01 x the run time, compile 16 -> 7 s; but
-  the plane scene (cheap evaluations, the tail a larger share) B = 10^4
-  1.2-1.6 x slower, and the cutter head at B = 1,000 1.4 x slower. Very large
-  batches (arm maps, chunked sweeps) compile once and keep the tail small.
+  twice the compile time: cutter head 10.2 s instead of 5.3 s at B = 64..1000)
+  and saves the steps of idle slots while the last, hard candidates finish.
+  ``phases`` (1 or 2) decides; by default (None): two on a GPU (wide slots
+  freed); on CPU two only for batches between 256 and 64 x ``slots``.
+  Measured on the 2-core VM (cutter head, float64, certified, one phase
+  against two): B = 64 run 0.25 vs 0.14 s, B = 256 0.55 vs 0.32 s, B = 1,000
+  1.01 vs 0.71 s; float32 at B = 10^4 (512 slots) 0.95-1.01 x, and on the
+  plane scene (cheap evaluations, so the tail is a larger share) 1.2-1.6 x
+  slower. Up to 256 candidates the run stays under a second and the 5 s of
+  compile saved dominate unless the same shape is called many times (pass
+  ``phases=2`` then); very large batches (arm maps, chunked sweeps) compile
+  once and keep the tail small. Never where the second phase would not be
+  narrower (``slots <= 32``): it would only repeat the first phase's step.
   The verdicts are the same either way.
   """
+  if phases is not None:
+    return phases == 2 and tail_slots(slots) < slots
+  if tail_slots(slots) >= slots:
+    return False
   backend = jax.default_backend() if backend is None else backend
-  return backend != "cpu" or batch < _ONE_PHASE_BATCH_PER_SLOT * slots
+  if backend != "cpu":
+    return True
+  return _ONE_PHASE_SMALL_BATCH < batch < _ONE_PHASE_BATCH_PER_SLOT * slots
 
 
 def default_slots(batch: int, backend: str | None = None) -> int:

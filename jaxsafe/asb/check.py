@@ -102,7 +102,7 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
               clearance=None, *, mode: str = "certified", budget: int = 48,
               num_steps: int | None = None, advance: float = 1.0,
               tolerance=None, slots: int | None = None,
-              exact_per_group: int = 2) -> AsbResult:
+              exact_per_group: int = 2, phases: int | None = None) -> AsbResult:
   """Batched ASB check: is the maximum-deceleration stop of each candidate safe?
 
   Args:
@@ -123,6 +123,10 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
     slots: certified mode: candidates evaluated at once (static; default
       :func:`~jaxsafe.asb.certified.default_slots`). Only the speed depends on
       it: every candidate gets its ``budget`` whatever the rest of the batch needs.
+    phases: certified mode: 1 or 2 passes of the compacted driver (static;
+      default :func:`~jaxsafe.asb.certified.tail_phase`'s rule). Two run the
+      hard tail in fewer slots (faster runs of mid-size and GPU batches), one
+      compiles in half the time. Only the speed depends on it.
     num_steps: sampled mode: number of samples after the start (static);
       default :func:`stop_horizon_steps` (needs concrete limits, dt and alpha:
       pass it when ``asb_check`` is jitted).
@@ -152,6 +156,7 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   """
   _check_arguments("asb_check", scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
                    num_steps, advance, tolerance, slots, exact_per_group, batched=True)
+  validation.integer("phases", phases, "asb_check", low=1, high=2, optional=True)
   if mode == "sampled" and num_steps is None:
     num_steps = stop_horizon_steps(limits, dt, alpha)
   # the per-candidate kernels, vmapped here over the batch
@@ -161,7 +166,8 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   if mode == "certified":
     if slots is None:
       slots = default_slots(np.shape(q)[0])
-    pairs = certify_batch(scene, limits, ctx, slots, budget, advance, exact_per_group)
+    pairs = certify_batch(scene, limits, ctx, slots, budget, advance, exact_per_group,
+                          phases=phases)
   else:
     pairs = jax.vmap(functools.partial(check_samples, scene, limits, num_steps=num_steps,
                                        exact_per_group=exact_per_group))(ctx)
