@@ -55,8 +55,8 @@ def test_command_matches_equation_32():
     np.testing.assert_allclose(got, want, atol=1e-15)
 
 
-# ASB2 (alpha < 1) compiles the same loop again: slow set (CI: -m slow).
-@pytest.mark.parametrize("alpha", [1.0, pytest.param(0.9, marks=pytest.mark.slow)])
+
+@pytest.mark.parametrize("alpha", [1.0, 0.9])
 def test_closed_form_equals_step_by_step_loop(alpha):
   rng = np.random.default_rng(1)
   limits = JointLimits.create(-np.ones(3), np.ones(3), 2.0, [2.0, 1.0, 3.0],
@@ -68,8 +68,8 @@ def test_closed_form_equals_step_by_step_loop(alpha):
   vs0 = rng.uniform(-2, 2, (40, 3))
   vs0[0] = [0.0, 1e-9, -1e-9]          # already (almost) at rest
   vs0[1] = [2 * 1.5 * dt, -2 * 1.0 * dt, 0.5 * dt]  # exact multiples of a dt
-  q_all, v_all = traj(qs0, vs0)
-  steps = jax.vmap(lambda v: stop_steps(limits, v, dt, alpha))(vs0)
+  q_all, v_all = (np.asarray(x) for x in traj(qs0, vs0))
+  steps = np.asarray(jax.vmap(lambda v: stop_steps(limits, v, dt, alpha))(vs0))
   for b in range(len(qs0)):
     for j in range(3):
       a_min = float(limits.a_min[j]) * alpha

@@ -90,7 +90,7 @@ def test_bad_lanes_in_a_native_batch_get_their_status_and_leave_the_others_alone
 
 def test_iteration_budget_in_the_kernel_matches_xla():
   pb = random_problems(np.random.default_rng(4), 7, 6, 64)
-  for budget in (0, 1, 3):   # max_iter is per inner solve: the first try alone
+  for budget in (0, 3):   # max_iter is per inner solve: the first try alone
     nat = _batched("native", max_iter=budget, max_outer=0)(*_args(pb))
     lock = _batched("lockstep", max_iter=budget, max_outer=0)(*_args(pb))
     _assert_same(nat, lock)

@@ -81,13 +81,21 @@ def test_command_lines_parse():
 def test_benchmark_lines_name_real_options():
   lines = [line for line in _command_lines() if line.startswith("python benchmarks/")]
   assert lines
+  scripts = sorted({shlex.split(line)[1] for line in lines})
+  for script in scripts:
+    assert os.path.isfile(os.path.join(ROOT, script)), script
+  # one --help per script, all at once (each imports jax: seconds apiece)
+  procs = {script: subprocess.Popen([sys.executable, os.path.join(ROOT, script), "--help"],
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                    cwd=ROOT, env=dict(os.environ, PYTHONPATH=ROOT))
+           for script in scripts}
+  helps = {}
+  for script, proc in procs.items():
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, (script, err[-2000:])
+    helps[script] = out
   for line in lines:
     words = shlex.split(line)
-    script = os.path.join(ROOT, words[1])
-    assert os.path.isfile(script), line
-    help_text = subprocess.run([sys.executable, script, "--help"], capture_output=True, text=True,
-                               cwd=ROOT, env=dict(os.environ, PYTHONPATH=ROOT), timeout=300)
-    assert help_text.returncode == 0, (line, help_text.stderr[-2000:])
     for word in words[2:]:
       if word.startswith("--"):
-        assert word.split("=")[0] in help_text.stdout, f"{word} is not an option of {words[1]}"
+        assert word.split("=")[0] in helps[words[1]], f"{word} is not an option of {words[1]}"

@@ -428,13 +428,16 @@ def test_distance_gradients_match_fd_and_obstacle_rows(which, scenes, other_arm)
 def _check_rows_by_fd(scene, pair_fn, q, rows, body_pair, bodies):
   """rows[b] == -d pair_fn(q)[pair] / dq by central differences; returns the count."""
   eps = 1e-6
+  q = np.asarray(q)
+  rows, body_pair = np.asarray(rows), np.asarray(body_pair)
+  # one evaluation per perturbed q (not per body and joint)
+  plus = [np.asarray(pair_fn(jnp.asarray(q + eps * e))) for e in np.eye(scene.n)]
+  minus = [np.asarray(pair_fn(jnp.asarray(q - eps * e))) for e in np.eye(scene.n)]
   checked = 0
   for b in np.flatnonzero(bodies):
     p = int(body_pair[b])
     for j in range(scene.n):
-      e = np.zeros(scene.n)
-      e[j] = eps
-      fd = (pair_fn(q + e)[p] - pair_fn(q - e)[p]) / (2 * eps)
+      fd = (plus[j][p] - minus[j][p]) / (2 * eps)
       assert abs(fd + rows[b, j]) < 1e-5, (scene.pair_names(p), j, fd, rows[b, j])
       checked += 1
   return checked
@@ -549,9 +552,10 @@ def test_obstacle_constraints_use_the_envelope(scenes):
   scene = scenes["plane"]
   assert scene.clearance == pytest.approx(0.1)
   q = jnp.asarray(_random_q(scene, 1, RNG_SEED + 4)[0])
-  bc = scene.body_clearances(q)
+  bc = jax.jit(scene.body_clearances)(q)
   cons = jax.jit(lambda q: scene.obstacle_constraints(q, DT))(q)
-  no_envelope = scene.obstacle_constraints(q, DT, 0.0)
+  # (jitted: eager dispatch of the whole pipeline takes longer than its compile)
+  no_envelope = jax.jit(lambda q, e_c: scene.obstacle_constraints(q, DT, e_c))(q, 0.0)
   nb = len(scene.robot_bodies)
   np.testing.assert_allclose(no_envelope.h[:nb], np.asarray(bc.distance) / DT, rtol=1e-14)
   np.testing.assert_allclose((no_envelope.h - cons.h)[:nb], scene.clearance / DT, rtol=1e-9)
