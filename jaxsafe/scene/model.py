@@ -34,6 +34,7 @@ from jaxsafe.limits import JointLimits
 from jaxsafe.scene import clearance as scene_clearance
 from jaxsafe.scene.custom import limits_from_model, self_clearance, self_collision_switch
 from jaxsafe.scene import kinematics as scene_kinematics
+from jaxsafe.scene import motion as scene_motion
 from jaxsafe.scene.pairs import (find_pairs, find_self_pairs, joint_moves_body, object_name,
                                  pair_type_groups, robot_joint_ids)
 
@@ -66,8 +67,8 @@ class Scene:
       any joint motion, a point of robot geom g moves at most
       ``sum_j L[g, j] |dq_j|`` when every joint moves monotonically.
     pair_motion_bound: (P, n): a pair's distance changes by at most
-      ``sum_j pair_motion_bound[p, j] |dq_j|`` (``kinematics.pair_motion_bound``,
-      tightened for plane pairs by ``kinematics.plane_pair_factors``).
+      ``sum_j pair_motion_bound[p, j] |dq_j|`` (``motion.pair_motion_bound``,
+      tightened for plane pairs by ``motion.plane_pair_factors``).
     joint_ancestor: (nbody, n) bool, joint j moves robot body b.
     geom_joint_ancestor: (G, n) bool, joint j moves robot geom g.
     clearance: default clearance e_c [m] (``<numeric name="jaxsafe/clearance">``, else 0).
@@ -162,7 +163,7 @@ class Scene:
     geom_a = np.searchsorted(robot_geoms, pairs[:, 0])
     geom_b = np.where(is_self, np.searchsorted(robot_geoms, pairs[:, 1]), -1)
     geom_ancestor = ancestor[m.geom_bodyid[robot_geoms]]
-    L = scene_kinematics.motion_bound(m, joint_ids, robot_geoms, ancestor)
+    L = scene_motion.motion_bound(m, joint_ids, robot_geoms, ancestor)
     limits, limits_error, clearance = limits_from_model(m, joint_ids, names)
     return cls(mj_model=m, mjx_model=scene_kinematics.put_mjx_model(m), joint_names=names,
                joint_ids=joint_ids, qpos_adr=m.jnt_qposadr[joint_ids].copy(),
@@ -173,9 +174,9 @@ class Scene:
                motion_bound=L, joint_ancestor=ancestor[robot_bodies], clearance=clearance,
                pair_groups=groups, pair_is_self=is_self, self_collision=self_collision,
                pair_robot_geom_b=geom_b,
-               pair_motion_bound=scene_kinematics.pair_motion_bound(L, geom_a, geom_b,
+               pair_motion_bound=scene_motion.pair_motion_bound(L, geom_a, geom_b,
                                                                     geom_ancestor) *
-               scene_kinematics.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self),
+               scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self),
                geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
                self_clearance=self_clearance(m),
                kinematics_plan=scene_kinematics.kinematics_plan(m, joint_ids, is_robot,
