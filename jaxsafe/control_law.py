@@ -113,8 +113,9 @@ def smooth_rows_for_step(G_c, h_c, qdec, qdot, lb, ub, policy: str = "drop"):
   * ``"relax"``: otherwise each row is loosened only as far as one admissible
     witness command ``w`` needs, ``h' = max(h, G w)``. ``w`` is ``qdec`` or the
     current velocity ``qdot(k)`` (when it lies in the box), whichever violates
-    the rows less. ``w`` is in the box and satisfies every loosened row, so
-    F_C stays compatible with the box by construction; a row that either
+    the rows less. ``w`` is in the box (``qdec`` wherever the box is
+    compatible, F_P' (26)-(29)) and satisfies every loosened row, so F_C
+    stays compatible with the box by construction; a row that either
     witness satisfies is unchanged; and the approach speed along a loosened
     row can never exceed both the braking command's and the current one's.
     Dropping lets the task spend the ASB2 margin approaching until the
