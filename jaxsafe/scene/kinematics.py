@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from jaxsafe.scene.pairs import HINGE, joint_moves_body, object_name
+from jaxsafe.scene.pairs import HINGE, object_name
 
 if TYPE_CHECKING:
   from jaxsafe.scene.model import Scene
@@ -64,12 +64,15 @@ def _quat_to_mat(quat):
   return out.reshape(3, 3)
 
 
-def kinematics_plan(m: mujoco.MjModel, joint_ids, is_robot, robot_geoms) -> KinematicsPlan:
+def kinematics_plan(m: mujoco.MjModel, joint_ids, ancestor, robot_geoms) -> KinematicsPlan:
   """Builds the :class:`KinematicsPlan` of the robot geoms ``robot_geoms``.
+
+  ``ancestor`` (nbody, n) bool: robot joint j moves body b (``pairs.joint_moves_body``).
 
   Raises:
     ValueError: a free joint inside the robot's kinematic tree.
   """
+  is_robot = ancestor.any(axis=1)
   d = mujoco.MjData(m)
   mujoco.mj_kinematics(m, d)
   J = mujoco.mjtObj.mjOBJ_JOINT
@@ -103,7 +106,6 @@ def kinematics_plan(m: mujoco.MjModel, joint_ids, is_robot, robot_geoms) -> Kine
   geoms = tuple((int(m.geom_bodyid[g]), m.geom_pos[g].copy(), _quat_to_mat(m.geom_quat[g]))
                 for g in robot_geoms)
   env_pose = (d.geom_xpos.copy(), d.geom_xmat.reshape(-1, 3, 3).copy())
-  ancestor = joint_moves_body(m, joint_ids)
   sites = {s: (int(m.site_bodyid[s]), m.site_pos[s].copy(), ancestor[m.site_bodyid[s]].copy())
            for s in robot_sites}
   return KinematicsPlan(tuple(bodies), static_pose, geoms, env_pose, sites)

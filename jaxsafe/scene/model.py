@@ -179,7 +179,7 @@ class Scene:
                scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self),
                geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
                self_clearance=self_clearance(m),
-               kinematics_plan=scene_kinematics.kinematics_plan(m, joint_ids, is_robot,
+               kinematics_plan=scene_kinematics.kinematics_plan(m, joint_ids, ancestor,
                                                                robot_geoms),
                source=source, _limits=limits, _limits_error=limits_error)
 
