@@ -478,3 +478,49 @@ def test_old_names_are_aliases():
   assert asb.describe is asb.describe_result
   assert asb.summarize is asb.summarize_results
   assert asb.mixable_asb_check is asb.asb1_and_asb2_check
+
+
+def test_start_evaluation_is_the_first_evaluation():
+  """asb_check_one(start=...) with the clearance values and levers at q gives the
+  same verdict, times and evaluation count as evaluating them itself; a start of
+  the wrong shape or in sampled mode is refused by name."""
+  from jaxsafe.scene import kinematics, motion
+  scene = load_bundled_scene("plane")
+  lim = scene.limits
+  q, qdot = asb.random_candidates(scene, lim, 12, 5)
+
+  def both(qi, vi):
+    d, ev = scene.clearance_values(qi)
+    lever = motion.local_levers(scene.local_motion, *kinematics.robot_kinematics(scene, qi))
+    plain = asb.asb_check_one(scene, lim, qi, vi, 0.002)
+    given = asb.asb_check_one(scene, lim, qi, vi, 0.002, start=(d, ev, lever))
+    return plain, given
+
+  plain, given = jax.jit(jax.vmap(both))(jnp.asarray(q), jnp.asarray(qdot))
+  assert len(set(np.asarray(plain.reason).tolist())) >= 2
+  for field, a in plain._asdict().items():
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(getattr(given, field)), err_msg=field)
+  d, ev = scene.clearance_values(jnp.asarray(q[0]))
+  with pytest.raises(ValueError, match="start's lever has shape"):
+    asb.asb_check_one(scene, lim, q[0], qdot[0], 0.002, start=(d, ev, jnp.zeros((2, 2))))
+  with pytest.raises(ValueError, match="certified"):
+    asb.asb_check_one(scene, lim, q[0], qdot[0], 0.002, mode="sampled", num_steps=4,
+                      start=(d, ev, jnp.zeros((2, 2))))
+
+
+def test_local_and_global_motion_bounds_agree_where_both_decide():
+  """Both motion bounds are rigorous: where both decide, the verdicts agree; the
+  local one decides at least as many of these stops (budget 12, plane scene)."""
+  scene = load_bundled_scene("plane")
+  lim = scene.limits
+  q, qdot = asb.random_candidates(scene, lim, 96, 8)
+  res = {mb: _jit_check(scene, budget=12, motion_bound=mb)(lim, q, qdot, 0.002)
+         for mb in ("local", "global")}
+  und = {mb: np.asarray(r.reason) == Reason.UNDECIDED for mb, r in res.items()}
+  both = ~und["local"] & ~und["global"]
+  assert both.sum() > 48
+  np.testing.assert_array_equal(np.asarray(res["local"].safe)[both],
+                                np.asarray(res["global"].safe)[both])
+  assert und["global"].sum() > und["local"].sum()
+  with pytest.raises(ValueError, match="motion_bound"):
+    asb.asb_check(scene, lim, q, qdot, 0.002, motion_bound="tight")

@@ -1,11 +1,14 @@
 """Certified (continuous-time) distance check of a stop: conservative advancement.
 
-The distance of pair ``p`` changes by at most
-``M_p = sum_j Lp[p, j] |q_j(t1) - q_j(t0)|`` over ``[t0, t1]``
-(``Scene.pair_motion_bound``: for an environment pair the motion bound of its
-robot geom, for a self pair the bound of the two geoms' relative motion), so
-``d_p(t) >= (d_p(t0) + d_p(t1) - M_p) / 2`` on the interval (M_p is additive
-along the motion: joints monotone under (32)). From a certified time ``t0``
+The distance of pair ``p`` varies by at most ``M_p`` over ``[t0, t1]``: by
+default the local bound ``jaxsafe.scene.motion.local_pair_motion`` from the
+levers at the certified configuration ``q(t0)`` (each point's distance to each
+hinge axis there, grown by the joints after the hinge), never above the global
+``M_p = sum_j Lp[p, j] |q_j(t1) - q_j(t0)|`` (``Scene.pair_motion_bound``: for
+an environment pair the motion bound of its robot geom, for a self pair the
+bound of the two geoms' relative motion). So
+``d_p(t) >= (d_p(t0) + d_p(t1) - M_p) / 2`` on the interval (M_p bounds the
+total variation: joints monotone under (32)). From a certified time ``t0``
 with distances ``d(t0)`` the :class:`Certifier` jumps to the farthest ``t1``
 with ``M_p(t0, t1) <= d_p(t0) - e_c`` for every pair (at least to the next control sample),
 evaluates the distances there, accepts ``[t0, t1]`` when the two-endpoint
@@ -22,9 +25,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsafe import deceleration, lanes
-from jaxsafe.asb.verdict import CandidateContext, PairOutcome, Reason, evaluate_pairs
+from jaxsafe.asb.verdict import (CandidateContext, PairOutcome, Reason, evaluate_pairs,
+                                 judge_pairs)
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
+from jaxsafe.scene import motion as scene_motion
 
 __all__ = [
     "Certifier",
@@ -51,6 +56,9 @@ def _interp_q(limits, q0, qdot0, dt, tau, alpha):
 class Certifier:
   """Conservative advancement with two-endpoint certification (module docstring).
 
+  ``local_bound`` (static): the local motion bound (True, default; the levers
+  are one more (G, n) table per candidate) or the global one (False).
+
   ``init`` / ``step`` / ``outcome`` act on ONE candidate (its
   :class:`~jaxsafe.asb.verdict.CandidateContext`); :func:`certify_batch`
   vmaps them over the slots of :func:`jaxsafe.lanes.compacted_while`.
@@ -58,8 +66,9 @@ class Certifier:
 
   def __init__(self, scene: Scene, limits: JointLimits, advance: float,
                exact_per_group: int = 2, min_substep: float = 2.0**-12,
-               bisection_steps: int = 24, budget: int = 48):
+               bisection_steps: int = 24, budget: int = 48, local_bound: bool = True):
     self.scene = scene
+    self.local_bound = local_bound
     self.budget = budget
     self.exact_per_group = exact_per_group
     self.limits = limits
@@ -77,20 +86,23 @@ class Certifier:
   def q_at(self, ctx, tau):
     return _interp_q(self.limits, ctx.q, ctx.qdot, ctx.dt, tau, ctx.alpha)
 
-  def motion(self, qa, qb):
-    """(P,) bound M_p on each pair's distance change from qa to qb (monotone joints)."""
+  def motion(self, qa, qb, lever):
+    """(P,) bound M_p on each pair's distance change from qa to qb (monotone joints);
+    ``lever`` (G, n): the local levers at qa (``scene.motion.local_pair_motion``)."""
     dq = jnp.abs(qb - qa)
+    if self.local_bound:
+      return scene_motion.local_pair_motion(self.scene.local_motion, lever, dq)
     # where Lp's row is L[pg]: per geom then gathered (the sums of the plain bound)
     by_geom = (self.L @ dq)[self.pg]
     if not self.own_row.any():
       return by_geom
     return jnp.where(jnp.asarray(self.own_row), self.Lp @ dq, by_geom)
 
-  def propose(self, ctx, tau0, q_tau0, d0):
+  def propose(self, ctx, tau0, q_tau0, d0, lever):
     """Farthest tau with M_p(tau0, tau) <= advance * slack_p, at least the next sample."""
     slack = (d0 - ctx.c_eff) * self.advance
     def fits(tau):
-      return jnp.all(self.motion(q_tau0, self.q_at(ctx, tau)) <= slack)
+      return jnp.all(self.motion(q_tau0, self.q_at(ctx, tau), lever) <= slack)
     def body(_, ab):
       a, b = ab
       mid = 0.5 * (a + b)
@@ -108,7 +120,7 @@ class Certifier:
     zero = jnp.zeros((), dtype)
     status = jnp.where(ctx.ok0, -1, Reason.NON_FINITE_INPUT).astype(jnp.int32)
     return dict(status=status, started=jnp.asarray(False), tau0=zero, q_tau0=ctx.q,
-                d0=jnp.full((P,), jnp.inf, dtype), tau1=zero,
+                d0=jnp.full((P,), jnp.inf, dtype), tau1=zero, lever=self.L,
                 evals=jnp.zeros((), jnp.int32), dmin=jnp.asarray(jnp.inf, dtype),
                 pmin=jnp.int32(-1), vtime=jnp.asarray(jnp.inf, dtype), vpair=jnp.int32(-1),
                 wpair=jnp.int32(-1), wtau=zero)
@@ -117,17 +129,25 @@ class Certifier:
     """Decided, or out of budget."""
     return (c["status"] >= 0) | (c["evals"] >= self.budget)
 
+  def evaluate(self, ctx, c):
+    """(q, pair values) at the time ``tau1`` the walk tries to certify up to."""
+    q1 = self.q_at(ctx, c["tau1"])
+    return q1, evaluate_pairs(self.scene, q1, ctx.c_eff, self.exact_per_group,
+                              levers=self.local_bound)
+
   def step(self, ctx, c):
     """One distance evaluation at ``tau1``; a no-op for a candidate that is
     decided or has used its budget."""
+    return self.after_evaluation(ctx, c, *self.evaluate(ctx, c))
+
+  def after_evaluation(self, ctx, c, q1, e1):
+    """The walk after the evaluation ``e1`` at ``q1 = q(tau1)`` (:meth:`step`)."""
     running0 = (c["status"] < 0) & (c["evals"] < self.budget)
     first = ~c["started"]
     tau0, tau1 = c["tau0"], c["tau1"]
-    q1 = self.q_at(ctx, tau1)
-    e1 = evaluate_pairs(self.scene, q1, ctx.c_eff, self.exact_per_group)
     finite = jnp.all(jnp.isfinite(e1.d))
     hit = e1.hit
-    m = self.motion(c["q_tau0"], q1)                     # (P,)
+    m = self.motion(c["q_tau0"], q1, c["lever"])         # (P,)
     # d(t) >= (d0 + d1 - M) / 2 on [tau0, tau1] (1-Lipschitz, monotone joints)
     lb = jnp.minimum(0.5 * (c["d0"] + e1.d - m), jnp.minimum(c["d0"], e1.d))
     certified = first | jnp.all(lb >= ctx.c_eff)
@@ -145,9 +165,10 @@ class Certifier:
     new_tau0 = jnp.where(certified, tau1, tau0)
     new_q0 = jnp.where(certified, q1, c["q_tau0"])
     new_d0 = jnp.where(certified, e1.d, c["d0"])
-    nxt = self.propose(ctx, new_tau0, new_q0, new_d0)
+    new_lever = jnp.where(certified, e1.lever, c["lever"]) if self.local_bound else c["lever"]
+    nxt = self.propose(ctx, new_tau0, new_q0, new_d0, new_lever)
     new = dict(status=status.astype(jnp.int32), started=jnp.asarray(True),
-               tau0=new_tau0, q_tau0=new_q0, d0=new_d0,
+               tau0=new_tau0, q_tau0=new_q0, d0=new_d0, lever=new_lever,
                tau1=jnp.where(certified, nxt, 0.5 * (tau0 + tau1)),
                evals=c["evals"] + 1,
                dmin=jnp.minimum(c["dmin"], e1.dmin),
@@ -175,17 +196,30 @@ class Certifier:
 
 
 def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget: int,
-                advance: float, exact_per_group: int) -> PairOutcome:
-  """Certifies the stop of ONE candidate, with the whole ``budget`` of evaluations."""
-  cert = Certifier(scene, limits, advance, exact_per_group, budget=budget)
-  st = jax.lax.while_loop(lambda s: ~cert.done(s), lambda s: cert.step(ctx, s),
-                          cert.init(ctx))
+                advance: float, exact_per_group: int,
+                start=None, local_bound: bool = True) -> PairOutcome:
+  """Certifies the stop of ONE candidate, with the whole ``budget`` of evaluations.
+
+  ``start``: ``(d (P,), evaluated (P,), lever (G, n))``, the clearance values
+  at the start ``ctx.q`` (``Scene.clearance_values`` with the same
+  ``exact_per_group``) and the local levers there (``scene.motion.local_levers``),
+  e.g. from the controller's own evaluation of the current state: they
+  replace the first evaluation (which still counts in ``evaluations``). None
+  evaluates them here.
+  """
+  cert = Certifier(scene, limits, advance, exact_per_group, budget=budget,
+                   local_bound=local_bound)
+  st = cert.init(ctx)
+  if start is not None:
+    st = cert.after_evaluation(ctx, st, ctx.q, judge_pairs(*start[:2], ctx.c_eff, start[2]))
+  st = jax.lax.while_loop(lambda s: ~cert.done(s), lambda s: cert.step(ctx, s), st)
   return cert.outcome(ctx, st)
 
 
 def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slots: int,
                   budget: int, advance: float, exact_per_group: int,
-                  backend: str | None = None, phases: int | None = None) -> PairOutcome:
+                  backend: str | None = None, phases: int | None = None,
+                  local_bound: bool = True) -> PairOutcome:
   """Runs the certifier on a batch (leading axis of ``ctx``), compacted into slots.
 
   Each candidate gets up to ``budget`` evaluations, whatever the rest of the
@@ -198,7 +232,8 @@ def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slot
   at most ``slots``), so that a long tail of hard candidates does not keep all
   slots stepping. The verdicts are the same either way.
   """
-  cert = Certifier(scene, limits, advance, exact_per_group, budget=budget)
+  cert = Certifier(scene, limits, advance, exact_per_group, budget=budget,
+                   local_bound=local_bound)
   done = cert.done
   num_lanes = jax.tree_util.tree_leaves(ctx)[0].shape[0]
   two_phases = tail_phase(num_lanes, min(slots, num_lanes), backend, phases)

@@ -68,6 +68,23 @@ def _check_arguments(who, scene, limits, q, qdot, dt, alpha, clearance, mode, bu
   validation.real_scalar("advance", advance, who, low=0.0, high=2.0, low_open=True, high_open=True)
 
 
+def _check_motion_bound(who, motion_bound):
+  if motion_bound not in ("local", "global"):
+    raise ValueError(f"{who}: motion_bound must be 'local' or 'global', got {motion_bound!r}")
+
+
+def _check_start(scene, start, mode):
+  """``start`` of :func:`asb_check_one`: (d (P,), evaluated (P,), lever (G, n))."""
+  if mode != "certified":
+    raise ValueError("asb_check_one: start is for mode='certified' only")
+  shapes = ((scene.num_pairs,), (scene.num_pairs,), (len(scene.robot_geoms), scene.n))
+  if not isinstance(start, (tuple, list)) or len(start) != 3:
+    raise ValueError("asb_check_one: start must be (d, evaluated, lever)")
+  for name, x, shape in zip(("d", "evaluated", "lever"), start, shapes):
+    if np.shape(x) != shape:
+      raise ValueError(f"asb_check_one: start's {name} has shape {np.shape(x)}, expected {shape}")
+
+
 def stop_horizon_steps(limits: JointLimits, dt: float, alpha: float = 1.0) -> int:
   """Static number of steps that covers every stop from ``|qdot| <= v``-limits.
 
@@ -81,16 +98,24 @@ def stop_horizon_steps(limits: JointLimits, dt: float, alpha: float = 1.0) -> in
 def asb_check_one(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
                   clearance=None, *, mode: str = "certified", budget: int = 48,
                   num_steps: int | None = None, advance: float = 1.0,
-                  tolerance=None, exact_per_group: int = 2) -> AsbResult:
+                  tolerance=None, exact_per_group: int = 2, start=None,
+                  motion_bound: str = "local") -> AsbResult:
   """ASB check of ONE candidate, ``q``, ``qdot`` of shape (n,) (see :func:`asb_check`).
 
   In certified mode the candidate gets the whole ``budget`` of evaluations.
+  ``start`` (certified mode): the clearance values and local levers already
+  computed at ``q`` (:func:`~jaxsafe.asb.certified.certify_one`), to skip the
+  first evaluation.
   """
   _check_arguments("asb_check_one", scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
                    num_steps, advance, tolerance, None, exact_per_group, batched=False)
+  _check_motion_bound("asb_check_one", motion_bound)
+  if start is not None:
+    _check_start(scene, start, mode)
   ctx = prepare_candidate(scene, limits, q, qdot, dt, alpha, clearance, tolerance)
   if mode == "certified":
-    pairs = certify_one(scene, limits, ctx, budget, advance, exact_per_group)
+    pairs = certify_one(scene, limits, ctx, budget, advance, exact_per_group, start,
+                        local_bound=motion_bound == "local")
   else:
     if num_steps is None:
       num_steps = stop_horizon_steps(limits, dt, alpha)
@@ -102,7 +127,8 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
               clearance=None, *, mode: str = "certified", budget: int = 48,
               num_steps: int | None = None, advance: float = 1.0,
               tolerance=None, slots: int | None = None,
-              exact_per_group: int = 2, phases: int | None = None) -> AsbResult:
+              exact_per_group: int = 2, phases: int | None = None,
+              motion_bound: str = "local") -> AsbResult:
   """Batched ASB check: is the maximum-deceleration stop of each candidate safe?
 
   Args:
@@ -127,6 +153,13 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
       default :func:`~jaxsafe.asb.certified.tail_phase`'s rule). Two run the
       hard tail in fewer slots (faster runs of mid-size and GPU batches), one
       compiles in half the time. Only the speed depends on it.
+    motion_bound: certified mode: ``"local"`` (default: each geom's lever about
+      each joint axis at the last certified configuration,
+      ``jaxsafe.scene.motion.local_pair_motion``) or ``"global"`` (the bound
+      over all configurations, ``Scene.pair_motion_bound``). Both are
+      rigorous; the local one decides more stops (on the bundled scenes 40-60 %
+      fewer UNDECIDED, ~20 % fewer evaluations) at a higher cost per evaluation
+      (2-core CPU, cutter head, B = 10^4: run 1.1-1.2 x).
     num_steps: sampled mode: number of samples after the start (static);
       default :func:`stop_horizon_steps` (needs concrete limits, dt and alpha:
       pass it when ``asb_check`` is jitted).
@@ -157,6 +190,7 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   _check_arguments("asb_check", scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
                    num_steps, advance, tolerance, slots, exact_per_group, batched=True)
   validation.integer("phases", phases, "asb_check", low=1, high=2, optional=True)
+  _check_motion_bound("asb_check", motion_bound)
   if mode == "sampled" and num_steps is None:
     num_steps = stop_horizon_steps(limits, dt, alpha)
   # the per-candidate kernels, vmapped here over the batch
@@ -167,7 +201,7 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
     if slots is None:
       slots = default_slots(np.shape(q)[0])
     pairs = certify_batch(scene, limits, ctx, slots, budget, advance, exact_per_group,
-                          phases=phases)
+                          phases=phases, local_bound=motion_bound == "local")
   else:
     pairs = jax.vmap(functools.partial(check_samples, scene, limits, num_steps=num_steps,
                                        exact_per_group=exact_per_group))(ctx)

@@ -21,6 +21,7 @@ from jaxsafe import deceleration
 from jaxsafe.limits import JointLimits
 from jaxsafe.rounding import checked_position_limits
 from jaxsafe.scene import Scene
+from jaxsafe.scene import clearance as scene_clearance
 
 __all__ = [
     "Reason",
@@ -28,6 +29,7 @@ __all__ = [
     "AsbResult",
     "PairEvaluation",
     "evaluate_pairs",
+    "judge_pairs",
     "PairOutcome",
     "CandidateContext",
     "prepare_candidate",
@@ -105,19 +107,32 @@ class PairEvaluation(NamedTuple):
   hit: jax.Array        # an exact distance < clearance: a real violation
   unsure: jax.Array     # a lower bound < clearance (cannot decide this time)
   unsure_pair: jax.Array  # int32, the closest such pair (-1: none)
+  lever: jax.Array | None = None  # (G, n) local motion levers at q (when asked for)
 
 
-def evaluate_pairs(scene: Scene, q, c_eff, exact_per_group) -> PairEvaluation:
-  """Pair values at one robot position ``q`` (n,) (:meth:`Scene.clearance_values`).
+def evaluate_pairs(scene: Scene, q, c_eff, exact_per_group, levers: bool = False
+                   ) -> PairEvaluation:
+  """Pair values at one robot position ``q`` (n,) (:meth:`Scene.clearance_values`),
+  judged by :func:`judge_pairs`; with ``levers`` also the local motion levers at ``q``."""
+  lever = None
+  if levers:
+    d, exact, lever = scene_clearance.clearance_values_and_levers(scene, q, exact_per_group)
+  else:
+    d, exact = scene.clearance_values(q, exact_per_group)
+  return judge_pairs(d, exact, c_eff, lever)
+
+
+def judge_pairs(d, exact, c_eff, lever=None) -> PairEvaluation:
+  """:class:`PairEvaluation` of pair values ``d`` (P,) against the clearance ``c_eff``.
 
   Evaluated values are exact (within rounding, never above) when positive; a
   negative one may be an upper bound of a deeper penetration (capsule axis
   inside a cylinder or box). So: evaluated and below ``c_eff`` is a real violation;
   a lower bound below ``c_eff`` is undecidable; and a negative value that is
   NOT below ``c_eff`` (only possible with a negative clearance) is not a lower
-  bound either, hence undecidable too.
+  bound either, hence undecidable too. ``exact``: (P,) bool, evaluated (not a
+  screening bound).
   """
-  d, exact = scene.clearance_values(q, exact_per_group)
   d_exact = jnp.where(exact, d, jnp.inf)
   p = jnp.argmin(d_exact)
   below = d < c_eff
@@ -125,7 +140,7 @@ def evaluate_pairs(scene: Scene, q, c_eff, exact_per_group) -> PairEvaluation:
   unsure = jnp.any(unsure_mask)
   up = jnp.where(unsure, jnp.argmin(jnp.where(unsure_mask, d, jnp.inf)), -1)
   return PairEvaluation(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact), unsure,
-                        up.astype(jnp.int32))
+                        up.astype(jnp.int32), lever)
 
 
 class PairOutcome(NamedTuple):

@@ -42,6 +42,7 @@ from jaxsafe.controller.config import ControllerConfig
 from jaxsafe.controller.segment import segment_and_stop_check
 from jaxsafe.deceleration import max_deceleration_command
 from jaxsafe.limits import JointLimits
+from jaxsafe.scene import kinematics, motion
 
 __all__ = ["StepReason", "STEP_REASON_NAMES", "StepInfo", "ControllerState", "Controller",
            "make_controller", "site_jacobian", "smooth_avoidance_rows"]
@@ -250,14 +251,23 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
 
     evaluations = jnp.asarray(0, jnp.int32)
     if config.uses_asb:
-      safe, r1 = segment_and_stop_check(scene, limits, q_eval, candidate, dt, config.stop_alpha,
-                                        clearance, **asb_options)
-      evaluations = evaluations + r1.evaluations
-      if config.mode == "alg2":
-        safe2, r2 = segment_and_stop_check(scene, limits, q_eval, candidate, dt, config.alpha,
-                                           clearance, **asb_options)
-        safe = safe & safe2
-        evaluations = evaluations + r2.evaluations
+      options = asb_options
+      if config.asb_mode == "certified":
+        # both stops start at q(k): the step's own clearance values are their
+        # first evaluation (same kernels and screening), with the levers there
+        fk = kinematics.robot_kinematics(scene, q_eval)
+        start = (clear.pair_distance, clear.pair_evaluated,
+                 motion.local_levers(scene.local_motion, *fk))
+        options = dict(asb_options, start=start)
+      # Algorithm 1: ASB1; Algorithm 2: ASB1 and ASB2, as one check vmapped
+      # over the two decelerations (one loop: on CPU the loop overhead is most
+      # of a single candidate's cost)
+      alphas = (config.stop_alpha, config.alpha) if config.mode == "alg2" else (config.stop_alpha,)
+      check = lambda a: segment_and_stop_check(scene, limits, q_eval, candidate, dt, a, clearance,
+                                               **options)
+      safe_each, results = jax.vmap(check)(jnp.asarray(alphas, dtype))
+      safe = jnp.all(safe_each)
+      evaluations = evaluations + jnp.sum(results.evaluations, dtype=jnp.int32)
     else:
       safe = jnp.asarray(True)
     accept = proposed & safe

@@ -35,14 +35,15 @@ import numpy as np
 from jaxsafe.constraints import ControlConstraints
 from jaxsafe.geometry import (GeomDistance, geom_clearance, geom_distance, is_fast_clearance_pair,
                               kernel_sizes, kernel_types)
-from jaxsafe.scene import kinematics
+from jaxsafe.scene import kinematics, motion
 
 if TYPE_CHECKING:
   from jaxsafe.scene.model import Scene
 
 __all__ = ["SceneDistances", "BodyClearances", "is_screened", "pair_values",
            "closest_pair_per_body", "distances", "pair_distance_values",
-           "screened_distance_values", "clearance_values", "obstacle_rows",
+           "screened_distance_values", "clearance_values", "clearance_values_and_levers",
+           "obstacle_rows",
            "body_clearances", "obstacle_constraints"]
 
 _BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
@@ -304,6 +305,15 @@ def clearance_values(scene: Scene, q, exact_per_group: int = 2):
   gpos, gmat, _, _ = kinematics.robot_kinematics(scene, q)
   res, evaluated = pair_values(scene, gpos, gmat, True, exact_per_group)
   return res.distance, evaluated
+
+
+def clearance_values_and_levers(scene: Scene, q, exact_per_group: int = 2):
+  """:func:`clearance_values` and the (G, n) levers of the local motion bound at ``q``
+  (``jaxsafe.scene.motion.local_levers``), from one forward kinematics."""
+  gpos, gmat, anchors, axes = kinematics.robot_kinematics(scene, q)
+  res, evaluated = pair_values(scene, gpos, gmat, True, exact_per_group)
+  return res.distance, evaluated, motion.local_levers(scene.local_motion, gpos, gmat, anchors,
+                                                      axes)
 
 
 def obstacle_rows(scene: Scene, q):

@@ -78,6 +78,8 @@ class Scene:
     pair_groups: ``((type_a, type_b, pair indices), ...)``, environment pairs by geom types.
     self_pair_groups: the same for the self pairs (indices into ``pairs``).
     kinematics_plan: static data of the fast forward kinematics.
+    local_motion: static data of the local motion bound near a known
+      configuration (``motion.local_pair_motion``), never above ``pair_motion_bound``.
     source: the MJCF file, or None when loaded from a string or an MjModel.
   """
 
@@ -103,6 +105,7 @@ class Scene:
   self_pair_groups: tuple
   self_clearance: float
   kinematics_plan: scene_kinematics.KinematicsPlan
+  local_motion: scene_motion.LocalMotion
   source: str | None
   _limits: JointLimits | None
   _limits_error: str | None
@@ -164,6 +167,7 @@ class Scene:
     geom_b = np.where(is_self, np.searchsorted(robot_geoms, pairs[:, 1]), -1)
     geom_ancestor = ancestor[m.geom_bodyid[robot_geoms]]
     L = scene_motion.motion_bound(m, joint_ids, robot_geoms, ancestor)
+    plane_factor = scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self)
     limits, limits_error, clearance = limits_from_model(m, joint_ids, names)
     return cls(mj_model=m, mjx_model=scene_kinematics.put_mjx_model(m), joint_names=names,
                joint_ids=joint_ids, qpos_adr=m.jnt_qposadr[joint_ids].copy(),
@@ -175,8 +179,10 @@ class Scene:
                pair_groups=groups, pair_is_self=is_self, self_collision=self_collision,
                pair_robot_geom_b=geom_b,
                pair_motion_bound=scene_motion.pair_motion_bound(L, geom_a, geom_b,
-                                                                    geom_ancestor) *
-               scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self),
+                                                                    geom_ancestor) * plane_factor,
+               local_motion=scene_motion.local_motion(m, joint_ids, robot_geoms, ancestor, L,
+                                                      geom_a, geom_b, geom_ancestor,
+                                                      plane_factor),
                geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
                self_clearance=self_clearance(m),
                kinematics_plan=scene_kinematics.kinematics_plan(m, joint_ids, ancestor,

@@ -1,19 +1,26 @@
 """The motion bound: how far any point of a robot geom can move per unit joint motion.
 
-Static model data for the ASB's certified check (:mod:`jaxsafe.asb.certified`):
-:func:`motion_bound` per robot geom and joint, :func:`pair_motion_bound` per
-pair (relative motion for self pairs) and :func:`plane_pair_factors`, which
-tighten it for pairs with an infinite plane.
+Data for the ASB's certified check (:mod:`jaxsafe.asb.certified`), static
+(numpy, from the model): :func:`motion_bound` per robot geom and joint over all
+configurations, :func:`pair_motion_bound` per pair (relative motion for self
+pairs), :func:`plane_pair_factors`, which tighten it for pairs with an infinite
+plane; and the local bound (:class:`LocalMotion`, :func:`local_motion`), which
+tightens it near a known configuration: :func:`local_levers` (traced, from one
+forward kinematics) and :func:`local_pair_motion`.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
 from jaxsafe.scene.pairs import HINGE, SLIDE
 
-__all__ = ["motion_bound", "pair_motion_bound", "plane_pair_factors"]
+__all__ = ["motion_bound", "pair_motion_bound", "plane_pair_factors", "LocalMotion",
+           "local_motion", "local_levers", "local_pair_motion"]
 
 
 def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndarray:
@@ -111,12 +118,23 @@ def pair_motion_bound(L: np.ndarray, geom_a: np.ndarray, geom_b: np.ndarray,
       robot geoms (geom_b -1 for environment pairs); geom_ancestor: (G, n)
       bool, joint j moves geom g.
   """
+  mask_a, mask_b = pair_joint_masks(geom_a, geom_b, geom_ancestor)
+  return L[geom_a] * mask_a + L[np.maximum(geom_b, 0)] * mask_b
+
+
+def pair_joint_masks(geom_a: np.ndarray, geom_b: np.ndarray, geom_ancestor: np.ndarray):
+  """(P, n) bool masks of the joints whose motion counts for geom A and for geom B.
+
+  Environment pair: every joint that moves A, none for B. Self pair: the
+  joints exclusive to A, and those exclusive to B (:func:`pair_motion_bound`).
+  """
   geom_b = np.asarray(geom_b)
-  is_self = geom_b >= 0
-  b = np.where(is_self, geom_b, 0)
-  moves_a, moves_b = geom_ancestor[geom_a], geom_ancestor[b]
-  self_rows = L[geom_a] * (moves_a & ~moves_b) + L[b] * (moves_b & ~moves_a)
-  return np.where(is_self[:, None], self_rows, L[geom_a])
+  is_self = (geom_b >= 0)[:, None]
+  moves_a = geom_ancestor[geom_a]
+  moves_b = geom_ancestor[np.maximum(geom_b, 0)]
+  mask_a = np.where(is_self, moves_a & ~moves_b, moves_a)
+  mask_b = is_self & moves_b & ~moves_a
+  return mask_a, mask_b
 
 
 def plane_pair_factors(m: mujoco.MjModel, joint_ids, ancestor, pairs, is_self) -> np.ndarray:
@@ -163,3 +181,153 @@ def plane_pair_factors(m: mujoco.MjModel, joint_ids, ancestor, pairs, is_self) -
       elif m.jnt_type[jj] == SLIDE:
         out[p, k] = min(1.0, abs(float(nz @ u)))
   return out
+
+
+# --------------------------------------------------------------- local bound
+class LocalMotion(NamedTuple):
+  """Static data of the local motion bound (:func:`local_pair_motion`).
+
+  Attributes:
+    hinge: (n,) bool, robot joint j is a hinge.
+    moves: (G, n) bool, robot joint j moves robot geom g.
+    offsets: (G, 2, 3) two points in geom g's frame whose convex hull, dilated
+      by ``radius``, contains the geom (a capsule's segment ends; else its centre twice).
+    radius: (G,) that dilation [m] (capsule and sphere radius, else ``geom_rbound``).
+    growth: (G, n, n) ``growth[g, j, k] = L[g, k]`` where robot joint k moves g
+      and lies after hinge j on g's chain (it can move g's points relative to
+      j's axis), else 0.
+    L: (G, n) :func:`motion_bound`.
+    pair_geom: (P,) robot geom A of each pair.
+    own: (Q,) the pairs whose row is not their geom's (self pairs and plane
+      pairs with factors), then for those: own_geom_a, own_geom_b (0 for an
+      environment pair), own_mask_a, own_mask_b (:func:`pair_joint_masks`),
+      own_factor (:func:`plane_pair_factors`), own_Lp (their global rows);
+      is_own (P,) bool and own_slot (P,) the position in ``own`` (0 elsewhere).
+  """
+
+  hinge: np.ndarray
+  moves: np.ndarray
+  offsets: np.ndarray
+  radius: np.ndarray
+  growth: np.ndarray
+  L: np.ndarray
+  pair_geom: np.ndarray
+  own: np.ndarray
+  own_geom_a: np.ndarray
+  own_geom_b: np.ndarray
+  own_mask_a: np.ndarray
+  own_mask_b: np.ndarray
+  own_factor: np.ndarray
+  own_Lp: np.ndarray
+  is_own: np.ndarray
+  own_slot: np.ndarray
+
+
+def downstream_joints(m: mujoco.MjModel, joint_ids, ancestor) -> np.ndarray:
+  """(n, n) bool: robot joint k comes after robot joint j on a kinematic chain.
+
+  k is on j's body after j (MuJoCo applies a body's joints in order), or on a
+  body in the subtree of j's body. Joints before j move j's axis and anchor
+  and the points after them rigidly together.
+  """
+  joint_ids = np.asarray(joint_ids)
+  jbody = m.jnt_bodyid[joint_ids]
+  n = len(joint_ids)
+  down = np.zeros((n, n), bool)
+  for j in range(n):
+    for k in range(n):
+      if k == j or not ancestor[jbody[k], j]:
+        continue
+      down[j, k] = jbody[k] != jbody[j] or joint_ids[k] > joint_ids[j]
+  return down
+
+
+def local_motion(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor, L, geom_a, geom_b,
+                 geom_ancestor, factor) -> LocalMotion:
+  """The :class:`LocalMotion` of a scene (arguments as :func:`motion_bound` and
+  :func:`pair_motion_bound`; ``factor`` from :func:`plane_pair_factors`)."""
+  capsule = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
+  sphere = int(mujoco.mjtGeom.mjGEOM_SPHERE)
+  G = len(robot_geoms)
+  offsets = np.zeros((G, 2, 3))
+  radius = np.zeros(G)
+  for i, g in enumerate(robot_geoms):
+    t = int(m.geom_type[g])
+    if t == capsule:
+      offsets[i, 0, 2], offsets[i, 1, 2] = -m.geom_size[g, 1], m.geom_size[g, 1]
+      radius[i] = m.geom_size[g, 0]
+    elif t == sphere:
+      radius[i] = m.geom_size[g, 0]
+    else:
+      radius[i] = m.geom_rbound[g]
+  hinge = m.jnt_type[np.asarray(joint_ids)] == HINGE
+  down = downstream_joints(m, joint_ids, ancestor)
+  growth = (hinge[None, :, None] & down[None] & geom_ancestor[:, None, :]) * L[:, None, :]
+  geom_a, geom_b = np.asarray(geom_a), np.asarray(geom_b)
+  mask_a, mask_b = pair_joint_masks(geom_a, geom_b, geom_ancestor)
+  factor = np.asarray(factor, float)
+  Lp = pair_motion_bound(L, geom_a, geom_b, geom_ancestor) * factor
+  own = np.flatnonzero(np.any(Lp != L[geom_a], axis=1) | (geom_b >= 0))
+  return LocalMotion(hinge, geom_ancestor.copy(), offsets, radius, growth, np.asarray(L, float),
+                     geom_a, own, geom_a[own], np.maximum(geom_b[own], 0), mask_a[own],
+                     mask_b[own], factor[own], Lp[own], np.isin(np.arange(len(geom_a)), own),
+                     np.maximum(np.searchsorted(own, np.arange(len(geom_a))), 0).clip(
+                         0, max(len(own) - 1, 0)))
+
+
+def local_levers(plan: LocalMotion, gpos, gmat, anchors, axes):
+  """(G, n) lever of each robot geom about each hinge at one configuration.
+
+  ``lever[g, j]`` bounds the distance of every point of geom g from the axis
+  line of hinge j: the larger distance of the two hull points
+  (:class:`LocalMotion`) plus the dilation (the distance to a line is convex,
+  so it is largest at a hull vertex). Rounding is covered by a pad of 64 ulp
+  of the lengths involved (bounded by ``L``). Slide joints get 1 (a point moves by
+  ``|dq_j|``); joints that do not move g get 0.
+
+  Args:
+    plan: the scene's :class:`LocalMotion` (static).
+    gpos, gmat, anchors, axes: robot geom poses and joint anchors / axes
+      (:func:`jaxsafe.scene.kinematics.robot_kinematics`).
+  """
+  dtype = gpos.dtype
+  pts = gpos[:, None, :] + jnp.einsum("gij,gkj->gki", gmat, jnp.asarray(plan.offsets, dtype))
+  rel = pts[:, :, None, :] - anchors[None, None, :, :]          # (G, 2, n, 3)
+  to_axis = jnp.linalg.norm(jnp.cross(axes[None, None], rel), axis=-1)  # (G, 2, n)
+  # |rel| <= L[g, j] (the global bound is a distance from the anchor): a static pad
+  pad = 64 * np.finfo(dtype).eps * (plan.L + plan.radius[:, None] + 1.0)
+  lever = to_axis.max(axis=1) + jnp.asarray(plan.radius[:, None] + pad, dtype)
+  lever = jnp.where(jnp.asarray(plan.hinge)[None, :], lever, 1.0)
+  return jnp.where(jnp.asarray(plan.moves), lever, 0.0)
+
+
+def local_pair_motion(plan: LocalMotion, lever, dq):
+  """(P,) bound on each pair's distance change over a monotone joint motion ``dq``.
+
+  From a configuration where the levers are ``lever`` (:func:`local_levers`):
+  joint j moves a point of geom g at most at ``lever[g, j] + sum_k
+  growth[g, j, k] |dq_k|`` per unit ``|dqdot_j|`` along the motion (the joints
+  before hinge j move its axis and g rigidly together, j turns g about the
+  axis, and only the joints after it change the point's distance to the
+  axis, each at most ``L[g, k]`` per unit). Per joint the smaller of that
+  and the global bound (:func:`pair_motion_bound` times the plane factors:
+  ``|nz x u|`` bounds the normal part of any motion perpendicular to ``u``,
+  so it applies to the local lever too). Additive along the motion like the
+  global bound, never above it, and monotone in ``|dq|``.
+
+  Args:
+    plan: :class:`LocalMotion` (static); lever: (G, n) at the start of the
+    motion; dq: (n,) joint motion.
+  """
+  dtype = lever.dtype
+  adq = jnp.abs(dq)
+  per_geom = lever + jnp.asarray(plan.growth, dtype) @ adq     # (G, n)
+  L = jnp.asarray(plan.L, dtype)
+  by_geom = (jnp.minimum(L, per_geom) @ adq)[plan.pair_geom]
+  if plan.own.size == 0:
+    return by_geom
+  rows = (per_geom[plan.own_geom_a] * jnp.asarray(plan.own_mask_a, dtype)
+          + per_geom[plan.own_geom_b] * jnp.asarray(plan.own_mask_b, dtype))
+  rows = rows * jnp.asarray(plan.own_factor, dtype)
+  own = jnp.minimum(jnp.asarray(plan.own_Lp, dtype), rows) @ adq
+  return jnp.where(plan.is_own, own[plan.own_slot], by_geom)
