@@ -66,9 +66,14 @@ class Certifier:
 
   def __init__(self, scene: Scene, limits: JointLimits, advance: float,
                exact_per_group: int = 2, min_substep: float = 2.0**-12,
-               bisection_steps: int = 24, budget: int = 48, local_bound: bool = True):
+               bisection_steps: int | None = None, budget: int = 48, local_bound: bool = True):
     self.scene = scene
     self.local_bound = local_bound
+    if bisection_steps is None:
+      # the proposal's resolution: 2^-16 of the rest of the stop is < 0.02 samples
+      # of a 1.5 s stop at 2 ms (16 and 24 steps gave the same evaluations on the
+      # cutter head); the global bound keeps its 24 (its verdicts unchanged)
+      bisection_steps = 16 if local_bound else 24
     self.budget = budget
     self.exact_per_group = exact_per_group
     self.limits = limits
@@ -101,17 +106,43 @@ class Certifier:
   def propose(self, ctx, tau0, q_tau0, d0, lever):
     """Farthest tau with M_p(tau0, tau) <= advance * slack_p, at least the next sample."""
     slack = (d0 - ctx.c_eff) * self.advance
-    def fits(tau):
-      return jnp.all(self.motion(q_tau0, self.q_at(ctx, tau), lever) <= slack)
-    def body(_, ab):
-      a, b = ab
-      mid = 0.5 * (a + b)
-      f = fits(mid)
-      return jnp.where(f, mid, a), jnp.where(f, b, mid)
-    a, _ = jax.lax.fori_loop(0, self.bisection_steps, body, (tau0, ctx.tau_end))
-    t_adv = jnp.where(fits(ctx.tau_end), ctx.tau_end, a)
     t_next_sample = jnp.minimum(jnp.floor(tau0) + 1.0, ctx.tau_end)
+    if not self.local_bound:
+      def fits(tau):
+        return jnp.all(self.motion(q_tau0, self.q_at(ctx, tau), lever) <= slack)
+      a, _ = self._bisect(fits, tau0, ctx.tau_end, self.bisection_steps)
+      t_adv = jnp.where(fits(ctx.tau_end), ctx.tau_end, a)
+      return jnp.maximum(t_adv, t_next_sample)
+    # Local bound: its rows are fixed for every tau up to an upper bracket b
+    # (growth taken at |q(b) - q(tau0)|), so each level of the bisection costs
+    # one row computation and linear tests on G + Q values (the pairs that
+    # take their geom's row compared with their smallest slack). The proposal
+    # only picks tau1; ``step`` certifies with the exact local bound.
+    plan = self.scene.local_motion
+    slack_geom = jax.ops.segment_min(jnp.where(plan.is_own, jnp.inf, slack), plan.pair_geom,
+                                     num_segments=self.L.shape[0])
+    slack_own = slack[plan.own]
+    def fits_with(rows, tau):
+      adq = jnp.abs(self.q_at(ctx, tau) - q_tau0)
+      return jnp.all(rows[0] @ adq <= slack_geom) & jnp.all(rows[1] @ adq <= slack_own)
+    rows_end = scene_motion.local_rows(plan, lever, jnp.abs(self.q_at(ctx, ctx.tau_end) - q_tau0))
+    a, b = self._bisect(lambda t: fits_with(rows_end, t), tau0, ctx.tau_end,
+                        self.bisection_steps // 2)
+    rows_b = scene_motion.local_rows(plan, lever, jnp.abs(self.q_at(ctx, b) - q_tau0))
+    a, _ = self._bisect(lambda t: fits_with(rows_b, t), a, b,
+                        self.bisection_steps - self.bisection_steps // 2)
+    t_adv = jnp.where(fits_with(rows_end, ctx.tau_end), ctx.tau_end, a)
     return jnp.maximum(t_adv, t_next_sample)
+
+  @staticmethod
+  def _bisect(fits, a, b, steps):
+    """``steps`` halvings of ``[a, b]`` keeping ``fits(a)`` (or a the start) and not ``fits(b)``."""
+    def body(_, ab):
+      lo, hi = ab
+      mid = 0.5 * (lo + hi)
+      f = fits(mid)
+      return jnp.where(f, mid, lo), jnp.where(f, hi, mid)
+    return jax.lax.fori_loop(0, steps, body, (a, b))
 
   def init(self, ctx):
     """State before any evaluation (the first ``step`` evaluates t = 0)."""

@@ -159,7 +159,8 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
       over all configurations, ``Scene.pair_motion_bound``). Both are
       rigorous; the local one decides more stops (on the bundled scenes 40-60 %
       fewer UNDECIDED, ~20 % fewer evaluations) at a higher cost per evaluation
-      (2-core CPU, cutter head, B = 10^4: run 1.1-1.2 x).
+      (2-core CPU, B = 10^4, float32, side by side: cutter head run 0.85 x,
+      plane 1.12 x; compile 1.2 x).
     num_steps: sampled mode: number of samples after the start (static);
       default :func:`stop_horizon_steps` (needs concrete limits, dt and alpha:
       pass it when ``asb_check`` is jitted).

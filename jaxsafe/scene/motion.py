@@ -20,7 +20,7 @@ import numpy as np
 from jaxsafe.scene.pairs import HINGE, SLIDE
 
 __all__ = ["motion_bound", "pair_motion_bound", "plane_pair_factors", "LocalMotion",
-           "local_motion", "local_levers", "local_pair_motion"]
+           "local_motion", "local_levers", "local_pair_motion", "local_geom_motion", "local_rows"]
 
 
 def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndarray:
@@ -319,15 +319,31 @@ def local_pair_motion(plan: LocalMotion, lever, dq):
     plan: :class:`LocalMotion` (static); lever: (G, n) at the start of the
     motion; dq: (n,) joint motion.
   """
-  dtype = lever.dtype
-  adq = jnp.abs(dq)
-  per_geom = lever + jnp.asarray(plan.growth, dtype) @ adq     # (G, n)
-  L = jnp.asarray(plan.L, dtype)
-  by_geom = (jnp.minimum(L, per_geom) @ adq)[plan.pair_geom]
+  by_geom, own = local_geom_motion(plan, lever, dq)
   if plan.own.size == 0:
-    return by_geom
+    return by_geom[plan.pair_geom]
+  return jnp.where(plan.is_own, own[plan.own_slot], by_geom[plan.pair_geom])
+
+
+def local_geom_motion(plan: LocalMotion, lever, dq):
+  """:func:`local_pair_motion` before it is spread over the pairs: ``(by_geom (G,),
+  own (Q,))``, the bound of the pairs that take their geom's row, and of the
+  pairs ``plan.own`` with rows of their own (self and plane pairs)."""
+  adq = jnp.abs(dq)
+  rows_geom, rows_own = local_rows(plan, lever, adq)
+  return rows_geom @ adq, rows_own @ adq
+
+
+def local_rows(plan: LocalMotion, lever, reach):
+  """Per-joint coefficients ``(rows_geom (G, n), rows_own (Q, n))`` of the local bound,
+  valid for every monotone motion with ``|dq| <= reach`` (componentwise): the
+  bound of such a motion is ``rows @ |dq|`` (the growth is evaluated at ``reach``)."""
+  dtype = lever.dtype
+  per_geom = lever + jnp.asarray(plan.growth, dtype) @ reach     # (G, n)
+  rows_geom = jnp.minimum(jnp.asarray(plan.L, dtype), per_geom)
+  if plan.own.size == 0:
+    return rows_geom, jnp.zeros((0, lever.shape[1]), dtype)
   rows = (per_geom[plan.own_geom_a] * jnp.asarray(plan.own_mask_a, dtype)
           + per_geom[plan.own_geom_b] * jnp.asarray(plan.own_mask_b, dtype))
   rows = rows * jnp.asarray(plan.own_factor, dtype)
-  own = jnp.minimum(jnp.asarray(plan.own_Lp, dtype), rows) @ adq
-  return jnp.where(plan.is_own, own[plan.own_slot], by_geom)
+  return rows_geom, jnp.minimum(jnp.asarray(plan.own_Lp, dtype), rows)
