@@ -168,6 +168,7 @@ class Scene:
     geom_ancestor = ancestor[m.geom_bodyid[robot_geoms]]
     L = scene_motion.motion_bound(m, joint_ids, robot_geoms, ancestor)
     plane_factor = scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self)
+    Lp = scene_motion.pair_motion_bound(L, geom_a, geom_b, geom_ancestor) * plane_factor
     limits, limits_error, clearance = limits_from_model(m, joint_ids, names)
     return cls(mj_model=m, mjx_model=scene_kinematics.put_mjx_model(m), joint_names=names,
                joint_ids=joint_ids, qpos_adr=m.jnt_qposadr[joint_ids].copy(),
@@ -178,11 +179,10 @@ class Scene:
                motion_bound=L, joint_ancestor=ancestor[robot_bodies], clearance=clearance,
                pair_groups=groups, pair_is_self=is_self, self_collision=self_collision,
                pair_robot_geom_b=geom_b,
-               pair_motion_bound=scene_motion.pair_motion_bound(L, geom_a, geom_b,
-                                                                    geom_ancestor) * plane_factor,
+               pair_motion_bound=Lp,
                local_motion=scene_motion.local_motion(m, joint_ids, robot_geoms, ancestor, L,
                                                       geom_a, geom_b, geom_ancestor,
-                                                      plane_factor),
+                                                      plane_factor, Lp),
                geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
                self_clearance=self_clearance(m),
                kinematics_plan=scene_kinematics.kinematics_plan(m, joint_ids, ancestor,

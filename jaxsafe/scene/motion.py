@@ -243,9 +243,10 @@ def downstream_joints(m: mujoco.MjModel, joint_ids, ancestor) -> np.ndarray:
 
 
 def local_motion(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor, L, geom_a, geom_b,
-                 geom_ancestor, factor) -> LocalMotion:
+                 geom_ancestor, factor, Lp) -> LocalMotion:
   """The :class:`LocalMotion` of a scene (arguments as :func:`motion_bound` and
-  :func:`pair_motion_bound`; ``factor`` from :func:`plane_pair_factors`)."""
+  :func:`pair_motion_bound`; ``factor`` from :func:`plane_pair_factors`; ``Lp``
+  the scene's global rows, ``pair_motion_bound`` times ``factor``)."""
   capsule = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
   sphere = int(mujoco.mjtGeom.mjGEOM_SPHERE)
   G = len(robot_geoms)
@@ -266,13 +267,11 @@ def local_motion(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor, L, geom_a,
   geom_a, geom_b = np.asarray(geom_a), np.asarray(geom_b)
   mask_a, mask_b = pair_joint_masks(geom_a, geom_b, geom_ancestor)
   factor = np.asarray(factor, float)
-  Lp = pair_motion_bound(L, geom_a, geom_b, geom_ancestor) * factor
   own = np.flatnonzero(np.any(Lp != L[geom_a], axis=1) | (geom_b >= 0))
   return LocalMotion(hinge, geom_ancestor.copy(), offsets, radius, growth, np.asarray(L, float),
                      geom_a, own, geom_a[own], np.maximum(geom_b[own], 0), mask_a[own],
                      mask_b[own], factor[own], Lp[own], np.isin(np.arange(len(geom_a)), own),
-                     np.maximum(np.searchsorted(own, np.arange(len(geom_a))), 0).clip(
-                         0, max(len(own) - 1, 0)))
+                     np.searchsorted(own, np.arange(len(geom_a))).clip(0, max(len(own) - 1, 0)))
 
 
 def local_levers(plan: LocalMotion, gpos, gmat, anchors, axes):
