@@ -174,6 +174,7 @@ def class_results(class_batch):
   box["A_eq"] = np.zeros_like(box["A_eq"])
   box["b_eq"] = np.zeros_like(box["b_eq"])
   pbs["box_only_cond1e12"] = box
+  pbs[REGRESSIONS] = _campaign_regressions()
   args = [jnp.asarray(np.concatenate([pbs[name][k] for name in pbs])) for k in _KEYS]
   sols = {s: jax.tree_util.tree_map(np.asarray, class_batch[s](*args)) for s in SCHEDULES}
   out = {}
@@ -182,6 +183,36 @@ def class_results(class_batch):
     out[name] = pbs[name], {s: jax.tree_util.tree_map(lambda v: v[part], sol)
                             for s, sol in sols.items()}
   return out
+
+
+# Problems of `benchmarks/qp_robustness.py --count 128` (seed 0) that once ended
+# NOT_CONVERGED where daqp solves them: nearly singular P whose 4-step refined
+# minimizer left held rows violated by 1e-7..1e-5 (module minimizer), and a
+# cond 1e8 problem whose dual iterations ended one weakly active row short
+# (multiplier 1.2e-5; the primal add step of jaxsafe.qp.proximal).
+REGRESSIONS = "campaign_regressions"
+_REGRESSION_PICKS = (("nearly_singular", (29, 32, 50, 67, 86, 115)), ("cond1e8", (95,)))
+
+
+def _campaign_regressions():
+  picked = []
+  for name, idx in _REGRESSION_PICKS:
+    pb = pad_equalities(random_class(name, np.random.default_rng(0), 128))
+    picked += [{k: pb[k][i] for k in _KEYS} for i in idx]
+  picked += picked[: CLASS_COUNT - len(picked)]     # one batch shape for every group
+  out = {k: np.stack([p[k] for p in picked]) for k in _KEYS}
+  out["feasible"] = True
+  return out
+
+
+def test_campaign_regressions_are_solved_like_daqp(class_results):
+  pb, sols = class_results[REGRESSIONS]
+  for s, sol in sols.items():
+    np.testing.assert_array_equal(sol.status, QPStatus.SOLVED, err_msg=s)
+    for i in range(CLASS_COUNT):
+      x_ref, ok = daqp_solve(pb, i)
+      assert ok
+      np.testing.assert_allclose(sol.x[i], x_ref, atol=1e-6, err_msg=f"{s} {i}")
 
 
 def test_random_classes_statuses_are_right_and_at_least_daqps(class_results):
@@ -196,11 +227,7 @@ def test_random_classes_statuses_are_right_and_at_least_daqps(class_results):
       status = sol.status
       if pb["feasible"]:
         assert not np.any(status == QPStatus.INFEASIBLE), (name, s)
-        # Known gap (benchmarks/RESULTS.md): at cond 1e12 the proximal
-        # iterations converge slowly on some problems and may spend their
-        # budget (NOT_CONVERGED, never a wrong status): one per batch allowed.
-        slack = 1 if name == "cond1e12" else 0
-        assert (status == QPStatus.SOLVED).sum() >= daqp_solved - slack, (
+        assert (status == QPStatus.SOLVED).sum() >= daqp_solved, (
             name, s, np.bincount(status))
       else:
         assert not np.any(status == QPStatus.SOLVED), (name, s)

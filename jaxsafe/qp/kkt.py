@@ -24,7 +24,8 @@ import jax.numpy as jnp
 from jaxsafe.qp import linalg
 
 __all__ = ["KKTResiduals", "ReducedKKTFactor", "reduced_kkt_factor", "reduced_kkt_apply",
-           "reduced_kkt_solve", "refined_kkt_solve", "kkt_residuals"]
+           "reduced_kkt_solve", "refined_kkt_solve", "kkt_residuals", "ScaledViolations",
+           "scaled_violations"]
 
 
 class ReducedKKTFactor(NamedTuple):
@@ -137,6 +138,27 @@ def refined_kkt_solve(P, G, free, rows, r1, r2, delta, steps: int, x_start=None)
   return x, mu, f.ok
 
 
+class ScaledViolations(NamedTuple):
+  """Signed scaled violations of each side of each constraint (> 0: violated)."""
+
+  below_lb: jax.Array      # (n,) (lb - x) / (1 + |lb|), -inf where lb = -inf
+  above_ub: jax.Array      # (n,) (x - ub) / (1 + |ub|)
+  above_h: jax.Array       # (m,) (G x - h) / (|G_k| + |h_k|)
+  below_row_lo: jax.Array  # (m,) (row_lo - G x) / (|G_k| + |row_lo_k|)
+
+
+def scaled_violations(lb, ub, G, h, row_lo, x) -> ScaledViolations:
+  """The primal residual's terms, per constraint side (the scaling of :func:`kkt_residuals`)."""
+  below_lb = jnp.where(jnp.isfinite(lb), (lb - x) / (1 + jnp.abs(lb)), -jnp.inf)
+  above_ub = jnp.where(jnp.isfinite(ub), (x - ub) / (1 + jnp.abs(ub)), -jnp.inf)
+  rn = jnp.sqrt(jnp.sum(G * G, axis=1))
+  Gx = G @ x
+  above_h = jnp.where(jnp.isfinite(h), (Gx - h) / (rn + jnp.abs(h) + 1e-30), -jnp.inf)
+  below_row_lo = jnp.where(jnp.isfinite(row_lo),
+                           (row_lo - Gx) / (rn + jnp.abs(row_lo) + 1e-30), -jnp.inf)
+  return ScaledViolations(below_lb, above_ub, above_h, below_row_lo)
+
+
 class KKTResiduals(NamedTuple):
   """Scaled KKT residuals of a candidate solution (scalars)."""
 
@@ -181,17 +203,10 @@ def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound, row_lo=None, row_side=
   dual = jnp.maximum(jnp.max(jnp.abs(g)), jnp.max(wrong_sign))
   row_wrong = jnp.where(row_lo == h, 0, jnp.maximum(-row_side * mu, 0))
   dual = jnp.maximum(dual, jnp.max(row_wrong, initial=0)) / dual_scale
-  box = jnp.maximum(
-      jnp.where(jnp.isfinite(lb), (lb - x) / (1 + jnp.abs(lb)), 0),
-      jnp.where(jnp.isfinite(ub), (x - ub) / (1 + jnp.abs(ub)), 0))
-  primal = jnp.maximum(jnp.max(box), 0)
+  v = scaled_violations(lb, ub, G, h, row_lo, x)
+  primal = jnp.maximum(jnp.maximum(jnp.max(v.below_lb), jnp.max(v.above_ub)), 0)
   if m:
-    rn = jnp.sqrt(jnp.sum(G * G, axis=1))
-    Gx = G @ x
-    row = jnp.maximum(
-        jnp.where(jnp.isfinite(h), (Gx - h) / (rn + jnp.abs(h) + 1e-30), 0),
-        jnp.where(jnp.isfinite(row_lo), (row_lo - Gx) / (rn + jnp.abs(row_lo) + 1e-30), 0))
-    primal = jnp.maximum(primal, jnp.max(row))
+    primal = jnp.maximum(primal, jnp.maximum(jnp.max(v.above_h), jnp.max(v.below_row_lo)))
   primal = jnp.where(jnp.isnan(primal) | jnp.any(jnp.isnan(x)), jnp.inf, primal)
   dual = jnp.where(jnp.isnan(dual), jnp.inf, dual)
   return KKTResiduals(primal, dual)

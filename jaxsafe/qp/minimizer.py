@@ -27,12 +27,12 @@ import jax.numpy as jnp
 from jaxsafe.qp import kkt
 
 __all__ = ["WorkingSetView", "Candidate", "view", "direct_minimizer", "refined_minimizer",
-           "refinement_delta", "REFINEMENT_STEPS"]
+           "refinement_delta", "with_most_violated", "REFINEMENT_STEPS"]
 
 # Refinement steps against P of the regularized factorization: a direction
 # of P_FF with eigenvalue lambda keeps (delta / (delta + lambda))^steps of its
 # error, so the stationarity residual is at most ~0.1 delta |x| (module kkt).
-REFINEMENT_STEPS = 4
+REFINEMENT_STEPS = 8
 
 
 def refinement_delta(P):
@@ -109,3 +109,34 @@ def refined_minimizer(P, q, lb, ub, G, h, row_lo, w: WorkingSetView, delta, x_st
   x = x_b + x_f
   z = jnp.where(w.at_bound == 0, 0, -(P @ x + q + G.T @ mu))
   return Candidate(x, z, mu, ok)
+
+
+def with_most_violated(w: WorkingSetView, violations) -> WorkingSetView:
+  """``w`` with the most violated constraint side that it does not hold added.
+
+  A primal add step: the dual iterations can end one weakly active constraint
+  short when their values carry rounding of the far unconstrained minimizer
+  (``|P^{-1} q|`` large); the minimizer on ``w`` then crosses that
+  constraint by little. Unchanged where nothing is violated.
+
+  Args:
+    w: the working set.
+    violations: :class:`jaxsafe.qp.kkt.ScaledViolations` of the minimizer on ``w``.
+  """
+  n = w.at_bound.shape[0]
+  free = w.at_bound == 0
+  lo = jnp.where(free, violations.below_lb, -jnp.inf)
+  up = jnp.where(free, violations.above_ub, -jnp.inf)
+  hi = jnp.where(w.rows, -jnp.inf, violations.above_h)
+  rlo = jnp.where(w.rows, -jnp.inf, violations.below_row_lo)
+  worst = jnp.stack([jnp.concatenate([lo, rlo]), jnp.concatenate([up, hi])])  # (2, n + m)
+  flat = jnp.argmax(worst)
+  upper, j = flat // worst.shape[1], flat % worst.shape[1]
+  add = jnp.max(worst) > 0
+  side = jnp.where(upper == 1, 1, -1).astype(jnp.int32)
+  idx = jnp.arange(worst.shape[1])
+  at_bound = jnp.where(add & (idx[:n] == j), side, w.at_bound).astype(jnp.int32)
+  pick_row = add & (idx[n:] == j)
+  rows = w.rows | pick_row
+  row_side = jnp.where(pick_row, side.astype(w.row_side.dtype), w.row_side)
+  return WorkingSetView(at_bound, rows, row_side)

@@ -13,6 +13,10 @@ the inner iterations (:mod:`jaxsafe.qp.working_set`) always see a matrix of
 condition at most ~``1 / rho``. On the working set it finds, the minimizer
 of the ORIGINAL problem is computed (:func:`jaxsafe.qp.minimizer.refined_minimizer`,
 backward stable) and KKT-checked on the original data: a pass is SOLVED.
+Where it fails the check because it crosses a constraint that the working
+set does not hold (the dual iterations, whose values carry the rounding of the
+far unconstrained minimizer, can end one weakly active constraint short),
+primal add steps hold that constraint too and try again (:func:`_minimize`).
 Otherwise that minimizer is the next centre (a regularized Newton step from
 a point stationary on its working set) and the loop goes on.
 
@@ -69,6 +73,82 @@ class ProximalResult(NamedTuple):
   H: jax.Array            # (p, p) its (W_AA)^{-1}
 
 
+# Primal add steps after an attempt whose minimizer fails the KKT check
+# (:func:`_minimize`): one was enough on every such problem of the robustness
+# classes (a weakly active row missed by the dual iterations); two cost one
+# more pass on those lanes only.
+POLISH_STEPS = 2
+
+
+def _passes(cand: minimizer.Candidate, res: kkt.KKTResiduals, kkt_tol):
+  return cand.ok & (res.primal <= kkt_tol) & (res.dual <= kkt_tol)
+
+
+def _minimize(P, q, lb, ub, G, h, row_lo, delta, kkt_tol, ws, w, first, tried, budget):
+  """The minimizer of the original problem on the attempt's working set, polished.
+
+  Pass 0: the minimizer on ``w``, the inner iterations' working set. Where it
+  fails the KKT check (lanes ``tried``), up to POLISH_STEPS primal add steps:
+  each holds the most violated constraint side of the last minimizer as well
+  (:func:`jaxsafe.qp.minimizer.with_most_violated`) and minimizes again; the
+  first pass that passes the check on the original data is kept. An add step
+  is a working-set change: it counts against the attempt's ``max_iter``
+  (``budget``, the changes left), so that NOT_CONVERGED still means the budget
+  ran out. One loop, one copy of the minimizer in the program; the add steps
+  run only while a lane of the batch needs them.
+
+  Returns:
+    (w, cand, res, polished, added): the pass kept (pass 0 where none
+    passed); polished, an add step's result was kept; added (int32), the add
+    steps run.
+  """
+  n = P.shape[0]
+  m = G.shape[0]
+
+  def minimize(k, w_k, x_start):
+    refined = lambda: minimizer.refined_minimizer(P, q, lb, ub, G, h, row_lo, w_k, delta,
+                                                  x_start)
+    if m:
+      return refined()
+    # Box only, first try, pass 0: the iterations ran on P itself and their
+    # last values are x (no factorization); every other pass refines against P.
+    return jax.lax.cond(
+        first & (k == 0),
+        lambda: minimizer.direct_minimizer(q, lb, ub, w_k, jnp.where(ws.active, ws.u, 0),
+                                           ws.values),
+        refined)
+
+  def body(c):
+    k, w_prev, c_prev, best, added = c
+    add = k > 0
+    w_add = minimizer.with_most_violated(w_prev,
+                                         kkt.scaled_violations(lb, ub, G, h, row_lo, c_prev.x))
+    w_k = jax.tree_util.tree_map(lambda a, b: jnp.where(add, a, b), w_add, w_prev)
+    cand = minimize(k, w_k, jnp.where(add, c_prev.x, ws.values[:n]))
+    res = kkt.kkt_residuals(P, q, lb, ub, G, h, cand.x, cand.z, cand.mu, w_k.at_bound,
+                            row_lo, w_k.row_side)
+    ok = tried & _passes(cand, res, kkt_tol)
+    runs = add & tried & ~best[3] & (k - 1 < budget)
+    take = ~add | (runs & ok)
+    best = jax.tree_util.tree_map(lambda a, b: jnp.where(take, a, b),
+                                  (w_k, cand, res, ok, add), best)
+    return k + 1, w_k, cand, best, added + runs.astype(jnp.int32)
+
+  def more(c):
+    k, _, _, best, _ = c
+    return (k == 0) | ((k <= POLISH_STEPS) & any_lane(tried & ~best[3]))
+
+  dtype = P.dtype
+  none = minimizer.Candidate(jnp.zeros((n,), dtype), jnp.zeros((n,), dtype),
+                             jnp.zeros((m,), dtype), jnp.asarray(False))
+  inf = jnp.asarray(jnp.inf, dtype)
+  best = (w, none, kkt.KKTResiduals(inf, inf), jnp.asarray(False), jnp.asarray(False))
+  zero = jnp.zeros((), jnp.int32)
+  _, _, _, (w, cand, res, _, polished), added = jax.lax.while_loop(
+      more, body, (zero, w, none, best, zero))
+  return w, cand, res, polished, added
+
+
 class _State(NamedTuple):
   k: jax.Array
   centre: jax.Array
@@ -106,20 +186,11 @@ def proximal_solve(P, q, lb, ub, G, h, row_lo, settled, *, tol: float, kkt_tol: 
     ws = working_set.working_set(P_k, q_k, lb, ub, G, h, row_lo, s.done, tol=tol,
                                  max_iter=max_iter, schedule=schedule)
     w = minimizer.view(ws.active, ws.side, n)
-    if m:
-      cand = minimizer.refined_minimizer(P, q, lb, ub, G, h, row_lo, w, delta, ws.values[:n])
-    else:
-      # Box only, first try: the iterations ran on P itself and their last
-      # values are x (no factorization); later attempts refine against P.
-      cand = jax.lax.cond(
-          first, lambda: minimizer.direct_minimizer(q, lb, ub, w, jnp.where(ws.active, ws.u, 0),
-                                                   ws.values),
-          lambda: minimizer.refined_minimizer(P, q, lb, ub, G, h, row_lo, w, delta, ws.values[:n]))
-    res = kkt.kkt_residuals(P, q, lb, ub, G, h, cand.x, cand.z, cand.mu, w.at_bound,
-                            row_lo, w.row_side)
     live = ~s.done
-    solved = (live & ~s.probe & ws.positive_definite & ~ws.infeasible & cand.ok
-              & (res.primal <= kkt_tol) & (res.dual <= kkt_tol))
+    tried = live & ~s.probe & ws.positive_definite & ~ws.infeasible
+    w, cand, res, polished, added = _minimize(P, q, lb, ub, G, h, row_lo, delta, kkt_tol, ws, w,
+                                              first, tried, max_iter - ws.iterations)
+    solved = tried & _passes(cand, res, kkt_tol)
     ray = certificate.dual_ray(ws.inverse, ws.H, ws.blocking, ws.blocking_side, G)
     infeasible = live & ws.infeasible & certificate.certifies_infeasible(
         ray, lb, ub, G, h, row_lo, kkt_tol)
@@ -136,8 +207,9 @@ def proximal_solve(P, q, lb, ub, G, h, row_lo, settled, *, tol: float, kkt_tol: 
     centre = jnp.where(first, 0, centre)
     probe = ws.infeasible & ~infeasible
     new = ProximalResult(cand.x, cand.z, cand.mu, w, solved, infeasible, not_convex,
-                         s.res.iterations + ws.iterations, s.res.outer + 1, res.primal, res.dual,
-                         first & (solved | infeasible), jnp.where(first, ws.inverse, s.res.inverse),
+                         s.res.iterations + ws.iterations + added, s.res.outer + 1, res.primal, res.dual,
+                         first & (solved | infeasible) & ~polished,
+                         jnp.where(first, ws.inverse, s.res.inverse),
                          jnp.where(first, ws.H, s.res.H))
     res_out = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, s.res)
     return _State(s.k + 1, jnp.where(live, centre, s.centre), jnp.where(live, probe, s.probe),
