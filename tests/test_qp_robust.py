@@ -185,19 +185,22 @@ def class_results(class_batch):
   return out
 
 
-# Problems of `benchmarks/qp_robustness.py --count 128` (seed 0) that once ended
+# Problems of `benchmarks/qp_robustness.py` (--count, --seed) that once ended
 # NOT_CONVERGED where daqp solves them: nearly singular P whose 4-step refined
-# minimizer left held rows violated by 1e-7..1e-5 (module minimizer), and a
-# cond 1e8 problem whose dual iterations ended one weakly active row short
-# (multiplier 1.2e-5; the primal add step of jaxsafe.qp.proximal).
+# minimizer left held rows violated by 1e-7..1e-5 (module minimizer); a cond 1e8
+# problem whose dual iterations ended one weakly active row short (multiplier
+# 1.2e-5; the primal add step of jaxsafe.qp.proximal); one whose inner
+# iterations at rho = 1e-6 ended on a wrong working set that the next centre
+# reproduced (proximal.default_rho).
 REGRESSIONS = "campaign_regressions"
-_REGRESSION_PICKS = (("nearly_singular", (29, 32, 50, 67, 86, 115)), ("cond1e8", (95,)))
+_REGRESSION_PICKS = (("nearly_singular", 128, 0, (29, 32, 50, 67, 86, 115)),
+                     ("cond1e8", 128, 0, (95,)), ("cond1e8", 512, 1, (411,)))
 
 
 def _campaign_regressions():
   picked = []
-  for name, idx in _REGRESSION_PICKS:
-    pb = pad_equalities(random_class(name, np.random.default_rng(0), 128))
+  for name, count, seed, idx in _REGRESSION_PICKS:
+    pb = pad_equalities(random_class(name, np.random.default_rng(seed), count))
     picked += [{k: pb[k][i] for k in _KEYS} for i in idx]
   picked += picked[: CLASS_COUNT - len(picked)]     # one batch shape for every group
   out = {k: np.stack([p[k] for p in picked]) for k in _KEYS}

@@ -50,8 +50,17 @@ __all__ = ["ProximalResult", "proximal_solve", "default_rho"]
 
 
 def default_rho(dtype) -> float:
-  """Relative proximal weight: the inner condition number is at most ~1 / rho."""
-  return 1e-6 if jnp.finfo(dtype).bits >= 64 else 1e-3
+  """Relative proximal weight: the inner condition number is at most ~1 / rho.
+
+  The outer iterations' centre is the minimizer of the original problem on the
+  last working set (a Newton step), so convergence does not need a small rho;
+  what a small rho costs is accuracy: the inner iterations' values carry
+  rounding ~``eps |P| |x0| / eps_prox`` of the far unconstrained minimizer
+  ``x0``, enough at rho = 1e-6 (float64) to end on a wrong working set that
+  the next centre reproduces (5 of 512 cond 1e8 problems, seed 1,
+  ``benchmarks/qp_robustness.py``). 1e-4 and 1e-3 solved every problem there.
+  """
+  return 1e-4 if jnp.finfo(dtype).bits >= 64 else 1e-3
 
 
 class ProximalResult(NamedTuple):
