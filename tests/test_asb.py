@@ -480,6 +480,8 @@ def test_old_names_are_aliases():
   assert asb.mixable_asb_check is asb.asb1_and_asb2_check
 
 
+# Two certifiers in one program (~20 s to compile on 2 cores): in the slow set (CI: -m slow).
+@pytest.mark.slow
 def test_start_evaluation_is_the_first_evaluation():
   """asb_check_one(start=...) with the clearance values and levers at q gives the
   same verdict, times and evaluation count as evaluating them itself; a start of
@@ -508,6 +510,8 @@ def test_start_evaluation_is_the_first_evaluation():
                       start=(d, ev, jnp.zeros((2, 2))))
 
 
+# A second certifier (the global bound) to compile: in the slow set (CI: -m slow).
+@pytest.mark.slow
 def test_local_and_global_motion_bounds_agree_where_both_decide():
   """Both motion bounds are rigorous: where both decide, the verdicts agree; the
   local one decides at least as many of these stops (budget 12, plane scene)."""

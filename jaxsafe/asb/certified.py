@@ -121,14 +121,17 @@ class Certifier:
     plan = self.scene.local_motion
     slack_geom = jax.ops.segment_min(jnp.where(plan.is_own, jnp.inf, slack), plan.pair_geom,
                                      num_segments=self.L.shape[0])
-    slack_own = slack[plan.own]
-    def fits_with(rows, tau):
+    slack_rows = jnp.concatenate([slack_geom, slack[plan.own]])
+    def fits_with(rows_t, tau):
       adq = jnp.abs(self.q_at(ctx, tau) - q_tau0)
-      return jnp.all(rows[0] @ adq <= slack_geom) & jnp.all(rows[1] @ adq <= slack_own)
-    rows_end = scene_motion.local_rows(plan, lever, jnp.abs(self.q_at(ctx, ctx.tau_end) - q_tau0))
+      return jnp.all(scene_motion.rows_times(rows_t, adq) <= slack_rows)
+    def rows_at(tau):   # geom rows and own rows stacked (transposed): one product a halving
+      return jnp.concatenate(scene_motion.local_rows(
+          plan, lever, jnp.abs(self.q_at(ctx, tau) - q_tau0))).T
+    rows_end = rows_at(ctx.tau_end)
     a, b = self._bisect(lambda t: fits_with(rows_end, t), tau0, ctx.tau_end,
                         self.bisection_steps // 2)
-    rows_b = scene_motion.local_rows(plan, lever, jnp.abs(self.q_at(ctx, b) - q_tau0))
+    rows_b = rows_at(b)
     a, _ = self._bisect(lambda t: fits_with(rows_b, t), a, b,
                         self.bisection_steps - self.bisection_steps // 2)
     t_adv = jnp.where(fits_with(rows_end, ctx.tau_end), ctx.tau_end, a)

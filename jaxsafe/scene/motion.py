@@ -20,7 +20,8 @@ import numpy as np
 from jaxsafe.scene.pairs import HINGE, SLIDE
 
 __all__ = ["motion_bound", "pair_motion_bound", "plane_pair_factors", "LocalMotion",
-           "local_motion", "local_levers", "local_pair_motion", "local_geom_motion", "local_rows"]
+           "local_motion", "local_levers", "local_pair_motion", "local_geom_motion", "local_rows",
+           "rows_times"]
 
 
 def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndarray:
@@ -330,7 +331,21 @@ def local_geom_motion(plan: LocalMotion, lever, dq):
   pairs ``plan.own`` with rows of their own (self and plane pairs)."""
   adq = jnp.abs(dq)
   rows_geom, rows_own = local_rows(plan, lever, adq)
-  return rows_geom @ adq, rows_own @ adq
+  return rows_times(rows_geom.T, adq), rows_times(rows_own.T, adq)
+
+
+def rows_times(rows_t, adq):
+  """``rows_t.T @ adq`` for rows that differ per candidate, as n multiply-adds.
+
+  Under ``vmap`` a matrix-vector product with per-lane rows is a batched dot
+  (one small product per lane on CPU, 2 x the time of these fused vector
+  operations in the certifier's proposal, measured at B = 512); n is static
+  and small (the joints). ``rows_t``: (n, R), the rows transposed; adq: (n,).
+  """
+  acc = rows_t[0] * adq[0]
+  for k in range(1, rows_t.shape[0]):
+    acc = acc + rows_t[k] * adq[k]
+  return acc
 
 
 def local_rows(plan: LocalMotion, lever, reach):
