@@ -159,9 +159,12 @@ def test_a_swallowed_ctrl_c_never_exits_0(tmp_path, capsys, monkeypatch):
       pass
     return 0
   monkeypatch.setattr(asb_check_cli, "run", swallowed)
+  # the handler main found is put back (default_int_handler in a terminal, SIG_IGN
+  # in a job started in the background by a non-interactive shell)
+  before = signal.getsignal(signal.SIGINT)
   rc = cli.main(["asb-check", "--out", str(tmp_path)])
   assert rc == 130 and "interrupted" in capsys.readouterr().err
-  assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+  assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_help_shows_defaults_and_out_is_required(capsys):
