@@ -252,7 +252,10 @@ def test_least_squares_gradients():
                                atol=2e-7, rtol=1e-6)
 
 
-@pytest.mark.parametrize("n,m,seed", [(5, 0, 11), pytest.param(6, 4, 12, marks=pytest.mark.slow)])
+# Forward mode compiles its own programs (~20 s on 2 cores): in the slow set (CI: -m slow);
+# the README's jax.jacfwd line runs in the README test.
+@pytest.mark.slow
+@pytest.mark.parametrize("n,m,seed", [(5, 0, 11), (6, 4, 12)])
 def test_forward_mode_matches_reverse_mode_and_finite_differences(n, m, seed):
   # jvp and jacfwd come from the same custom_jvp rule whose transpose gives
   # grad: both must agree with each other and with central differences.

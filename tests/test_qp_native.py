@@ -88,6 +88,8 @@ def test_bad_lanes_in_a_native_batch_get_their_status_and_leave_the_others_alone
   _assert_same(nat, lock)
 
 
+# Four programs (two budgets, two schedules) to compile: in the slow set (CI: -m slow).
+@pytest.mark.slow
 def test_iteration_budget_in_the_kernel_matches_xla():
   pb = random_problems(np.random.default_rng(4), 7, 6, 64)
   for budget in (0, 3):   # max_iter is per inner solve: the first try alone
