@@ -59,7 +59,7 @@ def run_lsq(count, seed, schedules):
         ok = st == QPStatus.SOLVED
         rel = np.abs(fx - fr) / np.maximum(1, np.abs(fr))
         entry[sched] = dict(solved=int(ok.sum()), statuses=np.bincount(st, minlength=6).tolist(),
-                            worst_objective_rel=float(rel[ok].max(initial=0)),
+                            worst_objective_rel=float(rel[ok & np.isfinite(fr)].max(initial=0)),
                             reference_ok=int(sum(r[0] for r in ref)))
       out[f"damping={damping:g},rows={rows}"] = entry
       print(f"lsq damping={damping:g} rows={rows}: {entry}", flush=True)
