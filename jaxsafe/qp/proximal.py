@@ -216,7 +216,8 @@ def proximal_solve(P, q, lb, ub, G, h, row_lo, settled, *, tol: float, kkt_tol: 
     centre = jnp.where(first, 0, centre)
     probe = ws.infeasible & ~infeasible
     new = ProximalResult(cand.x, cand.z, cand.mu, w, solved, infeasible, not_convex,
-                         s.res.iterations + ws.iterations + added, s.res.outer + 1, res.primal, res.dual,
+                         s.res.iterations + ws.iterations + added, s.res.outer + 1,
+                         res.primal, res.dual,
                          first & (solved | infeasible) & ~polished,
                          jnp.where(first, ws.inverse, s.res.inverse),
                          jnp.where(first, ws.H, s.res.H))
