@@ -166,6 +166,8 @@ def main(argv=None):
                  help="candidates evaluated at once; 0 = jaxsafe.asb.default_slots "
                       "(several values: one run per value)")
   p.add_argument("--exact-per-group", type=int, default=2)
+  p.add_argument("--motion-bound", choices=("local", "directional", "global"), default="local",
+                 help="certified mode's motion bound (asb_check's motion_bound)")
   p.add_argument("--repeats", type=int, default=3)
   p.add_argument("--speed-fraction", type=float, default=1.0,
                  help="candidate speeds uniform in fraction * [v_min, v_max]")
@@ -207,7 +209,7 @@ def main(argv=None):
   report = dict(
       scene=args.scene, pairs=scene.num_pairs, joints=scene.n, dt=args.dt, alpha=args.alpha,
       clearance=clearance, dtype=args.dtype, decel_scale=args.decel_scale, max_stop_time_s=num_steps * args.dt,
-      samples_per_stop_max=num_steps + 1, budget=args.budget,
+      samples_per_stop_max=num_steps + 1, budget=args.budget, motion_bound=args.motion_bound,
       device=str(jax.devices()[0]), platform=platform.platform(),
       cpu_count=os.cpu_count(), jax=jax.__version__, results=[])
 
@@ -219,7 +221,8 @@ def main(argv=None):
   for B, slots in tqdm(runs, desc="jaxsafe batches"):
     slots = asb.default_slots(B) if slots <= 0 else min(slots, B)
     check = jax.jit(functools.partial(asb.asb_check, scene, budget=args.budget, slots=slots,
-                                      exact_per_group=args.exact_per_group))
+                                      exact_per_group=args.exact_per_group,
+                                      motion_bound=args.motion_bound))
     q, qdot = asb.random_candidates(scene, limits, B, args.seed, args.speed_fraction)
     qj, vj = jnp.asarray(q, dtype), jnp.asarray(qdot, dtype)
     t0 = time.perf_counter()

@@ -9,6 +9,8 @@
    after each call. Configuration: experiment 2's limits (±1 rad, 1.5 rad/s,
    1.0 rad/s^2, e_j = 0.1 rad, e_c = 0.1 m), ASB1 at full deceleration, ASB2
    with alpha = 0.9, SAT on (d_i = 0.15 m, d_s = 0.07 m), certified checks.
+   Every ``--motion-bounds`` controller is timed on the same states (the loop
+   follows the first one's commands), with its ASB evaluations and take-overs.
 2. The batched safety filter: ``filter_batch`` over B robots (joint-velocity
    commands from a random policy, same scene and limits) inside a rollout of
    ``--rollout-steps`` periods (``lax.scan``), the environment stepped with
@@ -50,14 +52,15 @@ DT = 0.004  # experiment 2's control period [s]
 Q0 = np.array([0.0, 0.2, 0.5, 0.0, 0.5, 0.0])  # experiment 2's start [rad]
 
 
-def setup(mode, task):
+def setup(mode, task, motion_bound="directional"):
   scene = load_bundled_scene("cutterhead")
   limits = JointLimits.create([-1.0] * scene.n, 1.0, 1.5, 1.0, envelope=0.1,
                               names=scene.joint_names)
   config = ControllerConfig(mode=mode, dt=DT, task=task, clearance=0.1, stop_alpha=1.0,
                             alpha=0.9, smooth_avoidance=(mode == "alg2"),
                             influence_distance=0.15, security_distance=0.07,
-                            damping=1e-2 if task == "site" else 1e-6)
+                            damping=1e-2 if task == "site" else 1e-6,
+                            motion_bound=motion_bound)
   return scene, limits, make_controller(scene, limits, config)
 
 
@@ -69,29 +72,48 @@ def compiled(fn, *args):
   return exe, t1 - t0, time.perf_counter() - t1
 
 
-def bench_latency(mode, steps):
-  scene, limits, ctrl = setup(mode, "site")
+def bench_latency(mode, steps, motion_bounds=("directional",)):
+  """One closed loop driven by the first motion bound's controller; every bound's
+  step is timed on the same states (side by side, same process)."""
+  ctrls = {mb: setup(mode, "site", mb) for mb in motion_bounds}
+  scene = ctrls[motion_bounds[0]][0]
   q = jnp.asarray(Q0)
   qdot = jnp.zeros_like(q)
   desired = jnp.asarray([0.4, 0.0, 0.1])  # toward the cutter head [m/s]
-  state = ctrl.init(q, qdot)
-  step, lower_s, compile_s = compiled(ctrl.step, state, q, qdot, desired)
-  times, takeovers, not_ok = [], 0, 0
+  state = ctrls[motion_bounds[0]][2].init(q, qdot)
+  exe = {mb: compiled(c[2].step, state, q, qdot, desired) for mb, c in ctrls.items()}
+  times = {mb: [] for mb in motion_bounds}
+  evals = {mb: [] for mb in motion_bounds}
+  takeovers = {mb: 0 for mb in motion_bounds}
+  not_ok = 0
   for _ in tqdm(range(steps), desc=f"latency {mode}"):
-    t0 = time.perf_counter()
-    command, state = step(state, q, qdot, desired)
-    command.block_until_ready()
-    times.append(time.perf_counter() - t0)
-    takeovers += int(state.info.asb_took_over)
+    out = {}
+    for mb in motion_bounds:
+      t0 = time.perf_counter()
+      command, new_state = exe[mb][0](state, q, qdot, desired)
+      command.block_until_ready()
+      times[mb].append(time.perf_counter() - t0)
+      evals[mb].append(int(new_state.info.asb_evaluations))
+      takeovers[mb] += int(new_state.info.asb_took_over)
+      out[mb] = (command, new_state)
+    command, state = out[motion_bounds[0]]
     not_ok += int(state.info.reason != 0)
     q, qdot = q + DT * command, command  # exact execution (Sect. 2)
-  t = np.asarray(times[1:]) * 1e3  # first call after compile apart
-  return {"mode": mode, "scene": "cutterhead", "n": scene.n, "dtype": "float64",
-          "lower_s": lower_s, "compile_s": compile_s, "steps": len(t),
-          "median_ms": float(np.median(t)), "p99_ms": float(np.percentile(t, 99)),
-          "min_ms": float(t.min()), "max_ms": float(t.max()), "first_call_ms": times[0] * 1e3,
-          "asb_takeovers": takeovers, "steps_not_ok": not_ok,
-          "final_q": np.asarray(q).tolist()}
+  result = {"mode": mode, "scene": "cutterhead", "n": scene.n, "dtype": "float64",
+            "driven_by": motion_bounds[0], "steps_not_ok": not_ok,
+            "final_q": np.asarray(q).tolist(), "by_motion_bound": {}}
+  for mb in motion_bounds:
+    t = np.asarray(times[mb][1:]) * 1e3  # first call after compile apart
+    result["by_motion_bound"][mb] = {
+        "lower_s": exe[mb][1], "compile_s": exe[mb][2], "steps": len(t),
+        "median_ms": float(np.median(t)), "p99_ms": float(np.percentile(t, 99)),
+        "min_ms": float(t.min()), "max_ms": float(t.max()),
+        "first_call_ms": times[mb][0] * 1e3, "asb_takeovers": takeovers[mb],
+        "asb_evaluations_mean": float(np.mean(evals[mb])),
+        "asb_evaluations_max": int(np.max(evals[mb]))}
+  # the driving bound's figures at the top level (as before)
+  result.update(result["by_motion_bound"][motion_bounds[0]])
+  return result
 
 
 def physics_model(scene):
@@ -174,6 +196,10 @@ def main():
                  choices=("naive", "compatible", "alg1", "alg2"),
                  help="modes whose one-step latency is measured (the issue's is alg2; "
                  "compatible and alg1 show what the QP part and ASB1 cost)")
+  p.add_argument("--motion-bounds", nargs="+", default=["directional", "local"],
+                 choices=("directional", "local", "global"),
+                 help="certified ASB motion bounds timed on the same states (the first drives "
+                      "the loop)")
   p.add_argument("--batches", type=int, nargs="*", default=[4096, 65536])
   p.add_argument("--rollout-steps", type=int, default=10)
   p.add_argument("--repeats", type=int, default=5)
@@ -192,7 +218,8 @@ def main():
   if not args.skip_latency:
     result["latency_by_mode"] = {}
     for mode in args.latency_modes:
-      result["latency_by_mode"][mode] = bench_latency(mode, args.latency_steps)
+      result["latency_by_mode"][mode] = bench_latency(mode, args.latency_steps,
+                                                      tuple(args.motion_bounds))
       print(json.dumps(result["latency_by_mode"][mode], indent=2))
       save()
     result["latency"] = result["latency_by_mode"][args.latency_modes[0]]

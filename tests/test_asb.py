@@ -326,7 +326,10 @@ def _candidates(scene, lim, count, seed):
   return q[keep], qdot[keep]
 
 
-def test_verdicts_agree_with_mujoco_c_reference_loop(reference_scene):
+# the directional bound: one more certifier to compile (~30 s), in the slow set
+@pytest.mark.parametrize("motion_bound",
+                         ["local", pytest.param("directional", marks=pytest.mark.slow)])
+def test_verdicts_agree_with_mujoco_c_reference_loop(reference_scene, motion_bound):
   """Sampled mode == C loop; certified mode never safe when the C loop is not,
   and every extra 'not safe' is a hit MuJoCo C confirms or an undecided case."""
   scene, lim = reference_scene
@@ -337,7 +340,7 @@ def test_verdicts_agree_with_mujoco_c_reference_loop(reference_scene):
   ref_safe = np.array([r[0] for r in ref])
   num_steps = asb.stop_horizon_steps(lim, dt)
   samp = _jit_check(scene, mode="sampled", num_steps=num_steps)
-  cert = _jit_check(scene)
+  cert = _jit_check(scene, motion_bound=motion_bound)
   rs = samp(lim, jnp.asarray(q), jnp.asarray(qdot), dt)
   rc = cert(lim, jnp.asarray(q), jnp.asarray(qdot), dt)
   s_safe, c_safe = np.asarray(rs.safe), np.asarray(rc.safe)
@@ -366,6 +369,59 @@ def test_verdicts_agree_with_mujoco_c_reference_loop(reference_scene):
   # far fewer distance evaluations than sampling every dt
   assert np.asarray(rc.evaluations).mean() < 0.5 * (num_steps + 1)
 
+
+
+def _slab_xml():
+  """A 0.6 m link turning 3 mm above a slab (the distance hardly changes: what the
+  F_O rows (22) lead to), and a post on the slab at 0.5 rad."""
+  return """
+  <mujoco>
+    <worldbody>
+      <geom name="slab" type="box" size="1 1 0.1" pos="0 0 -0.133"/>
+      <geom name="post" type="cylinder" size="0.03 0.05" pos="0.439 0.240 -0.03"/>
+      <body name="link">
+        <joint name="yaw" axis="0 0 1" range="-3 3"/>
+        <geom name="arm" type="capsule" size="0.03" fromto="0.1 0 0 0.6 0 0"/>
+      </body>
+    </worldbody>
+  </mujoco>"""
+
+
+def test_directional_bound_decides_a_link_sliding_over_a_slab():
+  """Near-constant close pairs (issue: 'decided without exhausting the budget'):
+  with the local bound a 3 mm gap lets each evaluation certify ~5 mrad of travel,
+  so stops of 0.1-0.5 rad run out of a budget of 16; the directional bound only charges
+  the second-order drop and decides every one. Verdicts as MuJoCo C's loop
+  (mj_geomDistance at every control step), hits between samples confirmed."""
+  scene = Scene.from_mjcf(_slab_xml())
+  lim = JointLimits.create(q_min=[-3.0], q_max=[3.0], v_max=[1.0], a_max=[1.0],
+                           names=["yaw"])
+  rng = np.random.default_rng(4)
+  q = rng.uniform(0.0, 0.36, size=(24, 1))
+  qdot = rng.uniform(-0.4, 1.0, size=(24, 1))
+  dt = 0.01
+  res = {mb: _jit_check(scene, budget=16, motion_bound=mb)(lim, jnp.asarray(q), jnp.asarray(qdot),
+                                                           dt)
+         for mb in ("local", "directional")}
+  ref = _mj_reference(scene, lim, q, qdot, dt, 0.0)
+  ref_safe = np.array([r[0] for r in ref])
+  assert 0.2 < ref_safe.mean() < 0.9
+  und = {mb: np.asarray(r.reason) == Reason.UNDECIDED for mb, r in res.items()}
+  assert und["local"].sum() >= 4 and und["directional"].sum() == 0
+  r = res["directional"]
+  safe = np.asarray(r.safe)
+  assert not np.any(safe & ~ref_safe)
+  for i in np.flatnonzero(~safe & ref_safe):   # only hits between samples
+    assert int(r.reason[i]) == Reason.COLLISION
+    t = float(r.violation_time[i])
+    traj = _np_stop(lim, q[i], qdot[i], dt)
+    k = int(np.floor(t / dt))
+    q_t = traj[k] + (t / dt - k) * (traj[min(k + 1, len(traj) - 1)] - traj[k])
+    assert _mj_pair_distance(scene, q_t, int(r.violation_pair[i])) < 0
+  assert np.asarray(r.evaluations).max() <= 10
+  # where the local bound decided, the same verdict
+  dec = ~und["local"]
+  np.testing.assert_array_equal(np.asarray(res["local"].safe)[dec], safe[dec])
 
 
 @pytest.mark.slow  # a cutter-head configuration: the scene's compile takes minutes
@@ -486,7 +542,7 @@ def test_start_evaluation_is_the_first_evaluation():
   """asb_check_one(start=...) with the clearance values and levers at q gives the
   same verdict, times and evaluation count as evaluating them itself; a start of
   the wrong shape or in sampled mode is refused by name."""
-  from jaxsafe.scene import kinematics, motion
+  from jaxsafe.scene import clearance, kinematics, motion
   scene = load_bundled_scene("plane")
   lim = scene.limits
   q, qdot = asb.random_candidates(scene, lim, 12, 5)
@@ -496,12 +552,20 @@ def test_start_evaluation_is_the_first_evaluation():
     lever = motion.local_levers(scene.local_motion, *kinematics.robot_kinematics(scene, qi))
     plain = asb.asb_check_one(scene, lim, qi, vi, 0.002)
     given = asb.asb_check_one(scene, lim, qi, vi, 0.002, start=(d, ev, lever))
-    return plain, given
+    # the directional bound, with its terms for the signs of the start velocity
+    d2, ev2, lever2, terms = clearance.clearance_values_and_directions(scene, qi, 2,
+                                                                       jnp.sign(vi))
+    plain_dir = asb.asb_check_one(scene, lim, qi, vi, 0.002, motion_bound="directional")
+    given_dir = asb.asb_check_one(scene, lim, qi, vi, 0.002, motion_bound="directional",
+                                  start=(d2, ev2, lever2, terms))
+    return plain, given, plain_dir, given_dir
 
-  plain, given = jax.jit(jax.vmap(both))(jnp.asarray(q), jnp.asarray(qdot))
+  plain, given, plain_dir, given_dir = jax.jit(jax.vmap(both))(jnp.asarray(q), jnp.asarray(qdot))
   assert len(set(np.asarray(plain.reason).tolist())) >= 2
-  for field, a in plain._asdict().items():
-    np.testing.assert_array_equal(np.asarray(a), np.asarray(getattr(given, field)), err_msg=field)
+  for a_res, b_res in ((plain, given), (plain_dir, given_dir)):
+    for field, a in a_res._asdict().items():
+      np.testing.assert_array_equal(np.asarray(a), np.asarray(getattr(b_res, field)),
+                                    err_msg=field)
   d, ev = scene.clearance_values(jnp.asarray(q[0]))
   with pytest.raises(ValueError, match="start's lever has shape"):
     asb.asb_check_one(scene, lim, q[0], qdot[0], 0.002, start=(d, ev, jnp.zeros((2, 2))))

@@ -8,7 +8,10 @@ hinge axis there, grown by the joints after the hinge), never above the global
 an environment pair the motion bound of its robot geom, for a self pair the
 bound of the two geoms' relative motion). So
 ``d_p(t) >= (d_p(t0) + d_p(t1) - M_p) / 2`` on the interval (M_p bounds the
-total variation: joints monotone under (32)). From a certified time ``t0``
+total variation: joints monotone under (32)). With the directional bound
+(``jaxsafe.scene.directional``) the closest environment pairs of each robot
+geom are also certified by ``d_p(t) >= g_p - U_p`` (the separating direction
+at ``t0`` moved to first order; one endpoint), whichever is larger. From a certified time ``t0``
 with distances ``d(t0)`` the :class:`Certifier` jumps to the farthest ``t1``
 with ``M_p(t0, t1) <= d_p(t0) - e_c`` for every pair (at least to the next control sample),
 evaluates the distances there, accepts ``[t0, t1]`` when the two-endpoint
@@ -29,6 +32,7 @@ from jaxsafe.asb.verdict import (CandidateContext, PairOutcome, Reason, evaluate
                                  judge_pairs)
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
+from jaxsafe.scene import directional as scene_directional
 from jaxsafe.scene import motion as scene_motion
 
 __all__ = [
@@ -39,10 +43,13 @@ __all__ = [
     "tail_phase",
     "tail_slots",
     "FIRST_PHASE_EVALUATIONS",
+    "MOTION_BOUNDS",
 ]
 
 # Evaluations every candidate gets in the first phase of certify_batch.
 FIRST_PHASE_EVALUATIONS = 16
+# Motion bounds of the certified check (Certifier), the default first.
+MOTION_BOUNDS = ("directional", "local", "global")
 
 
 def _interp_q(limits, q0, qdot0, dt, tau, alpha):
@@ -56,8 +63,11 @@ def _interp_q(limits, q0, qdot0, dt, tau, alpha):
 class Certifier:
   """Conservative advancement with two-endpoint certification (module docstring).
 
-  ``local_bound`` (static): the local motion bound (True, default; the levers
-  are one more (G, n) table per candidate) or the global one (False).
+  ``bound`` (static): ``"directional"`` (default: the local bound and, for the
+  environment pairs, also the directional one, ``jaxsafe.scene.directional``:
+  each pair's separating direction of the last certified point moved to
+  first order; a pair's interval is certified by either), ``"local"`` (the
+  levers are one more (G, n) table per candidate) or ``"global"``.
 
   ``init`` / ``step`` / ``outcome`` act on ONE candidate (its
   :class:`~jaxsafe.asb.verdict.CandidateContext`); :func:`certify_batch`
@@ -66,14 +76,18 @@ class Certifier:
 
   def __init__(self, scene: Scene, limits: JointLimits, advance: float,
                exact_per_group: int = 2, min_substep: float = 2.0**-12,
-               bisection_steps: int | None = None, budget: int = 48, local_bound: bool = True):
+               bisection_steps: int | None = None, budget: int = 48,
+               bound: str = "directional"):
+    if bound not in MOTION_BOUNDS:
+      raise ValueError(f"Certifier: bound must be one of {MOTION_BOUNDS}, got {bound!r}")
     self.scene = scene
-    self.local_bound = local_bound
+    self.local_bound = bound != "global"
+    self.directional = bound == "directional" and scene.directional.num_env > 0
     if bisection_steps is None:
       # the proposal's resolution: 2^-16 of the rest of the stop is < 0.02 samples
       # of a 1.5 s stop at 2 ms (16 and 24 steps gave the same evaluations on the
       # cutter head); the global bound keeps its 24 (its verdicts unchanged)
-      bisection_steps = 16 if local_bound else 24
+      bisection_steps = 16 if self.local_bound else 24
     self.budget = budget
     self.exact_per_group = exact_per_group
     self.limits = limits
@@ -103,8 +117,9 @@ class Certifier:
       return by_geom
     return jnp.where(jnp.asarray(self.own_row), self.Lp @ dq, by_geom)
 
-  def propose(self, ctx, tau0, q_tau0, d0, lever):
-    """Farthest tau with M_p(tau0, tau) <= advance * slack_p, at least the next sample."""
+  def propose(self, ctx, tau0, q_tau0, d0, lever, dirs=None):
+    """Farthest tau with M_p(tau0, tau) <= advance * slack_p, at least the next sample
+    (``dirs``: the directional terms ``(g, c)`` at tau0, where the bound is directional)."""
     slack = (d0 - ctx.c_eff) * self.advance
     t_next_sample = jnp.minimum(jnp.floor(tau0) + 1.0, ctx.tau_end)
     if not self.local_bound:
@@ -119,15 +134,35 @@ class Certifier:
     # take their geom's row compared with their smallest slack). The proposal
     # only picks tau1; ``step`` certifies with the exact local bound.
     plan = self.scene.local_motion
+    if dirs is not None:
+      # the selected environment pairs pass with the local bound within their
+      # slack or the directional one within g - e_c (one endpoint: no advance
+      # beyond 1); the others with the local bound (per geom, smallest slack)
+      sel, dg, dc = dirs
+      G = self.L.shape[0]
+      slack_sel = slack[sel]
+      slack_dir = (dg - jnp.broadcast_to(ctx.c_eff, slack.shape)[sel]) * min(self.advance, 1.0)
+      row_of_sel = jnp.asarray(np.where(plan.is_own, G + plan.own_slot, plan.pair_geom))[sel]
+      slack = slack.at[sel].set(jnp.inf)
     slack_geom = jax.ops.segment_min(jnp.where(plan.is_own, jnp.inf, slack), plan.pair_geom,
                                      num_segments=self.L.shape[0])
     slack_rows = jnp.concatenate([slack_geom, slack[plan.own]])
-    def fits_with(rows_t, tau):
+    def fits_with(rows, tau):
       adq = jnp.abs(self.q_at(ctx, tau) - q_tau0)
-      return jnp.all(scene_motion.rows_times(rows_t, adq) <= slack_rows)
+      ok = jnp.all(scene_motion.rows_times(rows[0], adq) <= slack_rows)
+      if dirs is None:
+        return ok
+      local_sel = scene_motion.rows_times(rows[1], adq)
+      drop = scene_directional.selected_drop(self.scene.directional, dc, *rows[2:], adq)
+      return ok & jnp.all((local_sel <= slack_sel) | (drop <= slack_dir))
     def rows_at(tau):   # geom rows and own rows stacked (transposed): one product a halving
-      return jnp.concatenate(scene_motion.local_rows(
-          plan, lever, jnp.abs(self.q_at(ctx, tau) - q_tau0))).T
+      rows_geom, rows_own = scene_motion.local_rows(plan, lever,
+                                                    jnp.abs(self.q_at(ctx, tau) - q_tau0))
+      rows_t = jnp.concatenate([rows_geom, rows_own]).T
+      if dirs is None:
+        return (rows_t,)
+      return (rows_t, rows_t[:, row_of_sel],
+              *scene_directional.selected_rows(self.scene.directional, sel, rows_geom))
     rows_end = rows_at(ctx.tau_end)
     a, b = self._bisect(lambda t: fits_with(rows_end, t), tau0, ctx.tau_end,
                         self.bisection_steps // 2)
@@ -153,11 +188,20 @@ class Certifier:
     P = self.pg.shape[0]
     zero = jnp.zeros((), dtype)
     status = jnp.where(ctx.ok0, -1, Reason.NON_FINITE_INPUT).astype(jnp.int32)
-    return dict(status=status, started=jnp.asarray(False), tau0=zero, q_tau0=ctx.q,
-                d0=jnp.full((P,), jnp.inf, dtype), tau1=zero, lever=self.L,
-                evals=jnp.zeros((), jnp.int32), dmin=jnp.asarray(jnp.inf, dtype),
-                pmin=jnp.int32(-1), vtime=jnp.asarray(jnp.inf, dtype), vpair=jnp.int32(-1),
-                wpair=jnp.int32(-1), wtau=zero)
+    state = dict(status=status, started=jnp.asarray(False), tau0=zero, q_tau0=ctx.q,
+                 d0=jnp.full((P,), jnp.inf, dtype), tau1=zero, lever=self.L,
+                 evals=jnp.zeros((), jnp.int32), dmin=jnp.asarray(jnp.inf, dtype),
+                 pmin=jnp.int32(-1), vtime=jnp.asarray(jnp.inf, dtype), vpair=jnp.int32(-1),
+                 wpair=jnp.int32(-1), wtau=zero)
+    if self.directional:
+      state.update(zip(("dsel", "dg", "dc"), self.no_directions(dtype)))
+    return state
+
+  def no_directions(self, dtype):
+    """Directional terms that certify nothing (before the first evaluation)."""
+    K = self.scene.directional.num_selected
+    return (jnp.arange(K, dtype=jnp.int32), jnp.full((K,), -jnp.inf, dtype),
+            jnp.zeros((K, self.L.shape[1]), dtype))
 
   def done(self, c):
     """Decided, or out of budget."""
@@ -166,8 +210,10 @@ class Certifier:
   def evaluate(self, ctx, c):
     """(q, pair values) at the time ``tau1`` the walk tries to certify up to."""
     q1 = self.q_at(ctx, c["tau1"])
+    # joints move monotonically with the sign of their start velocity (32)
+    sign = jnp.sign(ctx.qdot) if self.directional else None
     return q1, evaluate_pairs(self.scene, q1, ctx.c_eff, self.exact_per_group,
-                              levers=self.local_bound)
+                              levers=self.local_bound, sign=sign)
 
   def step(self, ctx, c):
     """One distance evaluation at ``tau1``; a no-op for a candidate that is
@@ -184,6 +230,12 @@ class Certifier:
     m = self.motion(c["q_tau0"], q1, c["lever"])         # (P,)
     # d(t) >= (d0 + d1 - M) / 2 on [tau0, tau1] (1-Lipschitz, monotone joints)
     lb = jnp.minimum(0.5 * (c["d0"] + e1.d - m), jnp.minimum(c["d0"], e1.d))
+    if self.directional:   # d(t) >= g - U on the interval, selected environment pairs
+      reach = jnp.abs(q1 - c["q_tau0"])
+      rows_geom, _ = scene_motion.local_rows(self.scene.local_motion, c["lever"], reach)
+      drop = scene_directional.directional_bound(self.scene.directional, c["dsel"], c["dc"],
+                                                 rows_geom, reach)
+      lb = lb.at[c["dsel"]].max(c["dg"] - drop)
     certified = first | jnp.all(lb >= ctx.c_eff)
     reached_end = certified & (tau1 >= ctx.tau_end)
     too_fine = (~certified) & ((tau1 - tau0) < 2 * self.min_substep)
@@ -200,7 +252,11 @@ class Certifier:
     new_q0 = jnp.where(certified, q1, c["q_tau0"])
     new_d0 = jnp.where(certified, e1.d, c["d0"])
     new_lever = jnp.where(certified, e1.lever, c["lever"]) if self.local_bound else c["lever"]
-    nxt = self.propose(ctx, new_tau0, new_q0, new_d0, new_lever)
+    dirs = None
+    if self.directional:
+      dirs = tuple(jnp.where(certified, new_t, old_t) for new_t, old_t in
+                   zip(e1.directions, (c["dsel"], c["dg"], c["dc"])))
+    nxt = self.propose(ctx, new_tau0, new_q0, new_d0, new_lever, dirs)
     new = dict(status=status.astype(jnp.int32), started=jnp.asarray(True),
                tau0=new_tau0, q_tau0=new_q0, d0=new_d0, lever=new_lever,
                tau1=jnp.where(certified, nxt, 0.5 * (tau0 + tau1)),
@@ -216,6 +272,8 @@ class Certifier:
                                          jnp.argmin(lb))).astype(jnp.int32),
                # ... and the end of the interval it is waiting on
                wtau=jnp.where(certified & ~e1.unsure, nxt, tau1))
+    if self.directional:
+      new.update(dsel=dirs[0], dg=dirs[1], dc=dirs[2])
     return jax.tree_util.tree_map(lambda a, b: jnp.where(running0, a, b), new, c)
 
   def outcome(self, ctx, c) -> PairOutcome:
@@ -231,21 +289,26 @@ class Certifier:
 
 def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget: int,
                 advance: float, exact_per_group: int,
-                start=None, local_bound: bool = True) -> PairOutcome:
+                start=None, bound: str = "directional") -> PairOutcome:
   """Certifies the stop of ONE candidate, with the whole ``budget`` of evaluations.
 
-  ``start``: ``(d (P,), evaluated (P,), lever (G, n))``, the clearance values
-  at the start ``ctx.q`` (``Scene.clearance_values`` with the same
-  ``exact_per_group``) and the local levers there (``scene.motion.local_levers``),
-  e.g. from the controller's own evaluation of the current state: they
-  replace the first evaluation (which still counts in ``evaluations``). None
-  evaluates them here.
+  ``start``: ``(d (P,), evaluated (P,), lever (G, n))`` or, adding the
+  directional terms, ``(d, evaluated, lever, (selected (K,), g (K,), c (K, n)))``: the
+  clearance values at the start ``ctx.q`` (``Scene.clearance_values`` with the
+  same ``exact_per_group``), the local levers there
+  (``scene.motion.local_levers``) and ``jaxsafe.scene.directional.directional_terms``
+  for the signs of ``ctx.qdot``, e.g. from the controller's own evaluation of
+  the current state: they replace the first evaluation (which still counts
+  in ``evaluations``). Without the directional terms the first interval is
+  certified by the local bound alone. None evaluates them here.
   """
-  cert = Certifier(scene, limits, advance, exact_per_group, budget=budget,
-                   local_bound=local_bound)
+  cert = Certifier(scene, limits, advance, exact_per_group, budget=budget, bound=bound)
   st = cert.init(ctx)
   if start is not None:
-    st = cert.after_evaluation(ctx, st, ctx.q, judge_pairs(*start[:2], ctx.c_eff, start[2]))
+    dirs = None
+    if cert.directional:
+      dirs = tuple(start[3]) if len(start) == 4 else cert.no_directions(ctx.q.dtype)
+    st = cert.after_evaluation(ctx, st, ctx.q, judge_pairs(*start[:2], ctx.c_eff, start[2], dirs))
   st = jax.lax.while_loop(lambda s: ~cert.done(s), lambda s: cert.step(ctx, s), st)
   return cert.outcome(ctx, st)
 
@@ -253,7 +316,7 @@ def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget
 def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slots: int,
                   budget: int, advance: float, exact_per_group: int,
                   backend: str | None = None, phases: int | None = None,
-                  local_bound: bool = True) -> PairOutcome:
+                  bound: str = "directional") -> PairOutcome:
   """Runs the certifier on a batch (leading axis of ``ctx``), compacted into slots.
 
   Each candidate gets up to ``budget`` evaluations, whatever the rest of the
@@ -266,8 +329,7 @@ def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slot
   at most ``slots``), so that a long tail of hard candidates does not keep all
   slots stepping. The verdicts are the same either way.
   """
-  cert = Certifier(scene, limits, advance, exact_per_group, budget=budget,
-                   local_bound=local_bound)
+  cert = Certifier(scene, limits, advance, exact_per_group, budget=budget, bound=bound)
   done = cert.done
   num_lanes = jax.tree_util.tree_leaves(ctx)[0].shape[0]
   two_phases = tail_phase(num_lanes, min(slots, num_lanes), backend, phases)

@@ -16,7 +16,7 @@ import jax
 import numpy as np
 
 from jaxsafe import validation
-from jaxsafe.asb.certified import certify_batch, certify_one, default_slots
+from jaxsafe.asb.certified import MOTION_BOUNDS, certify_batch, certify_one, default_slots
 from jaxsafe.asb.sampled import check_samples
 from jaxsafe.asb.verdict import AsbResult, finalize_result, prepare_candidate
 from jaxsafe.limits import JointLimits
@@ -69,18 +69,28 @@ def _check_arguments(who, scene, limits, q, qdot, dt, alpha, clearance, mode, bu
 
 
 def _check_motion_bound(who, motion_bound):
-  if motion_bound not in ("local", "global"):
-    raise ValueError(f"{who}: motion_bound must be 'local' or 'global', got {motion_bound!r}")
+  if motion_bound not in MOTION_BOUNDS:
+    raise ValueError(f"{who}: motion_bound must be one of {', '.join(map(repr, MOTION_BOUNDS))},"
+                     f" got {motion_bound!r}")
 
 
 def _check_start(scene, start, mode):
-  """``start`` of :func:`asb_check_one`: (d (P,), evaluated (P,), lever (G, n))."""
+  """``start`` of :func:`asb_check_one`: (d (P,), evaluated (P,), lever (G, n)) and
+  optionally the directional terms ((K,), (K,), (K, n))."""
   if mode != "certified":
     raise ValueError("asb_check_one: start is for mode='certified' only")
-  shapes = ((scene.num_pairs,), (scene.num_pairs,), (len(scene.robot_geoms), scene.n))
-  if not isinstance(start, (tuple, list)) or len(start) != 3:
-    raise ValueError("asb_check_one: start must be (d, evaluated, lever)")
-  for name, x, shape in zip(("d", "evaluated", "lever"), start, shapes):
+  if not isinstance(start, (tuple, list)) or len(start) not in (3, 4):
+    raise ValueError("asb_check_one: start must be (d, evaluated, lever) or "
+                     "(d, evaluated, lever, (selected, g, c))")
+  K = scene.directional.num_selected
+  named = [("d", start[0], (scene.num_pairs,)), ("evaluated", start[1], (scene.num_pairs,)),
+           ("lever", start[2], (len(scene.robot_geoms), scene.n))]
+  if len(start) == 4:
+    if not isinstance(start[3], (tuple, list)) or len(start[3]) != 3:
+      raise ValueError("asb_check_one: start's directional terms must be (selected, g, c)")
+    named += [("selected", start[3][0], (K,)), ("g", start[3][1], (K,)),
+              ("c", start[3][2], (K, scene.n))]
+  for name, x, shape in named:
     if np.shape(x) != shape:
       raise ValueError(f"asb_check_one: start's {name} has shape {np.shape(x)}, expected {shape}")
 
@@ -115,7 +125,7 @@ def asb_check_one(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   ctx = prepare_candidate(scene, limits, q, qdot, dt, alpha, clearance, tolerance)
   if mode == "certified":
     pairs = certify_one(scene, limits, ctx, budget, advance, exact_per_group, start,
-                        local_bound=motion_bound == "local")
+                        bound=motion_bound)
   else:
     if num_steps is None:
       num_steps = stop_horizon_steps(limits, dt, alpha)
@@ -160,7 +170,14 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
       rigorous; the local one decides more stops (on the bundled scenes 40-60 %
       fewer UNDECIDED, ~20 % fewer evaluations) at a higher cost per evaluation
       (2-core CPU, B = 10^4, float32, side by side: cutter head run 0.85 x,
-      plane 1.12 x; compile 1.2 x).
+      plane 1.12 x; compile 1.2 x). ``"directional"``: the local bound and, for
+      each robot geom's two closest environment pairs, the separating direction
+      of the last evaluation moved to first order
+      (``jaxsafe.scene.directional``): decides near-constant close pairs (a
+      link sliding along an obstacle) in a few evaluations where the others
+      run out of budget; on random states ~17 % fewer evaluations at ~1.2 x
+      the run time and ~1.5 x the compile time (cutter head, B = 2,000,
+      float64, 2-core CPU); the controller's default.
     num_steps: sampled mode: number of samples after the start (static);
       default :func:`stop_horizon_steps` (needs concrete limits, dt and alpha:
       pass it when ``asb_check`` is jitted).
@@ -202,7 +219,7 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
     if slots is None:
       slots = default_slots(np.shape(q)[0])
     pairs = certify_batch(scene, limits, ctx, slots, budget, advance, exact_per_group,
-                          phases=phases, local_bound=motion_bound == "local")
+                          phases=phases, bound=motion_bound)
   else:
     pairs = jax.vmap(functools.partial(check_samples, scene, limits, num_steps=num_steps,
                                        exact_per_group=exact_per_group))(ctx)

@@ -108,12 +108,19 @@ class PairEvaluation(NamedTuple):
   unsure: jax.Array     # a lower bound < clearance (cannot decide this time)
   unsure_pair: jax.Array  # int32, the closest such pair (-1: none)
   lever: jax.Array | None = None  # (G, n) local motion levers at q (when asked for)
+  # (selected (K,), g (K,), c (K, n)): directional terms at q (jaxsafe.scene.directional)
+  directions: tuple | None = None
 
 
-def evaluate_pairs(scene: Scene, q, c_eff, exact_per_group, levers: bool = False
-                   ) -> PairEvaluation:
+def evaluate_pairs(scene: Scene, q, c_eff, exact_per_group, levers: bool = False,
+                   sign=None) -> PairEvaluation:
   """Pair values at one robot position ``q`` (n,) (:meth:`Scene.clearance_values`),
-  judged by :func:`judge_pairs`; with ``levers`` also the local motion levers at ``q``."""
+  judged by :func:`judge_pairs`; with ``levers`` also the local motion levers at ``q``,
+  with ``sign`` (n,) (the signs of the joint motions ahead) also the directional terms."""
+  if sign is not None:
+    d, exact, lever, directions = scene_clearance.clearance_values_and_directions(
+        scene, q, exact_per_group, sign)
+    return judge_pairs(d, exact, c_eff, lever, directions)
   lever = None
   if levers:
     d, exact, lever = scene_clearance.clearance_values_and_levers(scene, q, exact_per_group)
@@ -122,7 +129,7 @@ def evaluate_pairs(scene: Scene, q, c_eff, exact_per_group, levers: bool = False
   return judge_pairs(d, exact, c_eff, lever)
 
 
-def judge_pairs(d, exact, c_eff, lever=None) -> PairEvaluation:
+def judge_pairs(d, exact, c_eff, lever=None, directions=None) -> PairEvaluation:
   """:class:`PairEvaluation` of pair values ``d`` (P,) against the clearance ``c_eff``.
 
   Evaluated values are exact (within rounding, never above) when positive; a
@@ -140,7 +147,7 @@ def judge_pairs(d, exact, c_eff, lever=None) -> PairEvaluation:
   unsure = jnp.any(unsure_mask)
   up = jnp.where(unsure, jnp.argmin(jnp.where(unsure_mask, d, jnp.inf)), -1)
   return PairEvaluation(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact), unsure,
-                        up.astype(jnp.int32), lever)
+                        up.astype(jnp.int32), lever, directions)
 
 
 class PairOutcome(NamedTuple):

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from jaxsafe.asb.certified import MOTION_BOUNDS
 from jaxsafe.control_law import SMOOTH_POLICIES
 
 __all__ = ["MODES", "ControllerConfig"]
@@ -59,6 +60,13 @@ class ControllerConfig:
     past_limit: see :func:`jaxsafe.constraints.joint_command_bounds`.
     asb_mode: ``"certified"`` (default, continuous time) or ``"sampled"``.
     asb_budget: certified mode: distance evaluations per check.
+    motion_bound: certified mode: the motion bound of the check
+      (``jaxsafe.asb.asb_check``'s ``motion_bound``). Default
+      ``"directional"``: the F_O rows (22) hold the robot at e_c, where the
+      local bound certifies a few millimetres of travel per evaluation and
+      runs out of budget (a spurious stop); Algorithm 2, cutter head: 36.8 ->
+      10.7 evaluations per step, p99 latency 16 -> 7 ms, and none of the 47
+      take-overs the local bound made on the same states.
     asb_num_steps: sampled mode: samples per stop (static; required there).
     exact_per_group: screening of costly pairs (see :func:`jaxsafe.asb.asb_check`).
     qp_max_iter: iteration budget of the QP (None: the solver's default).
@@ -84,6 +92,7 @@ class ControllerConfig:
   past_limit: Literal["infeasible", "deny"] = "infeasible"
   asb_mode: Literal["certified", "sampled"] = "certified"
   asb_budget: int = 48
+  motion_bound: Literal["directional", "local", "global"] = "directional"
   asb_num_steps: int | None = None
   exact_per_group: int = 2
   qp_max_iter: int | None = None
@@ -102,6 +111,9 @@ class ControllerConfig:
     if self.smooth_policy not in SMOOTH_POLICIES:
       raise ValueError(f"ControllerConfig.smooth_policy must be one of {SMOOTH_POLICIES}, "
                        f"got {self.smooth_policy!r}")
+    if self.motion_bound not in MOTION_BOUNDS:
+      raise ValueError(f"ControllerConfig.motion_bound must be one of {MOTION_BOUNDS}, "
+                       f"got {self.motion_bound!r}")
     if self.asb_mode == "sampled" and self.asb_num_steps is None and self.uses_asb:
       raise ValueError("ControllerConfig: asb_mode='sampled' needs asb_num_steps")
 

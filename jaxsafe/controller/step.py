@@ -42,7 +42,7 @@ from jaxsafe.controller.config import ControllerConfig
 from jaxsafe.controller.segment import segment_and_stop_check
 from jaxsafe.deceleration import max_deceleration_command
 from jaxsafe.limits import JointLimits
-from jaxsafe.scene import kinematics, motion
+from jaxsafe.scene import directional, kinematics, motion
 
 __all__ = ["StepReason", "STEP_REASON_NAMES", "StepInfo", "ControllerState", "Controller",
            "make_controller", "site_jacobian", "smooth_avoidance_rows"]
@@ -199,6 +199,8 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
                      exact_per_group=config.exact_per_group)
   if config.asb_mode == "sampled":
     asb_options["num_steps"] = config.asb_num_steps
+  else:
+    asb_options["motion_bound"] = config.motion_bound
 
   def init(q0, qdot0=None) -> ControllerState:
     q0 = jnp.asarray(q0, dtype)
@@ -258,6 +260,11 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
         fk = kinematics.robot_kinematics(scene, q_eval)
         start = (clear.pair_distance, clear.pair_evaluated,
                  motion.local_levers(scene.local_motion, *fk))
+        if config.motion_bound == "directional":
+          # both stops move each joint with the sign of the candidate (segment.py)
+          start = start + (directional.directional_terms(
+              scene.directional, *fk, clear.pair_normal, clear.pair_distance,
+              jnp.sign(candidate)),)
         options = dict(asb_options, start=start)
       # Algorithm 1: ASB1; Algorithm 2: ASB1 and ASB2, as one check vmapped
       # over the two decelerations (one loop: on CPU the loop overhead is most

@@ -5,7 +5,10 @@ Modules (one pipeline stage each):
   bundled: the bundled models (``models/``) and their loader.
   pairs: robot/environment split and MuJoCo's collision-pair rules.
   kinematics: fast forward kinematics of the robot geoms, point Jacobians,
-    the motion bound of the ASB, the ``mjx.kinematics`` wrapper.
+    the ``mjx.kinematics`` wrapper.
+  motion: the motion bounds of the certified ASB check (global and local).
+  directional: the directional bound (a fixed separating direction moved to
+    first order) of the environment pairs.
   custom: the ``jaxsafe/*`` MJCF numerics (limits, clearances, self-collision switch).
   clearance: the batched pair loop (exact distances, screened distances,
     clearance values), the closest pair per body, and the F_O rows.

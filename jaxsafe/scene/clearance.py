@@ -35,7 +35,7 @@ import numpy as np
 from jaxsafe.constraints import ControlConstraints
 from jaxsafe.geometry import (GeomDistance, geom_clearance, geom_distance, is_fast_clearance_pair,
                               kernel_sizes, kernel_types)
-from jaxsafe.scene import kinematics, motion
+from jaxsafe.scene import directional, kinematics, motion
 
 if TYPE_CHECKING:
   from jaxsafe.scene.model import Scene
@@ -43,6 +43,7 @@ if TYPE_CHECKING:
 __all__ = ["SceneDistances", "BodyClearances", "is_screened", "pair_values",
            "closest_pair_per_body", "distances", "pair_distance_values",
            "screened_distance_values", "clearance_values", "clearance_values_and_levers",
+           "clearance_values_and_directions",
            "obstacle_rows",
            "body_clearances", "obstacle_constraints"]
 
@@ -92,6 +93,7 @@ class BodyClearances(NamedTuple):
     pair_evaluated: (P,) bool, False where ``pair_distance`` is a box bound.
     self_jacobian: (S, n) row ``normal^T (J_A - J_B)`` of each self pair
       (``scene.pairs[scene.pair_is_self]``), its value in ``pair_distance``.
+    pair_normal: (P, 3) unit normal of every pair from its robot geom to the other.
   """
 
   distance: jax.Array
@@ -100,6 +102,7 @@ class BodyClearances(NamedTuple):
   pair_distance: jax.Array
   pair_evaluated: jax.Array
   self_jacobian: jax.Array
+  pair_normal: jax.Array
 
   def constraints(self, dt, clearance, self_clearance=0.0) -> ControlConstraints:
     """F_O (22) with the envelope e_c: ``J_AB qdot(k+1) <= (d - e_c) / dt``, per body.
@@ -316,6 +319,19 @@ def clearance_values_and_levers(scene: Scene, q, exact_per_group: int = 2):
                                                       axes)
 
 
+def clearance_values_and_directions(scene: Scene, q, exact_per_group: int, sign):
+  """:func:`clearance_values_and_levers` and the directional terms ``(selected (K,),
+  g (K,), c (K, n))`` of the closest environment pairs
+  (``jaxsafe.scene.directional.directional_terms``) for joint motions of sign
+  ``sign`` (n,), from one forward kinematics."""
+  gpos, gmat, anchors, axes = kinematics.robot_kinematics(scene, q)
+  res, evaluated = pair_values(scene, gpos, gmat, True, exact_per_group)
+  lever = motion.local_levers(scene.local_motion, gpos, gmat, anchors, axes)
+  terms = directional.directional_terms(scene.directional, gpos, gmat, anchors, axes, res.normal,
+                                        res.distance, sign)
+  return res.distance, evaluated, lever, terms
+
+
 def obstacle_rows(scene: Scene, q):
   """F_O rows (22) on exact distances, no envelope: ``(J_AB (R, n), d (R,))``.
 
@@ -338,7 +354,8 @@ def body_clearances(scene: Scene, q, exact_per_group: int = 2) -> BodyClearances
   res, evaluated = pair_values(scene, gpos, gmat, True, exact_per_group)
   body_d, body_p = closest_pair_per_body(scene, res.distance)
   return BodyClearances(body_d, body_p, _line_jacobians(scene, res, body_p, anchors, axes),
-                        res.distance, evaluated, _self_jacobians(scene, res, anchors, axes))
+                        res.distance, evaluated, _self_jacobians(scene, res, anchors, axes),
+                        res.normal)
 
 
 def obstacle_constraints(scene: Scene, q, dt, clearance=None,

@@ -33,9 +33,10 @@ from jaxsafe import validation
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import clearance as scene_clearance
 from jaxsafe.scene.custom import limits_from_model, self_clearance, self_collision_switch
+from jaxsafe.scene import directional as scene_directional
 from jaxsafe.scene import kinematics as scene_kinematics
 from jaxsafe.scene import motion as scene_motion
-from jaxsafe.scene.pairs import (find_pairs, find_self_pairs, joint_moves_body, object_name,
+from jaxsafe.scene.pairs import (HINGE, find_pairs, find_self_pairs, joint_moves_body, object_name,
                                  pair_type_groups, robot_joint_ids)
 
 __all__ = ["Scene"]
@@ -80,6 +81,8 @@ class Scene:
     kinematics_plan: static data of the fast forward kinematics.
     local_motion: static data of the local motion bound near a known
       configuration (``motion.local_pair_motion``), never above ``pair_motion_bound``.
+    directional: static data of the directional bound of the environment
+      pairs (``jaxsafe.scene.directional``).
     source: the MJCF file, or None when loaded from a string or an MjModel.
   """
 
@@ -106,6 +109,7 @@ class Scene:
   self_clearance: float
   kinematics_plan: scene_kinematics.KinematicsPlan
   local_motion: scene_motion.LocalMotion
+  directional: scene_directional.DirectionalPlan
   source: str | None
   _limits: JointLimits | None
   _limits_error: str | None
@@ -170,6 +174,11 @@ class Scene:
     plane_factor = scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self)
     Lp = scene_motion.pair_motion_bound(L, geom_a, geom_b, geom_ancestor) * plane_factor
     limits, limits_error, clearance = limits_from_model(m, joint_ids, names)
+    plan = scene_kinematics.kinematics_plan(m, joint_ids, ancestor, robot_geoms)
+    directional = scene_directional.directional_plan(
+        m, pairs, is_self, robot_geoms, geom_a, geom_ancestor,
+        m.jnt_type[joint_ids] == HINGE, scene_motion.downstream_joints(m, joint_ids, ancestor),
+        plan.env_pose)
     return cls(mj_model=m, mjx_model=scene_kinematics.put_mjx_model(m), joint_names=names,
                joint_ids=joint_ids, qpos_adr=m.jnt_qposadr[joint_ids].copy(),
                pairs=pairs, robot_bodies=robot_bodies,
@@ -185,8 +194,7 @@ class Scene:
                                                       plane_factor, Lp),
                geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
                self_clearance=self_clearance(m),
-               kinematics_plan=scene_kinematics.kinematics_plan(m, joint_ids, ancestor,
-                                                               robot_geoms),
+               kinematics_plan=plan, directional=directional,
                source=source, _limits=limits, _limits_error=limits_error)
 
   def __repr__(self) -> str:
