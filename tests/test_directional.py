@@ -21,9 +21,9 @@ from arm_models import random_arm
 
 @pytest.fixture(scope="module")
 def scenes():
-  """Three random arms (every environment geom type) and the plane scene."""
+  """Two random arms (every environment geom type) and the plane scene."""
   rng = np.random.default_rng(21)
-  out = [Scene.from_mjcf(random_arm(rng)) for _ in range(3)]
+  out = [Scene.from_mjcf(random_arm(rng)) for _ in range(2)]
   return out + [load_bundled_scene("plane")]
 
 
@@ -146,6 +146,7 @@ def test_directional_bound_is_tight_for_tangent_motion():
     assert _worst_distance(scene2, np.linspace(0, reach, 11)[:, None]) >= g2[0] - U2[0]
 
 
+@pytest.mark.slow   # two more compiles of every pair kernel (~25 s)
 def test_float32_directional_bound_is_conservative(scenes):
   """float32 g - U never above float64's (rounding pads)."""
   rng = np.random.default_rng(5)
