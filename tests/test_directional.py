@@ -21,10 +21,9 @@ from arm_models import random_arm
 
 @pytest.fixture(scope="module")
 def scenes():
-  """Two random arms (every environment geom type) and the plane scene."""
+  """A random arm (every environment geom type) and the plane scene."""
   rng = np.random.default_rng(21)
-  out = [Scene.from_mjcf(random_arm(rng)) for _ in range(2)]
-  return out + [load_bundled_scene("plane")]
+  return [Scene.from_mjcf(random_arm(rng)), load_bundled_scene("plane")]
 
 
 def _terms_fn(scene, every_pair=True):
@@ -60,7 +59,13 @@ def _box_samples(q0, delta, rng, count):
 def test_directional_bound_holds_in_the_motion_box(scenes):
   """sd(q) (MuJoCo C) >= g(q0) - U(|delta|) for q anywhere in the box; g(q0) <= sd(q0)
   and equal to it for separated pairs."""
-  _check_bound_in_boxes(scenes, trials=6)
+  _check_bound_in_boxes(scenes, trials=8)
+
+
+@pytest.mark.slow   # more random arms
+def test_directional_bound_holds_on_more_random_arms():
+  rng = np.random.default_rng(22)
+  _check_bound_in_boxes([Scene.from_mjcf(random_arm(rng)) for _ in range(3)], trials=6)
 
 
 @pytest.mark.slow   # the cutter head's pair kernels compile for ~10 s and its 182 pairs
@@ -148,19 +153,32 @@ def test_directional_bound_is_tight_for_tangent_motion():
 
 @pytest.mark.slow   # two more compiles of every pair kernel (~25 s)
 def test_float32_directional_bound_is_conservative(scenes):
-  """float32 g - U never above float64's (rounding pads)."""
+  """float32 g - U never above float64's for the same directions (rounding pads;
+  the directions themselves may differ between dtypes, any one is valid)."""
+  from jaxsafe.scene import clearance
   rng = np.random.default_rng(5)
-  for scene in scenes[:2]:
-    fn = _terms_fn(scene)
+  for scene in scenes:
+    plan = scene.directional._replace(num_selected=scene.directional.num_env)
+    normals = jax.jit(lambda q, s=scene: clearance.pair_values(
+        s, *kinematics.robot_kinematics(s, q)[:2], True, None)[0].normal)
+
+    def lower(q, normal, sign, reach, s=scene, plan=plan):
+      gpos, gmat, anchors, axes = kinematics.robot_kinematics(s, q)
+      dist = jnp.zeros(s.num_pairs, q.dtype)    # every pair selected, in order
+      sel, g, c = directional.directional_terms(plan, gpos, gmat, anchors, axes, normal, dist,
+                                                sign)
+      lever = motion.local_levers(s.local_motion, gpos, gmat, anchors, axes)
+      rows_geom, _ = motion.local_rows(s.local_motion, lever, reach)
+      return g - directional.directional_bound(plan, sel, c, rows_geom, reach)
+    lower = jax.jit(lower)
     r = scene.mj_model.jnt_range[scene.joint_ids]
     for _ in range(8):
       q0 = rng.uniform(r[:, 0], r[:, 1])
       delta = rng.uniform(-0.2, 0.2, scene.n)
-      args = (q0, np.sign(delta), np.abs(delta))
-      sel64, g64, U64, _ = fn(*(jnp.asarray(a) for a in args))
-      sel32, g32, U32, _ = fn(*(jnp.asarray(a, jnp.float32) for a in args))
-      assert np.array_equal(np.asarray(sel64), np.asarray(sel32))   # every pair, in order
-      lo64 = np.asarray(g64 - U64)
-      lo32 = np.asarray(g32 - U32, np.float64)
+      n = np.asarray(normals(jnp.asarray(q0)))
+      args = (q0, n, np.sign(delta), np.abs(delta))
+      lo64 = np.asarray(lower(*(jnp.asarray(a) for a in args)))
+      lo32 = np.asarray(lower(*(jnp.asarray(a, jnp.float32) for a in args)), np.float64)
       fin = np.isfinite(lo64)
+      assert fin.sum() > 0.5 * fin.size
       assert np.all(lo32[fin] <= lo64[fin] + 1e-12), np.max((lo32 - lo64)[fin])

@@ -398,26 +398,27 @@ def test_grazing_box_edge_and_cylinder_side(kind, grazing, dist_fns):
 @pytest.mark.parametrize("which", ["plane", _SLOW_OTHER])
 def test_distance_gradients_match_fd_and_obstacle_rows(which, scenes, other_arm):
   scene = other_arm if which == "other" else scenes[which]
-  rows_fn = jax.jit(scene.obstacle_rows)
-  dist_fn = jax.jit(scene.distances)
-  jac_fn = jax.jit(jax.jacobian(lambda q: scene.distances(q).body_distance))
-  self_jac_fn = jax.jit(jax.jacobian(scene.pair_distance_values))
-  pair_d = jax.jit(scene.pair_distance_values)
+
+  def everything(q):   # one program, one compile (the suite's time)
+    return (scene.obstacle_rows(q), scene.distances(q),
+            jax.jacobian(lambda x: scene.distances(x).body_distance)(q),
+            jax.jacobian(scene.pair_distance_values)(q))
+  all_fn = jax.jit(everything)
+  pair_d = lambda q: all_fn(q)[1].distance
   checked = 0
   for q in _random_q(scene, 8, RNG_SEED):
     q = jnp.asarray(q)
-    res = dist_fn(q)
-    rows, dd = rows_fn(q)
+    (rows, dd), res, grad, pair_jac = all_fn(q)
     nb = len(scene.robot_bodies)
     np.testing.assert_allclose(dd[:nb], res.body_distance)
-    grad = np.asarray(jac_fn(q))  # (nbody, n)
+    grad = np.asarray(grad)  # (nbody, n)
     # J_AB = -d distance / dq (the environment is static)
     ok = np.asarray(res.body_distance) > 1e-3
     np.testing.assert_allclose(rows[:nb][ok], -grad[ok], atol=1e-9)
     # self rows (after the body rows): -d distance / dq of each self pair
     self_idx = np.flatnonzero(scene.pair_is_self)
     np.testing.assert_allclose(dd[nb:], res.distance[self_idx])
-    sgrad = np.asarray(self_jac_fn(q))[self_idx]
+    sgrad = np.asarray(pair_jac)[self_idx]
     sok = np.asarray(res.distance[self_idx]) > 1e-3
     np.testing.assert_allclose(rows[nb:][sok], -sgrad[sok], atol=1e-9)
     # central finite differences of the closest pair's distance (pair fixed)
