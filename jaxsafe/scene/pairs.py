@@ -27,6 +27,8 @@ constant distance and skipped too (held joints are fixed).
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -214,14 +216,24 @@ def pair_type_groups(m: mujoco.MjModel, pairs: np.ndarray, self_pairs: bool = Fa
     groups.setdefault((int(m.geom_type[ga]), int(m.geom_type[gb])), []).append(p)
   for (ta, tb), idx in groups.items():
     ga, gb = pairs[idx[0]]
-    z3 = jnp.zeros(3)
-    try:  # the kernel table decides at trace time: trace once per type pair
-      jax.eval_shape(lambda: geom_distance(ta, z3, z3, jnp.eye(3), tb, z3, z3, jnp.eye(3)))
-    except ValueError as e:
+    error = _kernel_error(ta, tb)
+    if error is not None:
       tn = lambda t: mujoco.mjtGeom(t).name[7:].lower()
       raise ValueError(
           f"unsupported collision geoms: robot geom {object_name(m, G, ga)!r} ({tn(ta)}) and "
           f"{'robot' if self_pairs else 'environment'} geom {object_name(m, G, gb)!r} ({tn(tb)}) form a collision pair "
-          f"({len(idx)} pair(s) of these types) that jaxsafe distances cannot evaluate: {e}"
-      ) from e
+          f"({len(idx)} pair(s) of these types) that jaxsafe distances cannot evaluate: {error}")
   return tuple((ta, tb, np.asarray(idx)) for (ta, tb), idx in sorted(groups.items()))
+
+
+@functools.lru_cache(maxsize=None)
+def _kernel_error(type_a: int, type_b: int) -> str | None:
+  """Why ``geom_distance`` cannot evaluate this pair of types (None: it can). The
+  kernel table decides at trace time: traced once per type pair and process (a
+  trace costs ~0.1 s; a scene load used to repeat it for every group)."""
+  z3 = jnp.zeros(3)
+  try:
+    jax.eval_shape(lambda: geom_distance(type_a, z3, z3, jnp.eye(3), type_b, z3, z3, jnp.eye(3)))
+  except ValueError as e:
+    return str(e)
+  return None
