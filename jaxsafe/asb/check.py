@@ -175,9 +175,10 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
       of the last evaluation moved to first order
       (``jaxsafe.scene.directional``): decides near-constant close pairs (a
       link sliding along an obstacle) in a few evaluations where the others
-      run out of budget; on random states ~17 % fewer evaluations at ~1.2 x
-      the run time and ~1.5 x the compile time (cutter head, B = 2,000,
-      float64, 2-core CPU); the controller's default.
+      run out of budget; on random states (2-core CPU, B = 10^4, float32)
+      cutter head 18 % fewer evaluations, UNDECIDED 260 -> 171, run 1.07 x,
+      compile 1.46 x; plane scene (cheap kernels) run 2.1 x: hence not this
+      function's default, but the controller's.
     num_steps: sampled mode: number of samples after the start (static);
       default :func:`stop_horizon_steps` (needs concrete limits, dt and alpha:
       pass it when ``asb_check`` is jitted).
