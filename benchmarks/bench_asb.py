@@ -117,7 +117,8 @@ def mjx_baseline(scene, limits, q, qdot, dt, clearance, num_steps, repeats):
               candidates_per_s=len(q) / run_s, safe_fraction=float(np.mean(safe)))
 
 
-def flops_per_evaluation(scene, limits, dt, alpha, clearance, exact_per_group, batch=256):
+def flops_per_evaluation(scene, limits, dt, alpha, clearance, exact_per_group, batch=256,
+                         bound="local"):
   """XLA's flop count of ONE certifier step (a distance evaluation plus the
   next-interval search), per candidate: from the compiled step over a batch."""
   import jax
@@ -128,7 +129,7 @@ def flops_per_evaluation(scene, limits, dt, alpha, clearance, exact_per_group, b
   ctx = jax.vmap(lambda a, b: verdict.prepare_candidate(scene, limits, a, b, dt, alpha,
                                                         clearance, None))(
       jnp.asarray(q, limits.dtype), jnp.asarray(qdot, limits.dtype))
-  cert = certified.Certifier(scene, limits, 1.0, exact_per_group)
+  cert = certified.Certifier(scene, limits, 1.0, exact_per_group, bound=bound)
   st = jax.vmap(cert.init)(ctx)
   try:
     cost = jax.jit(jax.vmap(cert.step)).lower(ctx, st).compile().cost_analysis()
@@ -214,7 +215,8 @@ def main(argv=None):
       cpu_count=os.cpu_count(), jax=jax.__version__, results=[])
 
   report["flops_per_evaluation"] = flops_per_evaluation(scene, limits, args.dt, args.alpha,
-                                                        clearance, args.exact_per_group)
+                                                        clearance, args.exact_per_group,
+                                                        bound=args.motion_bound)
   peak = args.peak_tflops if args.peak_tflops else _known_peak_tflops(jax.devices()[0])
   report["peak_tflops_fp32"] = peak
   runs = [(B, s) for B in args.batches for s in args.slots]

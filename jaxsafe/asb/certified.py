@@ -48,8 +48,9 @@ __all__ = [
 
 # Evaluations every candidate gets in the first phase of certify_batch.
 FIRST_PHASE_EVALUATIONS = 16
-# Motion bounds of the certified check (Certifier), the default first.
-MOTION_BOUNDS = ("directional", "local", "global")
+# Motion bounds of the certified check (Certifier); asb_check's default is "local",
+# the controller's "directional" (ControllerConfig.motion_bound says why).
+MOTION_BOUNDS = ("local", "directional", "global")
 
 
 def _interp_q(limits, q0, qdot0, dt, tau, alpha):
@@ -63,11 +64,12 @@ def _interp_q(limits, q0, qdot0, dt, tau, alpha):
 class Certifier:
   """Conservative advancement with two-endpoint certification (module docstring).
 
-  ``bound`` (static): ``"directional"`` (default: the local bound and, for the
-  environment pairs, also the directional one, ``jaxsafe.scene.directional``:
-  each pair's separating direction of the last certified point moved to
-  first order; a pair's interval is certified by either), ``"local"`` (the
-  levers are one more (G, n) table per candidate) or ``"global"``.
+  ``bound`` (static): ``"local"`` (default; the levers are one more (G, n)
+  table per candidate), ``"directional"`` (the local bound and, for the
+  closest environment pairs, also the directional one,
+  ``jaxsafe.scene.directional``: each pair's separating direction of the last
+  certified point moved to first order; a pair's interval is certified by
+  either) or ``"global"``.
 
   ``init`` / ``step`` / ``outcome`` act on ONE candidate (its
   :class:`~jaxsafe.asb.verdict.CandidateContext`); :func:`certify_batch`
@@ -77,7 +79,7 @@ class Certifier:
   def __init__(self, scene: Scene, limits: JointLimits, advance: float,
                exact_per_group: int = 2, min_substep: float = 2.0**-12,
                bisection_steps: int | None = None, budget: int = 48,
-               bound: str = "directional"):
+               bound: str = "local"):
     if bound not in MOTION_BOUNDS:
       raise ValueError(f"Certifier: bound must be one of {MOTION_BOUNDS}, got {bound!r}")
     self.scene = scene
@@ -119,7 +121,8 @@ class Certifier:
 
   def propose(self, ctx, tau0, q_tau0, d0, lever, dirs=None):
     """Farthest tau with M_p(tau0, tau) <= advance * slack_p, at least the next sample
-    (``dirs``: the directional terms ``(g, c)`` at tau0, where the bound is directional)."""
+    (``dirs``: the directional terms ``(selected, g, c)`` at tau0, where the bound is
+    directional)."""
     slack = (d0 - ctx.c_eff) * self.advance
     t_next_sample = jnp.minimum(jnp.floor(tau0) + 1.0, ctx.tau_end)
     if not self.local_bound:
@@ -289,7 +292,7 @@ class Certifier:
 
 def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget: int,
                 advance: float, exact_per_group: int,
-                start=None, bound: str = "directional") -> PairOutcome:
+                start=None, bound: str = "local") -> PairOutcome:
   """Certifies the stop of ONE candidate, with the whole ``budget`` of evaluations.
 
   ``start``: ``(d (P,), evaluated (P,), lever (G, n))`` or, adding the
@@ -316,7 +319,7 @@ def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget
 def certify_batch(scene: Scene, limits: JointLimits, ctx: CandidateContext, slots: int,
                   budget: int, advance: float, exact_per_group: int,
                   backend: str | None = None, phases: int | None = None,
-                  bound: str = "directional") -> PairOutcome:
+                  bound: str = "local") -> PairOutcome:
   """Runs the certifier on a batch (leading axis of ``ctx``), compacted into slots.
 
   Each candidate gets up to ``budget`` evaluations, whatever the rest of the
