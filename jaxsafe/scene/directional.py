@@ -38,9 +38,9 @@ Then ``max_{a} n.(a(q) - a(q0)) <= U``, so ``h_{A(q)}(n)`` grows by at most U.
 Environment pairs only (self pairs keep the local bound), and only the
 :data:`PAIRS_PER_GEOM` closest of each robot geom at each evaluation (the
 pairs far away are not the ones that hold a walk back; the rest keep the
-local bound). Support
-functions come in one closed form for every primitive (a Minkowski sum of a
-ball, a disc, a box and an ellipsoid, :func:`support_params`). Rounding:
+local bound). Support functions come in one closed form for every primitive
+(a Minkowski sum of a ball, a disc, a box and an ellipsoid,
+:func:`support_params`). Rounding:
 ``g`` loses 64 eps of the magnitudes involved (as the distance kernels,
 ``jaxsafe.rounding.distance_rounding_bound``), ``c_k`` the same per radian.
 """
