@@ -52,7 +52,7 @@ DT = 0.004  # experiment 2's control period [s]
 Q0 = np.array([0.0, 0.2, 0.5, 0.0, 0.5, 0.0])  # experiment 2's start [rad]
 
 
-def setup(mode, task, motion_bound="directional"):
+def setup(mode, task, motion_bound=ControllerConfig.motion_bound):
   scene = load_bundled_scene("cutterhead")
   limits = JointLimits.create([-1.0] * scene.n, 1.0, 1.5, 1.0, envelope=0.1,
                               names=scene.joint_names)
