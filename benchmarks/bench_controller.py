@@ -8,7 +8,8 @@
    F_O rows, the SAT rows and ASB take-overs all occur), ``block_until_ready``
    after each call. Configuration: experiment 2's limits (±1 rad, 1.5 rad/s,
    1.0 rad/s^2, e_j = 0.1 rad, e_c = 0.1 m), ASB1 at full deceleration, ASB2
-   with alpha = 0.9, SAT on (d_i = 0.15 m, d_s = 0.07 m), certified checks.
+   with alpha = 0.9, SAT on (d_i = 0.2 m, d_s = 0.12 m: experiment 3's distances
+   above its e_c, 0.1 m and 0.02 m, kept above this e_c), certified checks.
    Every ``--motion-bounds`` controller is timed on the same states (the loop
    follows the first one's commands), with its ASB evaluations and take-overs.
 2. The batched safety filter: ``filter_batch`` over B robots (joint-velocity
@@ -58,7 +59,7 @@ def setup(mode, task, motion_bound=ControllerConfig.motion_bound):
                               names=scene.joint_names)
   config = ControllerConfig(mode=mode, dt=DT, task=task, clearance=0.1, stop_alpha=1.0,
                             alpha=0.9, smooth_avoidance=(mode == "alg2"),
-                            influence_distance=0.15, security_distance=0.07,
+                            influence_distance=0.2, security_distance=0.12,
                             damping=1e-2 if task == "site" else 1e-6,
                             motion_bound=motion_bound)
   return scene, limits, make_controller(scene, limits, config)

@@ -206,6 +206,7 @@ def joint_command_bounds(
     dt,
     position: PositionRule = "compatible",
     past_limit: PastLimitRule = "infeasible",
+    deceleration=1.0,
 ):
   """Per-joint box on the next command ``qdot(k+1)``: F_P (or F_P') ∩ F_V ∩ F_A.
 
@@ -224,6 +225,13 @@ def joint_command_bounds(
       the violated limit becomes the current position,
       ``q_m <- min(q(k), q_m)`` and ``q_M <- max(q(k), q_M)``, so the joint
       may not go further but may come back.
+    deceleration: scale in (0, 1] of the deceleration that F_P' (26)-(29) stays
+      compatible with: the stop at ``deceleration * a_min/max`` from any state
+      it admits ends inside the limits. 1: the robot's full deceleration (the
+      paper); Algorithm 2 uses ASB2's ``alpha`` (Sect. 4.5.2: "deceleration
+      predictions are based on under-estimated capabilities"), else ASB2
+      rejects every command that approaches a limit at full deceleration.
+      F_A keeps the full limits.
 
   Returns:
     (lb, ub), each (n,) [rad/s]. Where the constraints are incompatible (the
@@ -238,6 +246,8 @@ def joint_command_bounds(
   if past_limit not in ("infeasible", "deny"):
     raise ValueError(
         f"joint_command_bounds: past_limit must be 'infeasible' or 'deny', got {past_limit!r}")
+  if isinstance(deceleration, (int, float)) and not 0 < deceleration <= 1:
+    raise ValueError(f"joint_command_bounds: deceleration must lie in (0, 1], got {deceleration}")
   dtype = limits.dtype
   dt = validation.positive_scalar("dt", dt)
   q = validation.joint_vector("q", q, limits.n, dtype)
@@ -249,7 +259,8 @@ def joint_command_bounds(
     q_max = jnp.maximum(q, q_max)
     q_min = jnp.minimum(q, q_min)
   if position == "compatible":
-    lb_p, ub_p = compatible_position_bounds(q, q_min, q_max, a_min, a_max, dt)
+    lb_p, ub_p = compatible_position_bounds(q, q_min, q_max, deceleration * a_min,
+                                            deceleration * a_max, dt)
     # Between q_M' (30) and q_M exact arithmetic never goes, but rounding can
     # (float32 resolves ~1e-7 rad, a_m dt^2 / 8 is ~5e-7 rad at 2 ms): there
     # (26) would demand moving back at a speed (32) may not reach from rest.

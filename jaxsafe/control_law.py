@@ -180,6 +180,7 @@ def project_command(
     alpha: float = 1.0,
     max_iter: int | None = None,
     smooth_policy: str = "drop",
+    position_deceleration: float = 1.0,
 ) -> CommandResult:
   """One step of the control law (2)-(3): the safe command closest to the task.
 
@@ -204,6 +205,8 @@ def project_command(
     alpha: deceleration scale of the fallback command (32) (1 for ASB1).
     max_iter: iteration budget of the QP (default of :func:`jaxsafe.qp.solve_qp`).
     smooth_policy: ``"drop"`` or ``"relax"``, see :func:`smooth_rows_for_step`.
+    position_deceleration: the deceleration scale F_P' stays compatible with
+      (``deceleration`` of :func:`jaxsafe.constraints.joint_command_bounds`).
 
   Returns:
     :class:`CommandResult`. ``command`` is differentiable (with respect to
@@ -220,7 +223,8 @@ def project_command(
   G_o, h_o = _rows(obstacle_rows, n, dtype, "obstacle_rows")
   G_c, h_c = _rows(smooth_rows, n, dtype, "smooth_rows")
 
-  lb, ub = joint_command_bounds(limits, q, qdot, dt, position=position, past_limit=past_limit)
+  lb, ub = joint_command_bounds(limits, q, qdot, dt, position=position, past_limit=past_limit,
+                                deceleration=position_deceleration)
   qdec = max_deceleration_command(limits, qdot, dt, alpha)
 
   h_c, smooth_ok = smooth_rows_for_step(G_c, h_c, qdec, qdot, lb, ub, smooth_policy)

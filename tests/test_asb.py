@@ -150,7 +150,10 @@ def test_stop_that_clearly_clears(sweep_cases):
     assert bool(r.safe[0]), asb.describe_result(scene, r, 0)
     assert float(r.stop_time[0]) == pytest.approx(1.0)
   r = _run(cert, lim, [[0.0]], [[1.0]])
-  assert int(r.evaluations[0]) < 11  # fewer than the 11 samples of the stop
+  # the start's distances certify the whole stop by one endpoint (d0 - M >= e_c):
+  # no evaluation at its end (the 11 samples of the stop would be 11)
+  assert int(r.evaluations[0]) == 1
+  assert float(r.certified_until[0]) == pytest.approx(1.0)
 
 
 def test_stop_that_clearly_hits(sweep_cases):

@@ -11,7 +11,7 @@ from jaxsafe.constraints import (acceleration_bounds, compatible_position_bounds
                                  estate_check, is_incompatible,
                                  naive_position_bounds, reduced_position_limits,
                                  velocity_bounds)
-from jaxsafe.deceleration import max_deceleration_command
+from jaxsafe.deceleration import max_deceleration_command, stop_profile
 from jaxsafe.joint_loop import joint_closed_loop, push_toward_limit
 from jaxsafe.limits import JointLimits
 
@@ -206,6 +206,43 @@ def test_proposition_4_on_a_million_reachable_states(dtype):
     assert np.all(qs <= q_hi64 + 1e-6) and np.all(qs >= q_lo64 - 1e-6)
     assert np.all(q_hi64 - qs.max(axis=(0, 1)) < 1e-3)
     assert np.all(qs.min(axis=(0, 1)) - q_lo64 < 1e-3)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+def test_reduced_deceleration_makes_the_gentler_stop_compatible(dtype):
+  """``deceleration=alpha``: from every command F_P' admits, the stop at alpha times the
+  deceleration (ASB2, Sect. 4.5.2) ends inside the limits; at full deceleration it does not."""
+  limits = JointLimits.create(q_min=[-1.0, -0.5, -2.0], q_max=[1.0, 0.7, 2.0],
+                              v_max=[1.5, 0.8, 3.0], a_max=[2.0, 5.0, 1.0],
+                              a_min=[-2.0, -1.0, -4.0], envelope=[0.0, 0.05, 0.1], dtype=dtype)
+  dt, alpha = 0.004, 0.9
+  key1, key2 = jax.random.split(jax.random.PRNGKey(3))
+  lo, hi = (np.asarray(x, np.float64) for x in limits.controller_position_limits())
+  q = jax.random.uniform(key1, (4096, 3), dtype, jnp.asarray(lo), jnp.asarray(hi))
+  qdot = jax.random.uniform(key2, (4096, 3), dtype, limits.v_min, limits.v_max)
+
+  def stop_ends(deceleration):
+    lb, ub = jax.vmap(lambda a, b: velocity_bounds(limits, a, b, dt,
+                                                    deceleration=deceleration))(q, qdot)
+    ok = np.asarray(lb <= ub)
+    ends = []
+    for x in (lb, ub):   # the box's extreme commands, then the alpha-stop from q + dt x
+      x = jnp.where(lb <= ub, x, 0.0)
+      prof = jax.vmap(lambda a, v: stop_profile(limits, a + dt * v, v, dt, alpha))(q, x)
+      ends.append(np.asarray(prof.stop_position, np.float64))
+    return ok, ends
+
+  ok, ends = stop_ends(alpha)
+  assert ok.mean() > 0.5
+  tol = 1e-12 if dtype == jnp.float64 else 1e-5
+  lo_b, hi_b = (np.broadcast_to(x, ok.shape)[ok] for x in (lo, hi))
+  for end in ends:
+    assert np.all((end[ok] >= lo_b - tol) & (end[ok] <= hi_b + tol))
+  ok1, ends1 = stop_ends(1.0)
+  over = [np.maximum(e - hi, lo - e)[ok1] for e in ends1]
+  assert max(o.max() for o in over) > 1e-3   # full-deceleration F_P' is not enough
+  with pytest.raises(ValueError, match="deceleration must lie in"):
+    velocity_bounds(limits, q[0], qdot[0], dt, deceleration=1.5)
 
 
 def test_printed_27_breaks_proposition_4():

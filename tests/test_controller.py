@@ -106,6 +106,42 @@ def test_naive_mode_violates_in_the_same_harness():
   assert counts["max_joint_limit_overshoot_rad"] == over.max()
 
 
+# compiles Algorithm 2's closed loop (~25 s on 2 cores); the rule itself is tested fast in
+# test_constraints.py::test_reduced_deceleration_makes_the_gentler_stop_compatible
+@pytest.mark.slow
+def test_algorithm2_joint_limits_compatible_with_asb2():
+  """Algorithm 2 folds up to the joint limits of experiment 1 without a take-over.
+
+  F_P' is built for ASB2's reduced deceleration alpha (ControllerConfig.position_deceleration):
+  built for the full one, every command at its edge has an ASB2 stop that overshoots
+  the limit, and Algorithm 2 sends the stop at each step near the limit (chatter)."""
+  exp = experiment(1, "alg2", duration=3.0)
+  assert exp.config.position_deceleration == exp.config.alpha == 0.9
+  trace = run_experiment(exp)
+  m = trace_metrics(exp, trace)
+  assert m["asb_takeovers"] == 0 and m["infeasible_steps"] == 0
+  assert m["max_joint_limit_overshoot_rad"] == 0.0
+  # the elbow did reach its limit (the test is not a robot that stays away)
+  q = np.asarray(trace.q)
+  lo, hi = (np.asarray(x) for x in exp.limits.controller_position_limits())
+  assert np.min(np.minimum(q - lo, hi - q)) < 1e-3
+
+
+def test_position_deceleration_is_the_gentlest_checked_stop():
+  config = ControllerConfig(mode="alg2", alpha=0.8, stop_alpha=0.9)
+  assert config.position_deceleration == 0.8
+  assert config.replace(mode="alg1").position_deceleration == 0.9
+  assert config.replace(mode="compatible", stop_alpha=1.0).position_deceleration == 1.0
+
+
+def test_sat_security_distance_must_exceed_the_clearance():
+  scene, limits = _scene()
+  config = ControllerConfig(mode="alg2", dt=DT, task="joint", clearance=0.1,
+                            smooth_avoidance=True, security_distance=0.07)
+  with pytest.raises(ValueError, match="security_distance d_s = 0.07 m must exceed the clearance"):
+    make_controller(scene, limits, config)
+
+
 def test_experiment1_overshoot_naive_vs_compatible():
   # the elbow crosses its limit near its velocity limit at ~1.5 s; its stop ends before 3 s
   naive = experiment(1, "naive", duration=3.0)

@@ -206,6 +206,9 @@ def test_float32_error_bound(problem_sets):
 # ---------------------------------------------------------------- derivatives
 
 def central_difference(f, args, i, h=1e-6):
+  # strongly typed float64 copies: one signature for every call (a weakly typed
+  # argument, e.g. jnp.full(n, 0.5), plus a numpy step would retrace f)
+  args = [jnp.asarray(np.asarray(a, np.float64)) for a in args]
   arg = np.asarray(args[i], np.float64)
   out = np.zeros(arg.shape)
   for idx in np.ndindex(arg.shape):

@@ -16,7 +16,9 @@ with distances ``d(t0)`` the :class:`Certifier` jumps to the farthest ``t1``
 with ``M_p(t0, t1) <= d_p(t0) - e_c`` for every pair (at least to the next control sample),
 evaluates the distances there, accepts ``[t0, t1]`` when the two-endpoint
 bound is ``>= e_c`` for every pair, and otherwise bisects the interval (also
-below ``dt``: between samples ``q`` is linear, Sect. 2). A distance ``< e_c``
+below ``dt``: between samples ``q`` is linear, Sect. 2). When the farthest
+``t1`` is the end of the stop (``M_p <= d_p(t0) - e_c`` over all of it), the rest
+is certified by the one endpoint and the walk ends without evaluating there. A distance ``< e_c``
 at any evaluated time is a real violation; anything not certified within the
 ``budget`` of evaluations is UNDECIDED (Definition 2: validity between samples).
 """
@@ -122,15 +124,21 @@ class Certifier:
   def propose(self, ctx, tau0, q_tau0, d0, lever, dirs=None):
     """Farthest tau with M_p(tau0, tau) <= advance * slack_p, at least the next sample
     (``dirs``: the directional terms ``(selected, g, c)`` at tau0, where the bound is
-    directional)."""
+    directional).
+
+    Returns ``(tau, whole)``: ``whole`` when the rest of the stop fits (with
+    ``advance <= 1``): then ``d_p(t) >= d_p(tau0) - M_p(tau0, t) >= e_c`` on all
+    of ``[tau0, tau_end]`` (one endpoint; the bounds are monotone in ``|dq|``),
+    so it is certified without evaluating its end.
+    """
     slack = (d0 - ctx.c_eff) * self.advance
     t_next_sample = jnp.minimum(jnp.floor(tau0) + 1.0, ctx.tau_end)
     if not self.local_bound:
       def fits(tau):
         return jnp.all(self.motion(q_tau0, self.q_at(ctx, tau), lever) <= slack)
       a, _ = self._bisect(fits, tau0, ctx.tau_end, self.bisection_steps)
-      t_adv = jnp.where(fits(ctx.tau_end), ctx.tau_end, a)
-      return jnp.maximum(t_adv, t_next_sample)
+      whole = fits(ctx.tau_end)
+      return jnp.maximum(jnp.where(whole, ctx.tau_end, a), t_next_sample), self._whole(whole)
     # Local bound: its rows are fixed for every tau up to an upper bracket b
     # (growth taken at |q(b) - q(tau0)|), so each level of the bisection costs
     # one row computation and linear tests on G + Q values (the pairs that
@@ -172,8 +180,12 @@ class Certifier:
     rows_b = rows_at(b)
     a, _ = self._bisect(lambda t: fits_with(rows_b, t), a, b,
                         self.bisection_steps - self.bisection_steps // 2)
-    t_adv = jnp.where(fits_with(rows_end, ctx.tau_end), ctx.tau_end, a)
-    return jnp.maximum(t_adv, t_next_sample)
+    whole = fits_with(rows_end, ctx.tau_end)
+    return jnp.maximum(jnp.where(whole, ctx.tau_end, a), t_next_sample), self._whole(whole)
+
+  def _whole(self, fits_end):
+    # with advance > 1 a fit is only certified with the second endpoint
+    return fits_end if self.advance <= 1 else jnp.zeros_like(fits_end)
 
   @staticmethod
   def _bisect(fits, a, b, steps):
@@ -240,7 +252,18 @@ class Certifier:
                                                  rows_geom, reach)
       lb = lb.at[c["dsel"]].max(c["dg"] - drop)
     certified = first | jnp.all(lb >= ctx.c_eff)
-    reached_end = certified & (tau1 >= ctx.tau_end)
+    new_tau0 = jnp.where(certified, tau1, tau0)
+    new_q0 = jnp.where(certified, q1, c["q_tau0"])
+    new_d0 = jnp.where(certified, e1.d, c["d0"])
+    new_lever = jnp.where(certified, e1.lever, c["lever"]) if self.local_bound else c["lever"]
+    dirs = None
+    if self.directional:
+      dirs = tuple(jnp.where(certified, new_t, old_t) for new_t, old_t in
+                   zip(e1.directions, (c["dsel"], c["dg"], c["dc"])))
+    nxt, whole = self.propose(ctx, new_tau0, new_q0, new_d0, new_lever, dirs)
+    # the rest of the stop certified from tau1 by one endpoint: no evaluation at its end
+    rest_certified = certified & whole
+    reached_end = certified & (tau1 >= ctx.tau_end) | rest_certified
     too_fine = (~certified) & ((tau1 - tau0) < 2 * self.min_substep)
     status = jnp.where(~finite, Reason.NON_FINITE_DISTANCE,
                        jnp.where(hit, jnp.where(first, Reason.INITIAL_COLLISION,
@@ -251,17 +274,9 @@ class Certifier:
                                            jnp.where(reached_end, Reason.SAFE,
                                                      jnp.where(too_fine,
                                                                Reason.UNDECIDED, -1)))))
-    new_tau0 = jnp.where(certified, tau1, tau0)
-    new_q0 = jnp.where(certified, q1, c["q_tau0"])
-    new_d0 = jnp.where(certified, e1.d, c["d0"])
-    new_lever = jnp.where(certified, e1.lever, c["lever"]) if self.local_bound else c["lever"]
-    dirs = None
-    if self.directional:
-      dirs = tuple(jnp.where(certified, new_t, old_t) for new_t, old_t in
-                   zip(e1.directions, (c["dsel"], c["dg"], c["dc"])))
-    nxt = self.propose(ctx, new_tau0, new_q0, new_d0, new_lever, dirs)
     new = dict(status=status.astype(jnp.int32), started=jnp.asarray(True),
-               tau0=new_tau0, q_tau0=new_q0, d0=new_d0, lever=new_lever,
+               tau0=jnp.where(rest_certified, ctx.tau_end, new_tau0), q_tau0=new_q0,
+               d0=new_d0, lever=new_lever,
                tau1=jnp.where(certified, nxt, 0.5 * (tau0 + tau1)),
                evals=c["evals"] + 1,
                dmin=jnp.minimum(c["dmin"], e1.dmin),

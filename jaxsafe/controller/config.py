@@ -122,6 +122,21 @@ class ControllerConfig:
     return self.mode in ("alg1", "alg2")
 
   @property
+  def position_deceleration(self) -> float:
+    """Deceleration scale F_P' (26)-(29) is made compatible with: the gentlest stop
+    the step checks or sends (``stop_alpha``; Algorithm 2 also ASB2's ``alpha``).
+
+    With F_P' built for full deceleration, a command that approaches a joint
+    limit at the edge of F_P' has a gentler stop that overshoots it: ASB2
+    (Algorithm 2) or an ASB1 at ``stop_alpha < 1`` rejects it at every step
+    near the limit, a chatter the paper's compatible joint constraints exist to
+    avoid (Sect. 4.5.1: with them "the only remaining constraint to check ... is
+    F_O"). Under-estimated capabilities for the control law is Algorithm 2's
+    design (Sect. 4.5.2).
+    """
+    return min(self.stop_alpha, self.alpha) if self.mode == "alg2" else self.stop_alpha
+
+  @property
   def position_rule(self) -> str:
     if self.position is not None:
       return self.position

@@ -187,6 +187,11 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
   sub_limits = jax.tree.map(lambda x: x[active], limits).replace(
       names=tuple(limits.names[i] for i in active) if limits.names else ())
   clearance = scene.clearance if config.clearance is None else config.clearance
+  if config.mode == "alg2" and config.smooth_avoidance and not config.security_distance > clearance:
+    # (35) holds the robot at d_s; at or below e_c F_O (22) binds first, and the
+    # robot grazes the envelope where no stop can be certified (take-overs)
+    raise ValueError(f"ControllerConfig.security_distance d_s = {config.security_distance} m "
+                     f"must exceed the clearance e_c = {clearance} m for the SAT rows (35)")
   site_id = None
   if config.task == "site":
     site_id = mujoco.mj_name2id(scene.mj_model, mujoco.mjtObj.mjOBJ_SITE, config.site)
@@ -238,13 +243,15 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
                           desired_eval, config.damping, (G_o[:, active], h_o),
                           (G_c[:, active], h_c), position=config.position_rule,
                           past_limit=config.past_limit, alpha=config.stop_alpha,
-                          max_iter=config.qp_max_iter, smooth_policy=config.smooth_policy)
+                          max_iter=config.qp_max_iter, smooth_policy=config.smooth_policy,
+                          position_deceleration=config.position_deceleration)
     candidate = jnp.zeros((n,), dtype).at[active].set(res.command)
     solved = command_solved(res.status)
     box_ok = res.status != CommandStatus.INCOMPATIBLE_BOX
     if len(locked):
       lb, ub = joint_command_bounds(limits, q_eval, qdot_eval, dt, position=config.position_rule,
-                                    past_limit=config.past_limit)
+                                    past_limit=config.past_limit,
+                                    deceleration=config.position_deceleration)
       locked_ok = jnp.all((lb[locked] <= 0) & (ub[locked] >= 0))
     else:
       locked_ok = jnp.asarray(True)
