@@ -507,16 +507,15 @@ def test_obstacle_constraints_rows_envelope_and_fd(which, scenes, other_arm):
   """Rows = -d(clearance value)/dq of each body's closest pair; h = (d - e_c) / dt."""
   scene = other_arm if which == "other" else scenes[which]
   e_c = 0.1
-  bc_fn = jax.jit(scene.body_clearances)
-  cons_fn = jax.jit(lambda q, c: scene.obstacle_constraints(q, DT, c))
-  clr_fn = jax.jit(scene.clearance_values)
-  rows_fn = jax.jit(scene.obstacle_rows)
+  # one program, one compile (the suite's time)
+  all_fn = jax.jit(lambda q: (scene.body_clearances(q), scene.obstacle_constraints(q, DT, e_c),
+                              scene.clearance_values(q), scene.obstacle_rows(q)))
+  clr_fn = lambda q: all_fn(q)[2]
   checked = matched = 0
   for q in _random_q(scene, 8, RNG_SEED + 3):
     q = jnp.asarray(q)
-    bc = bc_fn(q)
-    cons = cons_fn(q, e_c)
-    d_pairs, evaluated = (np.asarray(a) for a in clr_fn(q))
+    bc, cons, clr, exact = all_fn(q)
+    d_pairs, evaluated = (np.asarray(a) for a in clr)
     assert evaluated.all()
     # d: the closest pair of each body by clearance_values
     for b in range(len(scene.robot_bodies)):
@@ -540,7 +539,7 @@ def test_obstacle_constraints_rows_envelope_and_fd(which, scenes, other_arm):
     ok = np.asarray(bc.distance) > 1e-3
     checked += _check_rows_by_fd(scene, lambda x: clr_fn(x)[0], q, bc.jacobian, bc.pair, ok)
     # where the clearance path is exact (separated pairs) it is obstacle_rows'
-    J_exact, d_exact = rows_fn(q)
+    J_exact, d_exact = exact
     for b in np.flatnonzero(ok):
       np.testing.assert_allclose(bc.distance[b], d_exact[b], atol=1e-9)
       np.testing.assert_allclose(bc.jacobian[b], J_exact[b], atol=1e-7)
@@ -553,10 +552,10 @@ def test_obstacle_constraints_use_the_envelope(scenes):
   scene = scenes["plane"]
   assert scene.clearance == pytest.approx(0.1)
   q = jnp.asarray(_random_q(scene, 1, RNG_SEED + 4)[0])
-  bc = jax.jit(scene.body_clearances)(q)
-  cons = jax.jit(lambda q: scene.obstacle_constraints(q, DT))(q)
-  # (jitted: eager dispatch of the whole pipeline takes longer than its compile)
-  no_envelope = jax.jit(lambda q, e_c: scene.obstacle_constraints(q, DT, e_c))(q, 0.0)
+  # one jitted program (eager dispatch of the whole pipeline takes longer than its compile)
+  bc, cons, no_envelope = jax.jit(lambda q, e_c: (
+      scene.body_clearances(q), scene.obstacle_constraints(q, DT),
+      scene.obstacle_constraints(q, DT, e_c)))(q, 0.0)
   nb = len(scene.robot_bodies)
   np.testing.assert_allclose(no_envelope.h[:nb], np.asarray(bc.distance) / DT, rtol=1e-14)
   np.testing.assert_allclose((no_envelope.h - cons.h)[:nb], scene.clearance / DT, rtol=1e-9)
