@@ -239,6 +239,9 @@ def make_tracking_loss(limits, steps=40, gain=4.0, effort=0.02):
   return loss
 
 
+# A use of the gradients (optax over a closed loop; ~12 s of compile): the slow set (CI: -m
+# slow); the gradients themselves are checked by finite differences in test_qp.
+@pytest.mark.slow
 def test_tuning_damping_by_gradient_descent(limits):
   loss = make_tracking_loss(limits)
   value_and_grad = jax.jit(jax.value_and_grad(loss, has_aux=True))

@@ -94,6 +94,8 @@ def test_algorithms_are_safe_in_batched_closed_loop(mode):
   assert counts["stops_sent"] == int(np.asarray(trace.info.sent_stop).sum())
 
 
+# The suite's time: compiles the naive closed loop (~12 s); CI runs it (-m slow).
+@pytest.mark.slow
 def test_naive_mode_violates_in_the_same_harness():
   scene, limits, trace, params = _harness("naive")
   q = np.asarray(trace.q)

@@ -179,9 +179,13 @@ def test_agrees_with_daqp_on_rows():
     np.testing.assert_allclose(np.asarray(sol.x[b]), x, atol=1e-8)
 
 
-def test_float32_error_bound(problem_sets):
+# Each size compiles its float32 programs: the fast set keeps the rows problem, the slow
+# set (CI: -m slow) the box-only sizes too.
+@pytest.mark.parametrize("sets", [(5,), pytest.param((0, 2, 3), marks=pytest.mark.slow)],
+                         ids=["rows", "box"])
+def test_float32_error_bound(problem_sets, sets):
   # Sizes 2, 7, 12 box-only and 7 variables with 6 rows (first 400 of each).
-  for pb in (problem_sets[0], problem_sets[2], problem_sets[3], problem_sets[5]):
+  for pb in (problem_sets[i] for i in sets):
     pb = {k: v[:400] for k, v in pb.items()}
     sol = run_batch(pb, jnp.float32)
     assert sol.x.dtype == jnp.float32
@@ -220,7 +224,9 @@ def central_difference(f, args, i, h=1e-6):
   return out
 
 
-@pytest.mark.parametrize("n,m,seed", [(4, 0, 2), (7, 6, 4)])
+# box-only gradients are also checked in the fast set by test_least_squares_gradients; the
+# 4 x 0 problem compiles its own programs (slow set, CI: -m slow)
+@pytest.mark.parametrize("n,m,seed", [pytest.param(4, 0, 2, marks=pytest.mark.slow), (7, 6, 4)])
 def test_gradients_match_finite_differences(n, m, seed):
   rng = np.random.default_rng(seed)
   pb = random_problems(rng, n, m, 4)

@@ -271,6 +271,7 @@ def test_equality_rows_hold_and_match_daqp(class_results):
       np.testing.assert_allclose(pb["A_eq"][i] @ sol.x[i], pb["b_eq"][i], atol=1e-12)
 
 
+@pytest.mark.slow  # ~12 s of compile; equality values are checked in the fast set above
 def test_equality_gradients_match_finite_differences(class_batch):
   """d(w.x)/d(A_eq, b_eq) by reverse mode against central differences, all
   evaluations in one batch of the classes' shape."""
