@@ -37,13 +37,15 @@ import time
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
-from mujoco import mjx
 from tqdm import tqdm
 
 jax.config.update("jax_enable_x64", True)
 
+# jaxsafe before mujoco.mjx: it silences mjx's "Failed to import warp" lines
+import jaxsafe  # noqa: E402, F401
+import mujoco  # noqa: E402
+from mujoco import mjx  # noqa: E402
 from jaxsafe.controller import ControllerConfig, filter_batch, make_controller  # noqa: E402
 from jaxsafe.limits import JointLimits  # noqa: E402
 from jaxsafe.scene import load_bundled_scene  # noqa: E402
