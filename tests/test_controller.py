@@ -123,7 +123,7 @@ def test_algorithm2_joint_limits_compatible_with_asb2():
   m = trace_metrics(exp, trace)
   assert m["asb_takeovers"] == 0 and m["infeasible_steps"] == 0
   assert m["max_joint_limit_overshoot_rad"] == 0.0
-  # the elbow did reach its limit (the test is not a robot that stays away)
+  # a joint did reach its limit (the test is not a robot that stays away)
   q = np.asarray(trace.q)
   lo, hi = (np.asarray(x) for x in exp.limits.controller_position_limits())
   assert np.min(np.minimum(q - lo, hi - q)) < 1e-3
