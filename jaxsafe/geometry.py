@@ -33,11 +33,16 @@ Pairs and methods (all exact up to rounding unless noted):
   convex piecewise-quadratic distance over 15 candidate parameters when
   separated, 6 separating axes (exact for box - segment zonotope) when not.
 * sphere vs cylinder: point-cylinder closed form.
+* capsule vs cylinder (``jaxsafe.distance.capsule_cylinder``): the axis
+  segment's bisection when it is outside the cylinder; else the best of the
+  separating directions where the separation can peak (16 closed-form critical
+  directions, the two kink circles, the cap normals). A certified lower bound,
+  measured equal to the brute-force maximum (tests).
 * box-box: closest feature pairs when separated, 15 separating axes when not.
-* cylinder vs capsule/box/cylinder, ellipsoid vs sphere/capsule/ellipsoid/
-  cylinder/box: general convex solver (``jaxsafe.distance.convex``): certified
-  lower bound max_n g(n) found by GJK + structural search + ascent; measured
-  within 1e-6 m (tests). About 100x costlier than the closed forms.
+* cylinder vs box/cylinder, ellipsoid vs sphere/capsule/ellipsoid/cylinder/box:
+  general convex solver (``jaxsafe.distance.convex``): certified lower bound
+  max_n g(n) found by GJK + structural search + ascent; measured within 1e-6 m
+  (tests). About 100x costlier than the closed forms.
 * :func:`geom_clearance` only, capsule vs cylinder and capsule vs box:
   bisection on the convex, 1-Lipschitz point-solid signed distance along the
   capsule axis (``jaxsafe.distance.segment_cylinder``); exact unless the axis
@@ -61,7 +66,7 @@ import mujoco
 import numpy as np
 
 from jaxsafe.distance import closed_form as cf
-from jaxsafe.distance import convex, polytope
+from jaxsafe.distance import capsule_cylinder, convex, polytope
 from jaxsafe.distance import segment_cylinder as segcyl
 from jaxsafe.distance._types import GeomDistance
 from jaxsafe.distance.support import support
@@ -174,6 +179,7 @@ _KERNELS: dict[tuple[int, int], Callable[..., GeomDistance]] = {
     (_SPHERE, _CYLINDER): _sphere_cylinder,
     (_CAPSULE, _CAPSULE): _capsule_capsule,
     (_CAPSULE, _BOX): _capsule_box,
+    (_CAPSULE, _CYLINDER): capsule_cylinder.capsule_cylinder,
 }
 
 
@@ -226,7 +232,7 @@ def kernel_sizes(geom_type, geom_size) -> np.ndarray:
 
 
 def is_fast_clearance_pair(type_a: int, type_b: int) -> bool:
-  """Whether :func:`geom_clearance` uses a fast kernel (not the convex solver)."""
+  """Whether :func:`geom_clearance` uses a fast kernel (not an iterative search)."""
   ta, tb = int(type_a), int(type_b)
   key = (ta, tb) if (ta, tb) in _KERNELS else (tb, ta)
   return (key in _CLEARANCE_KERNELS

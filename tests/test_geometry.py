@@ -359,10 +359,10 @@ def bracket_error(x, lo, hi):
 
 
 # The general convex solver takes 30-90 s of XLA compile per pair family and per
-# program on 2 cores. The fast set keeps two of its families in float64 (one with a
-# cylinder's kinked support, one with an ellipsoid's smooth one: the solver's code
-# is the same, only the support functions differ); every family, and float32 for
-# all of them, run in the slow set (CI: -m slow).
+# program on 2 cores. The fast set keeps one of its families in float64 (an
+# ellipsoid's smooth support; the solver's code is the same for every family) and
+# capsule-cylinder (its own kernel, whose MuJoCo reference is GJK/EPA as well);
+# every family, and float32 for all of them, run in the slow set (CI: -m slow).
 FAST_CONVEX = {frozenset((CAPSULE, CYLINDER)), frozenset((SPHERE, ELLIPSOID))}
 PAIRS_F64 = [pytest.param(p, marks=pytest.mark.slow)
              if frozenset(p) in MUJOCO_CONVEX - FAST_CONVEX else p for p in PAIRS]
@@ -593,6 +593,88 @@ def test_known_values():
   r = geom_distance(CAPSULE, f64([.1, .3, 0]), f64([0, 0, 0]), eye, CAPSULE,
                     f64([.1, .3, 0]), f64([0, 0, 0]), rx)
   np.testing.assert_allclose(r.distance, -0.2, atol=1e-12)
+
+
+CAPSULE_CYLINDER_SIZES = [((0.05, 0.3), (0.2, 0.25)), ((0.08, 0.37), (0.27, 0.1)),
+                          ((0.02, 0.05), (0.05, 0.4)), ((0.12, 1e-3), (0.3, 0.02))]
+# near-centred long capsules in a flat cylinder (sizes: the second pair above):
+# g has two maxima of nearly equal height on the circle n.u = 0, and refining only
+# the best sample's bracket misses by 0.15-0.25 mm (position, capsule quaternion)
+CAPSULE_CYLINDER_TIES = [
+    ([0.0083697, 0.00411564, -0.00199445], [0.72006403, 0.35143132, -0.17355008, 0.57261173]),
+    ([-0.00197383, 0.0027847, 0.00011874], [0.72759757, -0.54097086, 0.41611712, -0.0692737]),
+    ([-0.00819247, 0.00400911, -0.00029198], [-0.03073048, 0.55172115, 0.38708219, 0.73812383])]
+
+
+@functools.lru_cache(maxsize=None)
+def deep_capsule_cylinder_cases(n_per_size=50, seed=91):
+  """Capsule-cylinder poses mostly in deep penetration (centres within a few cm,
+  a quarter with parallel axes), four size pairs (long, flat disc, thin needle,
+  sphere-like), then the :data:`CAPSULE_CYLINDER_TIES`; with MuJoCo C's value
+  (GJK/EPA: an upper bound when penetrating), the brute-force maximum of the
+  separation (a lower bound) and the kernel's result (one compiled batch)."""
+  rng = np.random.default_rng(seed)
+  out = {k: [] for k in ("sa", "pa", "ma", "sb", "pb", "mb", "mj", "brute")}
+  poses = [(sizes, None, None) for sizes in CAPSULE_CYLINDER_SIZES for _ in range(n_per_size)]
+  poses += [(CAPSULE_CYLINDER_SIZES[1], pos, quat) for pos, quat in CAPSULE_CYLINDER_TIES]
+  models = {}
+  for i, ((ca, cb), pa, qa) in enumerate(poses):
+    if (ca, cb) not in models:
+      xml = (f'<mujoco><worldbody><body name="a" mocap="true"><geom type="capsule" '
+             f'size="{ca[0]} {ca[1]}"/></body><body name="b" mocap="true"><geom '
+             f'type="cylinder" size="{cb[0]} {cb[1]}"/></body></worldbody></mujoco>')
+      m = mujoco.MjModel.from_xml_string(xml)
+      models[(ca, cb)] = (m, mujoco.MjData(m))
+    qb = np.array([1.0, 0.0, 0.0, 0.0])
+    if qa is None:
+      qa, qb = random_quat(rng), random_quat(rng)
+      if i % 4 == 0:
+        qa = qb
+      pa = rng.normal(size=3) * rng.choice([0.01, 0.05, 0.15])
+    mj, xp, xm = mj_distance(*models[(ca, cb)], np.asarray(pa), np.asarray(qa), np.zeros(3), qb)
+    sa, sb = np.array([*ca, 0.0]), np.array([*cb, 0.0])
+    brute = brute_force_distance((CAPSULE, sa, xp[0], xm[0]), (CYLINDER, sb, xp[1], xm[1]))
+    for k, v in zip(out, (sa, xp[0], xm[0], sb, xp[1], xm[1], mj, brute)):
+      out[k].append(v)
+  out = {k: np.asarray(v) for k, v in out.items()}
+  f = jax.jit(jax.vmap(lambda sa, pa, ma, sb, pb, mb: geom_distance(
+      CAPSULE, sa, pa, ma, CYLINDER, sb, pb, mb)))
+  res = f(*(jnp.asarray(out[k]) for k in ("sa", "pa", "ma", "sb", "pb", "mb")))
+  return out, jax.tree.map(np.asarray, res)
+
+
+def test_capsule_cylinder_deep_penetration_exact():
+  """The capsule-cylinder kernel (``jaxsafe.distance.capsule_cylinder``) against an
+  independent brute force and MuJoCo C in deep penetration: never below the
+  brute-force maximum of the separation (it finds the maximiser; this includes
+  the two-maxima ties), never above MuJoCo's EPA value (a certified lower bound of
+  the signed distance)."""
+  c, res = deep_capsule_cylinder_cases()
+  dist = res.distance
+  assert np.sum(dist < -0.05) > len(dist) // 2  # deep cases dominate
+  below = c["brute"] - dist
+  assert below.max() <= 1e-9, (below.max(), int(below.argmax()))
+  penetrating = c["mj"] < -1e-6
+  above = (dist - c["mj"])[penetrating]
+  assert above.max() <= 1e-9, above.max()
+  np.testing.assert_allclose(res.point_b - res.point_a, dist[:, None] * res.normal, atol=1e-12)
+
+
+def test_capsule_cylinder_known_values():
+  """Hand-computed depths (the smallest separating translation) and a separated value."""
+  cyl, cap = np.array([0.2, 0.25, 0.0]), np.array([0.05, 0.1, 0.0])
+  eye = np.eye(3)
+  rx = Rotation.from_euler("y", 90, degrees=True).as_matrix()
+  # coaxial at the centre: sideways R + r = 0.25 (along the axis 0.4);
+  # across the axis, raised 0.2: up out through the cap H - 0.2 + r = 0.1;
+  # separated above the cap: 0.4 - 0.25 - 0.05
+  poses = [([0, 0, 0], eye), ([0, 0, 0.2], rx), ([0.05, 0, 0.4], rx)]
+  expected = [-0.25, -0.1, 0.1]
+  f = jax.jit(jax.vmap(lambda pa, ma: geom_distance(
+      CAPSULE, jnp.asarray(cap), pa, ma, CYLINDER, jnp.asarray(cyl), jnp.zeros(3), jnp.eye(3))))
+  r = f(jnp.asarray([p for p, _ in poses], jnp.float64), jnp.asarray([m for _, m in poses]))
+  np.testing.assert_allclose(r.distance, expected, atol=1e-12)
+  np.testing.assert_allclose(np.abs(np.asarray(r.normal[1])), [0, 0, 1], atol=1e-9)
 
 
 # ----------------------------------------------------------------------------

@@ -5,8 +5,11 @@ Modules:
     box, plane, cylinder (sphere only); plane vs any support function.
   polytope: box-box (closest feature pairs when separated, the 15 separating
     axes -- exact for zonotopes -- when penetrating).
+  capsule_cylinder: exact capsule-cylinder signed distance from the pair's
+    structure (closed-form critical directions, the two kink circles, the
+    bisection of segment_cylinder for the axis outside the solid).
   convex: GJK + separating-direction search for the remaining convex pairs
-    (cylinder vs capsule/box/cylinder, ellipsoid vs everything).
+    (cylinder vs box/cylinder, ellipsoid vs everything).
   support: exact support functions of every primitive.
   segment_cylinder: fast conservative segment-cylinder and segment-box kernels
     (bisection along the capsule axis) behind ``geometry.geom_clearance``:

@@ -1,7 +1,8 @@
 """Signed distance of general convex pairs from exact support functions.
 
-Used for the pairs without a closed form: cylinder vs capsule/box/cylinder and
-ellipsoid vs sphere/capsule/ellipsoid/cylinder/box.
+Used for the pairs without a closed form or a structured kernel: cylinder vs
+box/cylinder and ellipsoid vs sphere/capsule/ellipsoid/cylinder/box
+(capsule-cylinder: ``capsule_cylinder``, which reuses :func:`circle_search`).
 
 For convex A, B the signed distance (negative = minus the penetration depth,
 the smallest separating translation) is
@@ -191,39 +192,51 @@ _INV_PHI = 0.6180339887498949
 
 
 def circle_search(gfun, axis: Array, samples: int = CIRCLE_SAMPLES,
-                  iterations: int = CIRCLE_ITERATIONS) -> Array:
+                  iterations: int = CIRCLE_ITERATIONS, peaks: int = 1) -> Array:
   """Maximiser of g on the great circle perpendicular to ``axis``.
 
   ``samples`` equally spaced angles, then golden-section search in the
-  bracket of two sample spacings around the best sample.
+  bracket of two sample spacings around each of the ``peaks`` best sampled
+  local maxima (a sample not below its two neighbours; ``peaks = 1`` is the
+  best sample), and the best result. More than one peak guards against two
+  maxima of nearly equal height where the samples rank the lower one first.
   """
   dt = axis.dtype
   e1, e2 = _tangent_basis(normalize(axis, jnp.array([0.0, 0.0, 1.0], dt)))
   circ = lambda psi: jnp.cos(psi) * e1 + jnp.sin(psi) * e2
   psis = jnp.arange(samples, dtype=dt) * (2 * jnp.pi / samples)
   vals = jax.vmap(lambda p: gfun(circ(p)))(psis)
-  j = jnp.argmax(vals)
+  peak = (vals >= jnp.roll(vals, 1)) & (vals >= jnp.roll(vals, -1))
+  order = jnp.argsort(-jnp.where(peak, vals, -jnp.inf), stable=True)[:peaks]
   step = 2 * jnp.pi / samples
-  lo, hi = psis[j] - step, psis[j] + step
-  x1 = hi - _INV_PHI * (hi - lo)
-  x2 = lo + _INV_PHI * (hi - lo)
-  f1, f2 = gfun(circ(x1)), gfun(circ(x2))
 
-  def body(_, st):
-    lo, hi, x1, x2, f1, f2 = st
-    left = f1 >= f2  # maximum in [lo, x2]
-    nlo = jnp.where(left, lo, x1)
-    nhi = jnp.where(left, x2, hi)
-    nx1 = jnp.where(left, nhi - _INV_PHI * (nhi - nlo), x2)
-    nx2 = jnp.where(left, x1, nlo + _INV_PHI * (nhi - nlo))
-    fnew = gfun(circ(jnp.where(left, nx1, nx2)))
-    nf1 = jnp.where(left, fnew, f2)
-    nf2 = jnp.where(left, f1, fnew)
-    return nlo, nhi, nx1, nx2, nf1, nf2
+  def golden(j):
+    lo, hi = psis[j] - step, psis[j] + step
+    x1 = hi - _INV_PHI * (hi - lo)
+    x2 = lo + _INV_PHI * (hi - lo)
+    f1, f2 = gfun(circ(x1)), gfun(circ(x2))
 
-  lo, hi, x1, x2, f1, f2 = lax.fori_loop(0, iterations, body,
-                                         (lo, hi, x1, x2, f1, f2))
-  best = jnp.where(f1 >= f2, x1, x2)
+    def body(_, st):
+      lo, hi, x1, x2, f1, f2 = st
+      left = f1 >= f2  # maximum in [lo, x2]
+      nlo = jnp.where(left, lo, x1)
+      nhi = jnp.where(left, x2, hi)
+      nx1 = jnp.where(left, nhi - _INV_PHI * (nhi - nlo), x2)
+      nx2 = jnp.where(left, x1, nlo + _INV_PHI * (nhi - nlo))
+      fnew = gfun(circ(jnp.where(left, nx1, nx2)))
+      nf1 = jnp.where(left, fnew, f2)
+      nf2 = jnp.where(left, f1, fnew)
+      return nlo, nhi, nx1, nx2, nf1, nf2
+
+    lo, hi, x1, x2, f1, f2 = lax.fori_loop(0, iterations, body,
+                                           (lo, hi, x1, x2, f1, f2))
+    return jnp.where(f1 >= f2, x1, x2), jnp.maximum(f1, f2)
+
+  if peaks == 1:
+    best, _ = golden(order[0])
+  else:
+    found, fvals = jax.vmap(golden)(order)
+    best = found[jnp.argmax(fvals)]
   return circ(best)
 
 

@@ -132,7 +132,8 @@ def is_screened(type_a: int, type_b: int, clearance: bool) -> bool:
 
   A robot capsule or box with an environment cylinder or ellipsoid, when the
   kernel of the path (exact: ``geom_distance``; ``clearance``:
-  ``geom_clearance``) is the iterative convex solver.
+  ``geom_clearance``) is iterative (the convex solver, or the capsule-cylinder
+  searches of ``jaxsafe.distance.capsule_cylinder``).
   """
   return (type_a in _SCREEN_ROBOT and type_b in _SCREEN_ENV
           and not (clearance and is_fast_clearance_pair(type_a, type_b)))

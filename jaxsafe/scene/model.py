@@ -316,7 +316,8 @@ class Scene:
     """Pair distances where costly pairs are bounded below, exact only where it matters.
 
     A pair of a robot capsule or box with an environment cylinder or
-    ellipsoid needs the iterative convex kernel of ``jaxsafe.distance.convex``.
+    ellipsoid needs an iterative kernel (``jaxsafe.distance.convex``, or the
+    searches of ``jaxsafe.distance.capsule_cylinder``, ~7x a closed form).
     Such a pair gets a lower bound instead: the cylinder/ellipsoid lies inside
     two boxes (its bounding box and the same box turned 45 degrees about its
     axis), so its distance is at least the larger of the two box distances. In
