@@ -361,12 +361,14 @@ def bracket_error(x, lo, hi):
 # The general convex solver takes 30-90 s of XLA compile per pair family and per
 # program on 2 cores. The fast set keeps one of its families in float64 (an
 # ellipsoid's smooth support; the solver's code is the same for every family) and
-# capsule-cylinder (its own kernel, whose MuJoCo reference is GJK/EPA as well);
-# every family, and float32 for all of them, run in the slow set (CI: -m slow).
+# capsule-cylinder (its own kernel, whose MuJoCo reference is GJK/EPA as well; in
+# float32 too); every family, and float32 for all of them, run in the slow set
+# (CI: -m slow).
 FAST_CONVEX = {frozenset((CAPSULE, CYLINDER)), frozenset((SPHERE, ELLIPSOID))}
 PAIRS_F64 = [pytest.param(p, marks=pytest.mark.slow)
              if frozenset(p) in MUJOCO_CONVEX - FAST_CONVEX else p for p in PAIRS]
-PAIRS_F32 = [pytest.param(p, marks=pytest.mark.slow) if frozenset(p) in MUJOCO_CONVEX else p
+PAIRS_F32 = [pytest.param(p, marks=pytest.mark.slow)
+             if frozenset(p) in MUJOCO_CONVEX - {frozenset((CAPSULE, CYLINDER))} else p
              for p in PAIRS]
 
 
