@@ -35,9 +35,9 @@ Pairs and methods (all exact up to rounding unless noted):
 * sphere vs cylinder: point-cylinder closed form.
 * capsule vs cylinder (``jaxsafe.distance.capsule_cylinder``): the axis
   segment's bisection when it is outside the cylinder; else the best of the
-  separating directions where the separation can peak (16 closed-form critical
-  directions, the two kink circles, the cap normals). A certified lower bound,
-  measured equal to the brute-force maximum (tests).
+  separating directions where the separation can then peak (the two kink
+  circles, the cap normals). A certified lower bound, measured equal to the
+  brute-force maximum (tests).
 * box-box: closest feature pairs when separated, 15 separating axes when not.
 * cylinder vs box/cylinder, ellipsoid vs sphere/capsule/ellipsoid/cylinder/box:
   general convex solver (``jaxsafe.distance.convex``): certified lower bound
@@ -232,7 +232,7 @@ def kernel_sizes(geom_type, geom_size) -> np.ndarray:
 
 
 def is_fast_clearance_pair(type_a: int, type_b: int) -> bool:
-  """Whether :func:`geom_clearance` uses a fast kernel (not an iterative search)."""
+  """Whether :func:`geom_clearance` uses a fast kernel (not the convex solver)."""
   ta, tb = int(type_a), int(type_b)
   key = (ta, tb) if (ta, tb) in _KERNELS else (tb, ta)
   return (key in _CLEARANCE_KERNELS

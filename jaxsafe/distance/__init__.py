@@ -6,8 +6,8 @@ Modules:
   polytope: box-box (closest feature pairs when separated, the 15 separating
     axes -- exact for zonotopes -- when penetrating).
   capsule_cylinder: exact capsule-cylinder signed distance from the pair's
-    structure (closed-form critical directions, the two kink circles, the
-    bisection of segment_cylinder for the axis outside the solid).
+    structure (the two kink circles and the cap normals; the bisection of
+    segment_cylinder for the axis outside the solid).
   convex: GJK + separating-direction search for the remaining convex pairs
     (cylinder vs box/cylinder, ellipsoid vs everything).
   support: exact support functions of every primitive.

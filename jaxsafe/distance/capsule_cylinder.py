@@ -2,7 +2,7 @@
 
 Replaces the general convex solver (``convex``) for this pair: the same
 separating-axis value, found from the pair's structure instead of a generic
-search (about 7x cheaper to run and a third of the compile time).
+search (about 3x cheaper to run and compile).
 
 For the capsule's axis segment ``S`` (centre ``c``, unit axis ``u``,
 half-length ``L``, radius ``r``) and the cylinder ``Y`` (axis ``z``, radius
@@ -16,15 +16,23 @@ and ``sd = max_n g(n)`` (separating-axis duality, separated and penetrating;
 every ``g(n)`` is a lower bound, so the value is never above the exact one).
 ``g`` is smooth except on the great circles ``n.u = 0`` (the segment's support
 jumps) and ``n_z = 0`` (the cylinder's jumps between its caps), and at
-``n = +-z`` (cap faces). Its maximum is therefore at one of:
+``n = +-z`` (cap faces).
 
-* a critical point of the smooth part: with ``s = sign(n.u)``,
-  ``s_z = sign(n_z)``, ``a = c + s L u + s_z H z``, ``g = -(n.a + R |n_xy|) - r``
-  is stationary on the sphere iff ``a + R n_xy/|n_xy|`` is parallel to ``n``,
-  i.e. ``n_xy`` along ``+-a_xy`` and ``n`` along ``+-(beta a_xy/|a_xy|, a_z)``
-  with ``beta = +-|a_xy| + R``: 16 closed-form directions over the signs;
-* the maximum of ``g`` on one of the two kink circles (``convex.circle_search``);
-* ``+-z`` and the circles' intersections ``+-(u x z)``.
+When the axis segment is outside the cylinder, the value is the segment's
+distance minus ``r``, exact. When it enters, the origin is inside
+``D = Y - S`` and the depth is the distance from the origin to the boundary of
+``D`` (plus ``r``). The ball of that radius about the origin lies in ``D`` and
+touches its boundary at the nearest point, so that point is not on an edge of
+``D`` (a convex edge holds no ball touching it there): it is on a cap face
+(``n = +-z``), on the cylinder's side (``n_z = 0``) or on a face swept along the
+segment (``n.u = 0``). The maximum of ``g`` is therefore
+
+* the maximum of ``g`` on one of the two kink circles (``convex.circle_search``),
+* or ``+-z``; the circles' intersections ``+-(u x z)`` are added as well.
+
+(Where ``g`` is smooth its stationary points have a single support point on
+each side, an edge point of ``D``: maxima there occur only for separated
+pairs, which the bisection decides.)
 
 When the capsule's axis segment is outside the cylinder the value and the
 witness points come from the bisection of ``segment_cylinder`` (exact there,
@@ -56,27 +64,10 @@ _sg = lax.stop_gradient
 
 __all__ = ["capsule_cylinder"]
 
-# refined local maxima per kink circle: g on a circle has up to four (two per
-# arc between the circles' intersections)
+# refined local maxima per kink circle: a near-centred capsule gives two maxima of
+# nearly equal height on n.u = 0, and refining only the best sample's bracket
+# missed in 48 of 4,000 such poses (up to 1.7 mm; benchmarks/RESULTS.md)
 CIRCLE_PEAKS = 4
-
-
-def _critical_directions(c: Array, u: Array, half_length: Array, radius: Array,
-                         half_height: Array) -> Array:
-  """The 16 stationary directions of g's smooth part (cylinder frame, unit)."""
-  dt = c.dtype
-  ex = jnp.array([1.0, 0.0, 0.0], dt)
-  ez = jnp.array([0.0, 0.0, 1.0], dt)
-  signs = jnp.array([1.0, -1.0], dt)
-  s, s_z, s_h, s_n = jnp.meshgrid(signs, signs, signs, signs, indexing="ij")
-  s, s_z, s_h, s_n = (x.reshape(-1, 1) for x in (s, s_z, s_h, s_n))
-  a = c + s * half_length * u + s_z * half_height * ez          # (16, 3)
-  a_xy = a * jnp.array([1.0, 1.0, 0.0], dt)
-  rho = jnp.sqrt(jnp.sum(a_xy * a_xy, axis=1, keepdims=True))
-  h = jax.vmap(lambda v: normalize(v, ex))(a_xy)                # a_xy/|a_xy|
-  beta = s_h * rho + radius
-  d = s_n * (beta * s_h * h + a[:, 2:3] * ez)
-  return jax.vmap(lambda v: normalize(v, ez))(d)
 
 
 def capsule_cylinder(sa: Array, pa: Array, ma: Array, sb: Array, pb: Array,
@@ -84,7 +75,6 @@ def capsule_cylinder(sa: Array, pa: Array, ma: Array, sb: Array, pb: Array,
   """Signed distance of a capsule (a: radius, half-length) and a cylinder (b: radius, half-height)."""
   del da, db
   dt = pa.dtype
-  ez = jnp.array([0.0, 0.0, 1.0], dt)
   sa_, pa_, ma_, sb_, pb_, mb_ = (_sg(x) for x in (sa, pa, ma, sb, pb, mb))
   r, half_length = sa_[0], sa_[1]
   radius, half_height = sb_[0], sb_[1]
@@ -101,14 +91,12 @@ def capsule_cylinder(sa: Array, pa: Array, ma: Array, sb: Array, pb: Array,
     return sd - r, x - r * nrm + shift, q, -nrm  # value, point a, point b, a -> b
 
   sep_value, sep_a, sep_b, sep_n = closest(jnp.zeros(3, dt))
-  # separating directions: the structure's candidates (module docstring)
-  crit = _critical_directions(mb_.T @ (pa_ - pb_), mb_.T @ u, half_length, radius,
-                              half_height) @ mb_.T
+  # axis inside: the separating directions where g can peak (module docstring)
   circles = jax.vmap(lambda k: convex.circle_search(gfun, k, peaks=CIRCLE_PEAKS))(
       jnp.stack([u, z]))
-  uz = normalize(jnp.cross(u, z), normalize(jnp.cross(u, z + 1.0), ez))
+  uz = normalize(jnp.cross(u, z), mb_[:, 0])  # u || z: any direction normal to both
   points = jnp.stack([z, -z, uz, -uz, normalize(pb_ - pa_, z), sep_n])
-  cands = jnp.concatenate([crit, circles, points])
+  cands = jnp.concatenate([circles, points])
   gs = jax.vmap(gfun)(cands)
   best = jnp.argmax(gs)
   n_pen, g_pen = _sg(cands[best]), _sg(gs[best])
