@@ -317,7 +317,7 @@ class Scene:
 
     A pair of a robot capsule or box with an environment cylinder or
     ellipsoid needs an iterative kernel (``jaxsafe.distance.convex``, or the
-    searches of ``jaxsafe.distance.capsule_cylinder``, ~7x a closed form).
+    searches of ``jaxsafe.distance.capsule_cylinder``, several times a closed form).
     Such a pair gets a lower bound instead: the cylinder/ellipsoid lies inside
     two boxes (its bounding box and the same box turned 45 degrees about its
     axis), so its distance is at least the larger of the two box distances. In
