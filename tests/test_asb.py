@@ -357,6 +357,11 @@ def test_verdicts_agree_with_mujoco_c_reference_loop(reference_scene, motion_bou
       assert (k - 1) * dt - 1e-12 <= t <= k * dt + 1e-12, (t, k)
     else:
       assert t == pytest.approx(k * dt)
+      # the pair reported is past its own clearance there (self pairs have theirs)
+      p = int(rs.violation_pair[i])
+      q_k = _np_stop(lim, q[i], qdot[i], dt)[k]
+      assert _mj_pair_distance(scene, q_k, p) < _pair_clearances(scene, scene.clearance)[p], \
+          asb.describe_result(scene, rs, i)
   assert not np.any(c_safe & ~ref_safe)
   for i in np.flatnonzero(~c_safe & ref_safe):
     reason = int(rc.reason[i])

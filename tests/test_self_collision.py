@@ -314,3 +314,51 @@ def test_self_pairs_equal_mujocos_candidate_pairs():
 def scene_moving_bodies(scene):
   from jaxsafe.scene.pairs import joint_moves_body
   return joint_moves_body(scene.mj_model, scene.joint_ids).any(axis=1)
+
+
+# A post beside link 1 (environment pair, clearance e_c = 0.05 m) while link 3 sits
+# 1.3 cm from link 1 (self pair, clearance 0): the self pair is the closer one,
+# the post the one that violates its envelope. The pair reported must be the
+# violating one (smallest margin d - clearance), not the closest.
+def _arm_beside_post(post_y):
+  post = f"""<worldbody><body name="post" pos="0.25 {post_y} 0">
+    <geom name="post" type="sphere" size="0.05"/></body></worldbody>"""
+  return Scene.from_mjcf(_planar_arm(CLEAR_END, extra=post))
+
+
+@pytest.mark.parametrize("mode", ["certified", "sampled"])
+def test_reported_pair_is_the_one_past_its_own_clearance(mode):
+  clearance, dt = 0.05, 0.02
+  names = lambda scene, p: set(scene.pair_names(int(p)))
+  # at rest, the post 3 cm from link 1: an initial violation of the envelope
+  scene = _arm_beside_post(-0.13)
+  lim = _limits(scene)
+  options = dict(mode=mode, num_steps=asb.stop_horizon_steps(lim, dt)) if mode == "sampled" else {}
+  check = jax.jit(functools.partial(asb.asb_check, scene, **options))
+  m, d = scene.mj_model, mujoco.MjData(scene.mj_model)
+  mujoco.mj_kinematics(m, d)
+  mj = np.array([mujoco.mj_geomDistance(m, d, a, b, 10.0, None) for a, b in scene.pairs])
+  self_pair = int(np.flatnonzero(scene.pair_is_self)[np.argmin(mj[scene.pair_is_self])])
+  post_pair = int(np.argmin(np.where(scene.pair_is_self, np.inf, mj)))
+  assert names(scene, post_pair) == {"post", "link1"}
+  assert 0 < mj[self_pair] < mj[post_pair] < clearance  # the closest pair is not the violating one
+  r = check(lim, jnp.zeros((1, 3)), jnp.zeros((1, 3)), dt, 1.0, clearance)
+  assert int(r.reason[0]) == Reason.INITIAL_COLLISION
+  assert int(r.violation_pair[0]) == post_pair, asb.describe_result(scene, r, 0)
+  # the post 6 cm away, link 1 turning onto it: a collision during the stop
+  scene = _arm_beside_post(-0.16)
+  check = jax.jit(functools.partial(asb.asb_check, scene, **options))
+  qdot = np.array([[-0.5, 0.0, 0.0]])
+  r = check(lim, jnp.zeros((1, 3)), jnp.asarray(qdot), dt, 1.0, clearance)
+  assert int(r.reason[0]) == Reason.COLLISION, asb.describe_result(scene, r, 0)
+  assert names(scene, r.violation_pair[0]) == {"post", "link1"}, asb.describe_result(scene, r, 0)
+  times, dist = _dense_distances(scene, lim, np.zeros(3), qdot[0], dt)
+  p = int(r.violation_pair[0])
+  k = np.searchsorted(times, float(r.violation_time[0]) - 1e-12)
+  assert dist[k, p] < clearance and dist[:, self_pair].min() > 0  # MuJoCo C agrees
+  if mode == "certified":
+    # one evaluation, nothing certified yet: the walk waits on the smallest margin
+    tiny = jax.jit(functools.partial(asb.asb_check, scene, budget=1))
+    r = tiny(lim, jnp.zeros((1, 3)), jnp.asarray(qdot), dt, 1.0, clearance)
+    assert int(r.reason[0]) == Reason.UNDECIDED
+    assert names(scene, r.undecided_pair[0]) == {"post", "link1"}, asb.describe_result(scene, r, 0)

@@ -282,12 +282,12 @@ class Certifier:
                dmin=jnp.minimum(c["dmin"], e1.dmin),
                pmin=jnp.where(e1.dmin < c["dmin"], e1.pmin, c["pmin"]),
                vtime=jnp.where(hit, tau1 * ctx.dt, c["vtime"]),
-               vpair=jnp.where(hit, e1.pmin, c["vpair"]).astype(jnp.int32),
+               vpair=jnp.where(hit, e1.worst, c["vpair"]).astype(jnp.int32),
                # the pair holding the walk back: an undecidable value, else the
-               # pair of the smallest bound over the last interval
+               # pair of the smallest margin of its bound over the last interval
                wpair=jnp.where(e1.unsure, e1.unsure_pair,
-                               jnp.where(first, e1.pmin,
-                                         jnp.argmin(lb))).astype(jnp.int32),
+                               jnp.where(first, e1.worst,
+                                         jnp.argmin(lb - ctx.c_eff))).astype(jnp.int32),
                # ... and the end of the interval it is waiting on
                wtau=jnp.where(certified & ~e1.unsure, nxt, tau1))
     if self.directional:

@@ -37,7 +37,7 @@ def check_samples(scene: Scene, limits: JointLimits, ctx: CandidateContext, num_
     u_p = jnp.where(new_unsure, e.unsure_pair, u_p)
     unsure = unsure | new_unsure
     hit = active & e.hit & (first_k < 0)
-    first_p = jnp.where(hit, e.pmin, first_p)
+    first_p = jnp.where(hit, e.worst, first_p)
     first_k = jnp.where(hit, k, first_k)
     better = active & (e.dmin < dmin)
     dmin = jnp.where(better, e.dmin, dmin)

@@ -105,8 +105,10 @@ class PairEvaluation(NamedTuple):
   dmin: jax.Array       # smallest exact distance [m]
   pmin: jax.Array       # its pair
   hit: jax.Array        # an exact distance < clearance: a real violation
+  worst: jax.Array      # int32, the pair of the smallest margin d - clearance (on a
+                        # hit, the deepest violation: with self pairs the clearances differ)
   unsure: jax.Array     # a lower bound < clearance (cannot decide this time)
-  unsure_pair: jax.Array  # int32, the closest such pair (-1: none)
+  unsure_pair: jax.Array  # int32, the such pair of the smallest margin (-1: none)
   lever: jax.Array | None = None  # (G, n) local motion levers at q (when asked for)
   # (selected (K,), g (K,), c (K, n)): directional terms at q (jaxsafe.scene.directional)
   directions: tuple | None = None
@@ -143,11 +145,14 @@ def judge_pairs(d, exact, c_eff, lever=None, directions=None) -> PairEvaluation:
   d_exact = jnp.where(exact, d, jnp.inf)
   p = jnp.argmin(d_exact)
   below = d < c_eff
+  # pairs are ranked by their margin: self pairs have their own clearance
+  margin = d - c_eff
+  worst = jnp.argmin(jnp.where(exact, margin, jnp.inf))
   unsure_mask = (below & ~exact) | (exact & ~below & (d < 0))
   unsure = jnp.any(unsure_mask)
-  up = jnp.where(unsure, jnp.argmin(jnp.where(unsure_mask, d, jnp.inf)), -1)
-  return PairEvaluation(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact), unsure,
-                        up.astype(jnp.int32), lever, directions)
+  up = jnp.where(unsure, jnp.argmin(jnp.where(unsure_mask, margin, jnp.inf)), -1)
+  return PairEvaluation(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact),
+                        worst.astype(jnp.int32), unsure, up.astype(jnp.int32), lever, directions)
 
 
 class PairOutcome(NamedTuple):
