@@ -35,6 +35,7 @@ __all__ = [
     "stop_steps",
     "stop_state",
     "stop_trajectory",
+    "stop_motion_signs",
     "continuous_stop_distance",
     "discrete_stop_distance",
 ]
@@ -46,6 +47,16 @@ def _braking(limits: JointLimits, qdot, alpha):
   direction = jnp.where(qdot < 0, -1.0, 1.0).astype(qdot.dtype)
   decel = jnp.where(qdot < 0, limits.a_max, -limits.a_min) * alpha
   return direction, jnp.abs(qdot), decel
+
+
+def stop_motion_signs(qdot):
+  """(n,) the sign of each joint's motion along the stop (32) from ``qdot`` (0: at rest).
+
+  Under (32) each joint decelerates monotonically to rest, never reversing:
+  its motion keeps the sign of its start velocity. The directional bound
+  (``jaxsafe.scene.directional``) relies on it.
+  """
+  return jnp.sign(qdot)
 
 
 def max_deceleration_command(limits: JointLimits, qdot, dt, alpha=1.0):

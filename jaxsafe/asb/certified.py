@@ -225,8 +225,7 @@ class Certifier:
   def evaluate(self, ctx, c):
     """(q, pair values) at the time ``tau1`` the walk tries to certify up to."""
     q1 = self.q_at(ctx, c["tau1"])
-    # joints move monotonically with the sign of their start velocity (32)
-    sign = jnp.sign(ctx.qdot) if self.directional else None
+    sign = deceleration.stop_motion_signs(ctx.qdot) if self.directional else None
     return q1, evaluate_pairs(self.scene, q1, ctx.c_eff, self.exact_per_group,
                               levers=self.local_bound, sign=sign)
 
@@ -242,14 +241,17 @@ class Certifier:
     tau0, tau1 = c["tau0"], c["tau1"]
     finite = jnp.all(jnp.isfinite(e1.d))
     hit = e1.hit
-    m = self.motion(c["q_tau0"], q1, c["lever"])         # (P,)
+    if self.directional:   # the local rows serve both bounds
+      reach = jnp.abs(q1 - c["q_tau0"])
+      rows = scene_motion.local_rows(self.scene.local_motion, c["lever"], reach)
+      m = scene_motion.pair_motion_of_rows(self.scene.local_motion, *rows, reach)
+    else:
+      m = self.motion(c["q_tau0"], q1, c["lever"])         # (P,)
     # d(t) >= (d0 + d1 - M) / 2 on [tau0, tau1] (1-Lipschitz, monotone joints)
     lb = jnp.minimum(0.5 * (c["d0"] + e1.d - m), jnp.minimum(c["d0"], e1.d))
     if self.directional:   # d(t) >= g - U on the interval, selected environment pairs
-      reach = jnp.abs(q1 - c["q_tau0"])
-      rows_geom, _ = scene_motion.local_rows(self.scene.local_motion, c["lever"], reach)
       drop = scene_directional.directional_bound(self.scene.directional, c["dsel"], c["dc"],
-                                                 rows_geom, reach)
+                                                 rows[0], reach)
       lb = lb.at[c["dsel"]].max(c["dg"] - drop)
     certified = first | jnp.all(lb >= ctx.c_eff)
     new_tau0 = jnp.where(certified, tau1, tau0)

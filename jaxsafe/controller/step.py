@@ -39,8 +39,8 @@ import numpy as np
 from jaxsafe.constraints import joint_command_bounds
 from jaxsafe.control_law import CommandStatus, command_solved, project_command
 from jaxsafe.controller.config import ControllerConfig
-from jaxsafe.controller.segment import segment_and_stop_check
-from jaxsafe.deceleration import max_deceleration_command
+from jaxsafe.controller.segment import segment_and_stop_check, virtual_predecessor_velocity
+from jaxsafe.deceleration import max_deceleration_command, stop_motion_signs
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import directional, kinematics, motion
 
@@ -268,10 +268,12 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
         start = (clear.pair_distance, clear.pair_evaluated,
                  motion.local_levers(scene.local_motion, *fk))
         if config.motion_bound == "directional":
-          # both stops move each joint with the sign of the candidate (segment.py)
+          # the signs of the checked stops' start velocity (both alphas: the
+          # candidate's own signs, segment.py)
+          w = virtual_predecessor_velocity(limits, candidate, dt, config.stop_alpha)
           start = start + (directional.directional_terms(
               scene.directional, *fk, clear.pair_normal, clear.pair_distance,
-              jnp.sign(candidate)),)
+              stop_motion_signs(w)),)
         options = dict(asb_options, start=start)
       # Algorithm 1: ASB1; Algorithm 2: ASB1 and ASB2, as one check vmapped
       # over the two decelerations (one loop: on CPU the loop overhead is most

@@ -20,7 +20,8 @@ import numpy as np
 from jaxsafe.scene.pairs import HINGE, SLIDE
 
 __all__ = ["motion_bound", "pair_motion_bound", "plane_pair_factors", "LocalMotion",
-           "local_motion", "local_levers", "local_pair_motion", "local_geom_motion", "local_rows",
+           "local_motion", "local_levers", "local_pair_motion", "local_geom_motion",
+           "pair_motion_of_rows", "local_rows",
            "rows_times"]
 
 
@@ -319,7 +320,14 @@ def local_pair_motion(plan: LocalMotion, lever, dq):
     plan: :class:`LocalMotion` (static); lever: (G, n) at the start of the
     motion; dq: (n,) joint motion.
   """
-  by_geom, own = local_geom_motion(plan, lever, dq)
+  adq = jnp.abs(dq)
+  return pair_motion_of_rows(plan, *local_rows(plan, lever, adq), adq)
+
+
+def pair_motion_of_rows(plan: LocalMotion, rows_geom, rows_own, adq):
+  """(P,) :func:`local_pair_motion` of the motion ``adq`` (n,) from the rows
+  :func:`local_rows` gave for a reach ``>= adq`` (for callers that need the rows too)."""
+  by_geom, own = rows_times(rows_geom.T, adq), rows_times(rows_own.T, adq)
   if plan.own.size == 0:
     return by_geom[plan.pair_geom]
   return jnp.where(plan.is_own, own[plan.own_slot], by_geom[plan.pair_geom])
