@@ -427,3 +427,68 @@ def test_every_sampled_certified_cell_is_safe_in_a_dense_mujoco_rollout(cutterhe
     q, qdot = sl.states(axes[0][i], axes[1][j])
     bad = _dense_mujoco_violation(scene, scene.limits, q, qdot, DT, clearance)
     assert bad is not None and bad.startswith("collision"), (i, j, bad)
+
+
+# A planar 3-link arm (link 3 folds back over link 1) beside a post, e_c = 0.05 m,
+# self clearance 0.02 m: cells violating now by each kind of pair.
+_POST_ARM = """
+<mujoco model="post_arm">
+  <custom>
+    <numeric name="jaxsafe/clearance" data="0.05"/>
+    <numeric name="jaxsafe/self_clearance" data="0.02"/>
+  </custom>
+  <worldbody>
+    <body name="post" pos="0.25 -0.2 0"><geom name="post" type="sphere" size="0.05"/></body>
+    <body name="link1">
+      <joint name="j1" axis="0 0 1" range="-3 3"/>
+      <geom name="link1" type="capsule" size="0.05" fromto="0 0 0 0.5 0 0"/>
+      <body name="link2" pos="0.5 0 0">
+        <joint name="j2" axis="0 0 1" range="-3 3"/>
+        <geom name="link2" type="capsule" size="0.05" fromto="0 0 0 -0.4 0.2 0"/>
+        <body name="link3" pos="-0.4 0.2 0">
+          <joint name="j3" axis="0 0 1" range="-3 3"/>
+          <geom name="link3" type="capsule" size="0.05" fromto="0 0 0 0.392 -0.079 0"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>"""
+
+
+def _mj_label_now(scene, q):
+  """The 'violating now' label from MuJoCo C distances alone: a penetration
+  names its pair's kind; else the pair past its own clearance (smallest margin)."""
+  m, d = scene.mj_model, mujoco.MjData(scene.mj_model)
+  d.qpos[scene.qpos_adr] = q
+  mujoco.mj_kinematics(m, d)
+  dist = np.array([mujoco.mj_geomDistance(m, d, a, b, 10.0, None) for a, b in scene.pairs])
+  c = np.where(scene.pair_is_self, scene.self_clearance, scene.clearance)
+  if dist.min() < 0:
+    p = int(np.argmin(dist))
+    return ArmRegion.VIOLATING_SELF_COLLISION if scene.pair_is_self[p] else ArmRegion.VIOLATING_COLLISION
+  p = int(np.argmin(dist - c))
+  if dist[p] >= c[p]:
+    return None
+  return ArmRegion.VIOLATING_SELF_COLLISION if scene.pair_is_self[p] else ArmRegion.VIOLATING_ENVELOPE
+
+
+def test_violating_now_is_split_by_the_pair_that_violates():
+  from jaxsafe.sweep.arm import classify_arm_states
+  scene = Scene.from_mjcf(_POST_ARM)
+  limits = JointLimits.create([-3.0] * 3, 3.0, 1.0, 0.5, names=scene.joint_names)
+  rng = np.random.default_rng(7)
+  q = np.concatenate([rng.uniform([-0.7, -0.3, -0.4], [0.0, 0.3, 0.4], size=(60, 3)),
+                      [[0.0, 0.0, -0.02],    # link 3 1.3 cm from link 1: inside the self clearance
+                       [-0.5, 0.0, 0.3],     # link 1 into the post
+                       [-0.3, 0.0, 0.3],     # link 1 inside e_c of the post
+                       [0.0, 0.0, -0.2]]])   # link 3 into link 1
+  cell = classify_arm_states(scene, limits, jnp.asarray(q), jnp.zeros_like(jnp.asarray(q)), DT)
+  expected = [_mj_label_now(scene, qi) for qi in q]
+  label = np.asarray(cell.label)
+  for i, e in enumerate(expected):
+    if e is None:
+      assert label[i] not in VIOLATING_LABELS, (i, q[i], ARM_LABEL_NAMES[label[i]])
+    else:
+      assert label[i] == e, (i, q[i], ARM_LABEL_NAMES[label[i]], ARM_LABEL_NAMES[e])
+  assert list(label[-4:]) == [ArmRegion.VIOLATING_SELF_COLLISION, ArmRegion.VIOLATING_COLLISION,
+                              ArmRegion.VIOLATING_ENVELOPE, ArmRegion.VIOLATING_SELF_COLLISION]

@@ -47,8 +47,8 @@ import numpy as np
 from jaxsafe.asb import Reason, asb_check
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
-from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, ArmRegion, reason_label_table,
-                                     with_asb2_verdict)
+from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, ArmRegion, initial_collision_label,
+                                     reason_label_table, with_asb2_verdict)
 from jaxsafe.sweep.arm_slice import EStateSlice
 from jaxsafe.sweep.grid import sweep_grid
 from jaxsafe.sweep.sharding import cell_mesh, resolve_devices, shard_cells
@@ -110,11 +110,13 @@ def classify_arm_states(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=No
     both = jax.lax.map(check, jnp.stack([jnp.ones_like(alpha), jnp.asarray(alpha)]))
     r1, r2 = (jax.tree_util.tree_map(lambda a, k=k: a[k], both) for k in (0, 1))
   label = reason_label_table()[r1.reason]
-  # violating now, split: physical limit vs envelope e_j; penetration vs envelope e_c
+  # violating now, split: physical limit vs envelope e_j
   inside = jnp.all((q >= limits.q_min) & (q <= limits.q_max), axis=-1)
-  envelope = (((r1.reason == Reason.INITIAL_POSITION_LIMIT) & inside)
-              | ((r1.reason == Reason.INITIAL_COLLISION) & (r1.min_distance >= 0)))
+  envelope = (r1.reason == Reason.INITIAL_POSITION_LIMIT) & inside
   label = jnp.where(envelope, jnp.int8(ArmRegion.VIOLATING_ENVELOPE), label)
+  label = jnp.where(r1.reason == Reason.INITIAL_COLLISION,
+                    initial_collision_label(scene, r1.min_distance, r1.min_distance_pair,
+                                            r1.violation_pair), label)
   reason2 = jnp.full_like(r1.reason, -1)
   if alpha is not None:
     reason2 = r2.reason

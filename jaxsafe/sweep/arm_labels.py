@@ -24,7 +24,7 @@ import numpy as np
 from jaxsafe.asb import Reason
 
 __all__ = ["ArmRegion", "ARM_LABEL_NAMES", "ARM_LABEL_TEXT", "reason_label_table",
-           "with_asb2_verdict", "CERTIFIED_LABELS", "VIOLATING_LABELS"]
+           "initial_collision_label", "with_asb2_verdict", "CERTIFIED_LABELS", "VIOLATING_LABELS"]
 
 
 class ArmRegion(enum.IntEnum):
@@ -37,11 +37,12 @@ class ArmRegion(enum.IntEnum):
   VIOLATING_COLLISION = 2
   """A robot geom penetrates an environment geom now (signed distance < 0)."""
   VIOLATING_SELF_COLLISION = 3
-  """Two robot geoms closer than the clearance now (when the ASB checks self pairs)."""
+  """Two robot geoms penetrate, or are closer than the self clearance, now
+  (when the scene checks self pairs)."""
   VIOLATING_ENVELOPE = 4
   """Inside the physical limits but inside an envelope now: a joint within e_j of
-  its limit (Sect. 5.1.2) or a pair closer than the clearance e_c (but not
-  penetrating)."""
+  its limit (Sect. 5.1.2) or an environment pair closer than the clearance e_c
+  (but nothing penetrating)."""
   STOP_LEAVES_LIMITS = 5
   """Instant-safe, but the maximum-deceleration stop leaves the controller
   position limits: an IVS of the joint limits (exact, (32) is optimal)."""
@@ -89,11 +90,9 @@ _BY_REASON_NAME = {
     "NON_FINITE_INPUT": ArmRegion.UNDECIDED,
     "INITIAL_POSITION_LIMIT": ArmRegion.VIOLATING_POSITION,   # split off: envelope
     "INITIAL_VELOCITY_LIMIT": ArmRegion.VIOLATING_VELOCITY,
-    "INITIAL_COLLISION": ArmRegion.VIOLATING_COLLISION,       # split off: envelope
-    "INITIAL_SELF_COLLISION": ArmRegion.VIOLATING_SELF_COLLISION,
+    "INITIAL_COLLISION": ArmRegion.VIOLATING_COLLISION,       # split: initial_collision_label
     "POSITION_LIMIT": ArmRegion.STOP_LEAVES_LIMITS,
     "COLLISION": ArmRegion.STOP_COLLIDES,
-    "SELF_COLLISION": ArmRegion.STOP_COLLIDES,
     "UNDECIDED": ArmRegion.UNDECIDED,
     "HORIZON_EXCEEDED": ArmRegion.UNDECIDED,
     "NON_FINITE_DISTANCE": ArmRegion.UNDECIDED,
@@ -107,6 +106,24 @@ def reason_label_table() -> jnp.ndarray:
   for r in Reason:
     table[int(r)] = int(_BY_REASON_NAME.get(r.name, ArmRegion.UNDECIDED))
   return jnp.asarray(table)
+
+
+def initial_collision_label(scene, min_distance, min_distance_pair, violation_pair):
+  """(B,) int8 label of cells whose start is an initial collision (reason INITIAL_COLLISION).
+
+  A penetration now (the smallest distance < 0) is a collision with the
+  environment or a self-collision, by the pair that penetrates; otherwise the
+  violated pair (the one past its own clearance, ``AsbResult.violation_pair``)
+  is an environment pair inside e_c (VIOLATING_ENVELOPE) or a self pair inside
+  the self clearance (VIOLATING_SELF_COLLISION).
+  """
+  is_self = jnp.asarray(np.asarray(scene.pair_is_self, bool))
+  pair_is_self = lambda p: is_self[jnp.maximum(p, 0)]
+  penetration = jnp.where(pair_is_self(min_distance_pair), ArmRegion.VIOLATING_SELF_COLLISION,
+                          ArmRegion.VIOLATING_COLLISION)
+  within = jnp.where(pair_is_self(violation_pair), ArmRegion.VIOLATING_SELF_COLLISION,
+                     ArmRegion.VIOLATING_ENVELOPE)
+  return jnp.where(min_distance < 0, penetration, within).astype(jnp.int8)
 
 
 def with_asb2_verdict(asb1_label, asb1_safe, asb2_safe):
