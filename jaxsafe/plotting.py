@@ -259,30 +259,35 @@ def _pair_label(scene, pair: int) -> str:
 
 def plot_asb_summary(result: AsbResult, clearance: float, title: str | None = None,
                      show_stop_time: bool = True, scene=None, zoom_mm: float = 12.0):
-  """ASB verdicts of a batch: minimum clearance along each stop, by verdict.
+  """ASB verdicts of a batch: the smallest margin to the clearance along each stop, by verdict.
 
-  Panels: (a) histogram of the minimum pair distance along each stop; with
-  ``show_stop_time`` also (b) that distance against the stop duration and
-  (c) a zoom on ``clearance`` ± ``zoom_mm``, where collisions and undecided
+  The margin of a pair is its distance minus its own clearance (e_c for a
+  robot-environment pair, ``scene.self_clearance`` for a robot-robot pair):
+  ``AsbResult.min_margin``, >= 0 for every safe stop. (Plotting distances
+  against e_c instead would put safe stops whose closest pair is a self pair
+  below the e_c line.) Panels: (a) histogram of the smallest margin along
+  each stop; with ``show_stop_time`` also (b) that margin against the stop
+  duration and (c) a zoom on 0 ± ``zoom_mm``, where collisions and undecided
   stops lie. A value shared by many stops (a pair whose distance does not
   change, e.g. a turret above the floor) is annotated with its pair.
 
   Args:
-    result: a batched :class:`jaxsafe.asb.AsbResult` (its ``min_distance``
-      [m], ``reason``, ``min_distance_pair`` and ``stop_time`` [s]).
-    clearance: the required clearance e_c [m], drawn as a line.
+    result: a batched :class:`jaxsafe.asb.AsbResult` (its ``min_margin``
+      [m], ``reason``, ``min_margin_pair`` and ``stop_time`` [s]).
+    clearance: the clearance e_c [m] of the environment pairs (legend).
     title: figure title, over all panels.
     show_stop_time: add panels (b) and (c).
-    scene: the :class:`~jaxsafe.scene.Scene`, for pair names (optional).
+    scene: the :class:`~jaxsafe.scene.Scene`, for pair names and the self
+      clearance (optional).
     zoom_mm: half height of panel (c) [mm].
 
   Returns:
     The matplotlib figure.
   """
-  min_distance = np.asarray(result.min_distance, np.float64)
+  margin = np.asarray(result.min_margin, np.float64)
   reason = np.asarray(result.reason)
   counts = reason_counts(result)
-  finite = np.isfinite(min_distance)
+  finite = np.isfinite(margin)
   present = [r for r, name in enumerate(REASON_NAMES) if name in counts]
   drawn = [r for r in present if ((reason == r) & finite).any()]
   ncols = 3 if show_stop_time else 1
@@ -290,47 +295,49 @@ def plot_asb_summary(result: AsbResult, clearance: float, title: str | None = No
                            constrained_layout=True, squeeze=False)
   axes = axes[0]
   ax = axes[0]
-  lo = np.min(min_distance[finite]) if finite.any() else -0.1
-  hi = np.max(min_distance[finite]) if finite.any() else 1.0
-  bins = np.linspace(min(lo, 0.0), max(hi, clearance * 1.5) * 1.001, 61)
-  ax.axvline(clearance, color="k", ls="--", lw=1.0, zorder=0)
+  lo = np.min(margin[finite]) if finite.any() else -0.1
+  hi = np.max(margin[finite]) if finite.any() else 1.0
+  bins = np.linspace(min(lo, -clearance * 0.5), max(hi, clearance * 0.5) * 1.001, 61)
+  ax.axvline(0.0, color="k", ls="--", lw=1.0, zorder=0)
   if drawn:
-    ax.hist([min_distance[(reason == r) & finite] for r in drawn], bins=bins, stacked=True,
+    ax.hist([margin[(reason == r) & finite] for r in drawn], bins=bins, stacked=True,
             color=[REASON_COLORS[r] for r in drawn], zorder=2)
   _annotate_repeated_value(ax, result, finite, scene)
-  ax.set_xlabel("minimum pair distance along the stop [m]")
+  ax.set_xlabel("smallest margin along the stop: distance − clearance [m]")
   ax.set_ylabel("stops (candidates)")
-  ax.set_title("(a) minimum distance of each stop", fontsize=10)
+  ax.set_title("(a) smallest margin of each stop", fontsize=10)
   if show_stop_time:
     stop_time = np.asarray(result.stop_time, np.float64)
     ax_b, ax_c = axes[1], axes[2]
-    margin_mm = (min_distance - clearance) * 1e3
+    margin_mm = margin * 1e3
     for r in drawn:
       sel = (reason == r) & finite
       # violations and undecided stops on top: they are what the reader looks for
       z = 2 if r == Reason.SAFE else 3
-      ax_b.scatter(stop_time[sel], min_distance[sel], s=8, color=REASON_COLORS[r], zorder=z)
+      ax_b.scatter(stop_time[sel], margin[sel], s=8, color=REASON_COLORS[r], zorder=z)
       near = sel & (np.abs(margin_mm) <= zoom_mm)
       ax_c.scatter(stop_time[near], margin_mm[near], s=14, color=REASON_COLORS[r], zorder=z,
                    edgecolors="w", linewidths=0.3)
-    ax_b.axhline(clearance, color="k", ls="--", lw=1.0, zorder=0)
-    ax_b.axhspan(clearance - zoom_mm * 1e-3, clearance + zoom_mm * 1e-3, color="#dddddd",
-                 zorder=0)
+    ax_b.axhline(0.0, color="k", ls="--", lw=1.0, zorder=0)
+    ax_b.axhspan(-zoom_mm * 1e-3, zoom_mm * 1e-3, color="#dddddd", zorder=0)
     ax_b.set_xlabel("stop duration until rest [s]")
-    ax_b.set_ylabel("minimum pair distance along the stop [m]")
+    ax_b.set_ylabel("smallest margin along the stop [m]")
     ax_b.set_title(f"(b) against the stop duration (grey band: zoomed in (c))", fontsize=10)
     ax_c.axhline(0.0, color="k", ls="--", lw=1.0, zorder=0)
     ax_c.axhspan(-zoom_mm, 0.0, color="#f6d5d5", zorder=0)
     ax_c.set_ylim(-zoom_mm, zoom_mm)
     ax_c.set_xlim(ax_b.get_xlim())
     ax_c.set_xlabel("stop duration until rest [s]")
-    ax_c.set_ylabel("minimum distance − e_c [mm]")
-    ax_c.set_title(f"(c) zoom: within ±{zoom_mm:g} mm of e_c (red: closer than e_c)",
+    ax_c.set_ylabel("smallest margin [mm]")
+    ax_c.set_title(f"(c) zoom: margin within ±{zoom_mm:g} mm (red: inside the clearance)",
                    fontsize=10)
   handles = [Patch(color=REASON_COLORS[r], label=f"{REASON_NAMES[r]} ({counts[REASON_NAMES[r]]}): "
                    f"{REASON_TEXT[r]}") for r in drawn]
+  self_text = ""
+  if scene is not None and np.any(scene.pair_is_self):
+    self_text = f"; robot-robot pairs: self clearance {scene.self_clearance:g} m"
   handles.append(Line2D([], [], color="k", ls="--", lw=1.0,
-                        label=f"required clearance e_c = {clearance:g} m"))
+                        label=f"margin 0: distance = clearance (e_c = {clearance:g} m{self_text})"))
   undrawn = [r for r in present if r not in drawn]
   if undrawn:
     handles.append(Patch(color="none", label="not drawn (no finite distance: rejected start "
@@ -346,8 +353,8 @@ def plot_asb_summary(result: AsbResult, clearance: float, title: str | None = No
 
 def _annotate_repeated_value(ax, result: AsbResult, finite, scene, share: float = 0.05):
   """Labels a histogram spike made by stops that share one minimum (same pair, same value)."""
-  d = np.asarray(result.min_distance, np.float64)[finite]
-  pair = np.asarray(result.min_distance_pair)[finite]
+  d = np.asarray(result.min_margin, np.float64)[finite]
+  pair = np.asarray(result.min_margin_pair)[finite]
   if d.size == 0:
     return
   values, index, number = np.unique(np.round(d, 9), return_inverse=True, return_counts=True)

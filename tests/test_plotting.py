@@ -64,7 +64,9 @@ def _asb(reasons, d, stop):
   return AsbResult(safe=reasons == 0, reason=reasons, violation_time=np.full(b, np.inf),
                    violation_pair=np.full(b, -1), violation_joint=np.full(b, -1),
                    certified_until=np.zeros(b), min_distance=np.asarray(d, float),
-                   min_distance_pair=np.zeros(b, np.int32), stop_time=np.asarray(stop, float),
+                   min_distance_pair=np.zeros(b, np.int32),
+                   min_margin=np.asarray(d, float) - 0.1, min_margin_pair=np.zeros(b, np.int32),
+                   stop_time=np.asarray(stop, float),
                    evaluations=np.ones(b, np.int32), undecided_pair=np.full(b, -1, np.int32),
                    undecided_time=np.full(b, np.inf))
 

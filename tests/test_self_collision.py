@@ -362,3 +362,40 @@ def test_reported_pair_is_the_one_past_its_own_clearance(mode):
     r = tiny(lim, jnp.zeros((1, 3)), jnp.asarray(qdot), dt, 1.0, clearance)
     assert int(r.reason[0]) == Reason.UNDECIDED
     assert names(scene, r.undecided_pair[0]) == {"post", "link1"}, asb.describe_result(scene, r, 0)
+
+
+def test_min_margin_is_each_pairs_own_margin_against_mujoco_c():
+  """min_margin = min over the evaluated times of d_p - c_p (e_c for the post, 0 for the
+  self pair): in sampled mode exactly the brute force over the samples (MuJoCo C),
+  in certified mode never below the dense minimum and >= 0 for every safe stop,
+  while min_distance (the self pair, 1.3 cm) sits below e_c for the safe ones."""
+  clearance, dt = 0.05, 0.02
+  scene = _arm_beside_post(-0.2)
+  lim = _limits(scene)
+  rng = np.random.default_rng(3)
+  qdot = np.concatenate([rng.uniform(-0.8, 0.8, size=(12, 3)), [[-0.8, 0.0, 0.0]]])
+  q = np.zeros_like(qdot)
+  c = np.where(scene.pair_is_self, scene.self_clearance, clearance)
+  samp = jax.jit(functools.partial(asb.asb_check, scene, mode="sampled",
+                                   num_steps=asb.stop_horizon_steps(lim, dt)))
+  cert = jax.jit(functools.partial(asb.asb_check, scene))
+  rs = samp(lim, jnp.asarray(q), jnp.asarray(qdot), dt, 1.0, clearance)
+  rc = cert(lim, jnp.asarray(q), jnp.asarray(qdot), dt, 1.0, clearance)
+  assert np.asarray(rc.safe).any() and not np.asarray(rc.safe).all()
+  m, d = scene.mj_model, mujoco.MjData(scene.mj_model)
+  def distances_at(qk):
+    d.qpos[scene.qpos_adr] = qk
+    mujoco.mj_kinematics(m, d)
+    return [mujoco.mj_geomDistance(m, d, a, b, 10.0, None) for a, b in scene.pairs]
+  for i in range(len(q)):
+    traj = asb_reference._np_stop(lim, q[i], qdot[i], dt)   # every sample, the rest included
+    samples = np.array([distances_at(qk) for qk in traj])
+    _, dense = _dense_distances(scene, lim, q[i], qdot[i], dt, sub=16)
+    dense = np.vstack([dense, samples[-1:]])
+    margins = samples - c
+    assert float(rs.min_margin[i]) == pytest.approx(margins.min(), abs=1e-9)
+    assert margins.min(axis=0)[int(rs.min_margin_pair[i])] == pytest.approx(margins.min(), abs=1e-9)
+    assert float(rc.min_margin[i]) >= (dense - c).min() - 1e-9
+    if bool(rc.safe[i]):
+      assert float(rc.min_margin[i]) >= 0
+      assert float(rc.min_distance[i]) < clearance   # the self pair: not a violation

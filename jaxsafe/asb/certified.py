@@ -206,7 +206,8 @@ class Certifier:
     state = dict(status=status, started=jnp.asarray(False), tau0=zero, q_tau0=ctx.q,
                  d0=jnp.full((P,), jnp.inf, dtype), tau1=zero, lever=self.L,
                  evals=jnp.zeros((), jnp.int32), dmin=jnp.asarray(jnp.inf, dtype),
-                 pmin=jnp.int32(-1), vtime=jnp.asarray(jnp.inf, dtype), vpair=jnp.int32(-1),
+                 pmin=jnp.int32(-1), mmin=jnp.asarray(jnp.inf, dtype), mpair=jnp.int32(-1),
+                 vtime=jnp.asarray(jnp.inf, dtype), vpair=jnp.int32(-1),
                  wpair=jnp.int32(-1), wtau=zero)
     if self.directional:
       state.update(zip(("dsel", "dg", "dc"), self.no_directions(dtype)))
@@ -283,6 +284,8 @@ class Certifier:
                evals=c["evals"] + 1,
                dmin=jnp.minimum(c["dmin"], e1.dmin),
                pmin=jnp.where(e1.dmin < c["dmin"], e1.pmin, c["pmin"]),
+               mmin=jnp.minimum(c["mmin"], e1.margin),
+               mpair=jnp.where(e1.margin < c["mmin"], e1.worst, c["mpair"]),
                vtime=jnp.where(hit, tau1 * ctx.dt, c["vtime"]),
                vpair=jnp.where(hit, e1.worst, c["vpair"]).astype(jnp.int32),
                # the pair holding the walk back: an undecidable value, else the
@@ -304,7 +307,8 @@ class Certifier:
     """
     status = jnp.where(c["status"] < 0, Reason.UNDECIDED, c["status"]).astype(jnp.int32)
     return PairOutcome(status, c["vtime"], c["vpair"], c["tau0"] * ctx.dt, c["dmin"],
-                       c["pmin"], c["evals"], c["wpair"], c["wtau"] * ctx.dt)
+                       c["pmin"], c["mmin"], c["mpair"], c["evals"], c["wpair"],
+                       c["wtau"] * ctx.dt)
 
 
 def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget: int,

@@ -15,7 +15,8 @@ def describe_result(scene: Scene, result: AsbResult, i: int) -> str:
   r = Reason(int(result.reason[i]))
   if r == Reason.SAFE:
     return (f"safe: stops in {float(result.stop_time[i]):.3f} s, min distance "
-            f"{float(result.min_distance[i]):.4f} m ({result.evaluations[i]} evaluations)")
+            f"{float(result.min_distance[i]):.4f} m, smallest margin to a clearance "
+            f"{float(result.min_margin[i]):.4f} m ({result.evaluations[i]} evaluations)")
   msg = f"not safe: {r.name.lower()}"
   if r in (Reason.COLLISION, Reason.INITIAL_COLLISION):
     a, b = scene.pair_names(int(result.violation_pair[i]))

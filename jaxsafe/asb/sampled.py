@@ -28,7 +28,7 @@ def check_samples(scene: Scene, limits: JointLimits, ctx: CandidateContext, num_
   dtype = ctx.q.dtype
 
   def step(carry, k):
-    first_k, first_p, dmin, pmin, nonfinite, unsure, u_k, u_p = carry
+    first_k, first_p, dmin, pmin, mmin, mpair, nonfinite, unsure, u_k, u_p = carry
     qk, _ = deceleration.stop_state(limits, ctx.q, ctx.qdot, ctx.dt, k, ctx.alpha)
     e = evaluate_pairs(scene, qk, ctx.c_eff, exact_per_group)
     active = k.astype(dtype) <= ctx.tau_end
@@ -42,12 +42,15 @@ def check_samples(scene: Scene, limits: JointLimits, ctx: CandidateContext, num_
     better = active & (e.dmin < dmin)
     dmin = jnp.where(better, e.dmin, dmin)
     pmin = jnp.where(better, e.pmin, pmin)
+    closer = active & (e.margin < mmin)
+    mmin = jnp.where(closer, e.margin, mmin)
+    mpair = jnp.where(closer, e.worst, mpair)
     nonfinite = nonfinite | (active & ~jnp.all(jnp.isfinite(e.d)))
-    return (first_k, first_p, dmin, pmin, nonfinite, unsure, u_k, u_p), None
+    return (first_k, first_p, dmin, pmin, mmin, mpair, nonfinite, unsure, u_k, u_p), None
 
   init = (jnp.int32(-1), jnp.int32(-1), jnp.asarray(jnp.inf, dtype), jnp.int32(-1),
-          jnp.asarray(False), jnp.asarray(False), jnp.int32(-1), jnp.int32(-1))
-  (first_k, first_p, dmin, pmin, nonfinite, unsure, u_k, u_p), _ = jax.lax.scan(
+          jnp.asarray(jnp.inf, dtype), jnp.int32(-1), jnp.asarray(False), jnp.asarray(False), jnp.int32(-1), jnp.int32(-1))
+  (first_k, first_p, dmin, pmin, mmin, mpair, nonfinite, unsure, u_k, u_p), _ = jax.lax.scan(
       step, init, jnp.arange(num_steps + 1, dtype=jnp.int32))
   hit = first_k >= 0
   status = jnp.where(nonfinite, Reason.NON_FINITE_DISTANCE,
@@ -60,4 +63,5 @@ def check_samples(scene: Scene, limits: JointLimits, ctx: CandidateContext, num_
   cert_until = jnp.zeros((), dtype)
   evals = jnp.full((), num_steps + 1, jnp.int32)
   u_time = jnp.where(u_k >= 0, u_k.astype(dtype) * ctx.dt, jnp.inf)
-  return PairOutcome(status, vtime, first_p, cert_until, dmin, pmin, evals, u_p, u_time)
+  return PairOutcome(status, vtime, first_p, cert_until, dmin, pmin, mmin, mpair, evals, u_p,
+                     u_time)

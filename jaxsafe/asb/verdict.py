@@ -70,10 +70,17 @@ class AsbResult(NamedTuple):
     certified_until: (B,) time up to which the stop is known to be safe [s].
     min_distance: (B,) smallest signed pair distance evaluated along the stop
       [m] (certified mode: at the evaluated times only, an upper estimate of
-      the continuous minimum, which is >= clearance whenever ``safe``; a
+      the continuous minimum, which is >= the smallest clearance whenever
+      ``safe``: see ``min_margin`` for the margin to each pair's own; a
       negative value may understate the depth of a capsule-cylinder/box
       penetration, see ``jaxsafe.geometry.geom_clearance``).
     min_distance_pair: (B,) int32 pair index of ``min_distance``.
+    min_margin: (B,) smallest margin ``d_p - c_p`` evaluated along the stop
+      [m], ``c_p`` the pair's clearance (e_c, or ``scene.self_clearance``
+      for self pairs) plus the rounding ``tolerance``: >= 0 whenever ``safe``
+      (unlike ``min_distance``, which a self pair may hold below e_c), negative
+      at a violation (evaluated times only, like ``min_distance``).
+    min_margin_pair: (B,) int32 pair index of ``min_margin``.
     stop_time: (B,) duration of the stop until rest [s].
     evaluations: (B,) int32 distance evaluations used (FK + all pairs each).
     undecided_pair: (B,) int32, for UNDECIDED: the pair that could not be
@@ -91,6 +98,8 @@ class AsbResult(NamedTuple):
   certified_until: jax.Array
   min_distance: jax.Array
   min_distance_pair: jax.Array
+  min_margin: jax.Array
+  min_margin_pair: jax.Array
   stop_time: jax.Array
   evaluations: jax.Array
   undecided_pair: jax.Array
@@ -107,6 +116,7 @@ class PairEvaluation(NamedTuple):
   hit: jax.Array        # an exact distance < clearance: a real violation
   worst: jax.Array      # int32, the pair of the smallest margin d - clearance (on a
                         # hit, the deepest violation: with self pairs the clearances differ)
+  margin: jax.Array     # that margin [m] (exact pairs; inf if none)
   unsure: jax.Array     # a lower bound < clearance (cannot decide this time)
   unsure_pair: jax.Array  # int32, the such pair of the smallest margin (-1: none)
   lever: jax.Array | None = None  # (G, n) local motion levers at q (when asked for)
@@ -151,8 +161,10 @@ def judge_pairs(d, exact, c_eff, lever=None, directions=None) -> PairEvaluation:
   unsure_mask = (below & ~exact) | (exact & ~below & (d < 0))
   unsure = jnp.any(unsure_mask)
   up = jnp.where(unsure, jnp.argmin(jnp.where(unsure_mask, margin, jnp.inf)), -1)
+  margin_exact = jnp.where(exact, margin, jnp.inf)
   return PairEvaluation(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact),
-                        worst.astype(jnp.int32), unsure, up.astype(jnp.int32), lever, directions)
+                        worst.astype(jnp.int32), margin_exact[worst], unsure,
+                        up.astype(jnp.int32), lever, directions)
 
 
 class PairOutcome(NamedTuple):
@@ -164,6 +176,8 @@ class PairOutcome(NamedTuple):
   certified_until: jax.Array   # [s]
   min_distance: jax.Array      # [m], smallest exact distance evaluated
   min_distance_pair: jax.Array  # int32
+  min_margin: jax.Array        # [m], smallest exact d - clearance evaluated (per pair's clearance)
+  min_margin_pair: jax.Array   # int32
   evaluations: jax.Array       # int32
   undecided_pair: jax.Array    # int32, -1 if none / unknown
   undecided_time: jax.Array    # [s], the time being certified when undecided (inf if none)
@@ -331,6 +345,8 @@ def finalize_result(ctx: CandidateContext, pairs: PairOutcome, mode: str,
       violation_joint=vjoint, certified_until=cert_until,
       min_distance=jnp.where(ctx.ok0, pairs.min_distance, jnp.nan),
       min_distance_pair=jnp.where(ctx.ok0, pairs.min_distance_pair, -1).astype(jnp.int32),
+      min_margin=jnp.where(ctx.ok0, pairs.min_margin, jnp.nan),
+      min_margin_pair=jnp.where(ctx.ok0, pairs.min_margin_pair, -1).astype(jnp.int32),
       stop_time=jnp.where(ctx.ok0, stop_time, jnp.nan),
       evaluations=jnp.where(ctx.ok0, pairs.evaluations, 0).astype(jnp.int32),
       undecided_pair=jnp.where(reason == Reason.UNDECIDED, pairs.undecided_pair,

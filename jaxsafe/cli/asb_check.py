@@ -207,11 +207,11 @@ def run(args) -> int:
   t0 = time.perf_counter()
   res = jax.block_until_ready(check(limits, q, qdot, args.dt, args.alpha, clearance))
   elapsed = time.perf_counter() - t0
-  _write_outputs(args, out_dir, q, qdot, res, clearance, clearance_source, elapsed)
+  _write_outputs(args, out_dir, scene, q, qdot, res, clearance, clearance_source, elapsed)
   return 0
 
 
-def _write_outputs(args, out_dir, q, qdot, res, clearance, clearance_source, elapsed):
+def _write_outputs(args, out_dir, scene, q, qdot, res, clearance, clearance_source, elapsed):
   import jax
   import matplotlib
   matplotlib.use("Agg")
@@ -228,7 +228,7 @@ def _write_outputs(args, out_dir, q, qdot, res, clearance, clearance_source, ela
   print(json.dumps(summary, indent=2))
   np.savez(os.path.join(out_dir, "asb.npz"), q=np.asarray(q), qdot=np.asarray(qdot),
            **{f: np.asarray(v) for f, v in res._asdict().items()})
-  fig = plot_asb_summary(res, clearance,
+  fig = plot_asb_summary(res, clearance, scene=scene,
                          title=f"scene {args.scene}: {summary['safe']} of {summary['candidates']} "
                          f"stops safe, dt = {args.dt * 1e3:g} ms, alpha = {args.alpha:g}")
   fig.savefig(os.path.join(out_dir, "asb.png"), dpi=130)
