@@ -118,7 +118,7 @@ class PairEvaluation(NamedTuple):
                         # hit, the deepest violation: with self pairs the clearances differ)
   margin: jax.Array     # that margin [m] (exact pairs; inf if none)
   unsure: jax.Array     # a lower bound < clearance (cannot decide this time)
-  unsure_pair: jax.Array  # int32, the such pair of the smallest margin (-1: none)
+  unsure_pair: jax.Array  # int32, of those pairs the one of the smallest margin (-1: none)
   lever: jax.Array | None = None  # (G, n) local motion levers at q (when asked for)
   # (selected (K,), g (K,), c (K, n)): directional terms at q (jaxsafe.scene.directional)
   directions: tuple | None = None
@@ -157,11 +157,11 @@ def judge_pairs(d, exact, c_eff, lever=None, directions=None) -> PairEvaluation:
   below = d < c_eff
   # pairs are ranked by their margin: self pairs have their own clearance
   margin = d - c_eff
-  worst = jnp.argmin(jnp.where(exact, margin, jnp.inf))
+  margin_exact = jnp.where(exact, margin, jnp.inf)
+  worst = jnp.argmin(margin_exact)
   unsure_mask = (below & ~exact) | (exact & ~below & (d < 0))
   unsure = jnp.any(unsure_mask)
   up = jnp.where(unsure, jnp.argmin(jnp.where(unsure_mask, margin, jnp.inf)), -1)
-  margin_exact = jnp.where(exact, margin, jnp.inf)
   return PairEvaluation(d, d_exact[p], p.astype(jnp.int32), jnp.any(below & exact),
                         worst.astype(jnp.int32), margin_exact[worst], unsure,
                         up.astype(jnp.int32), lever, directions)
