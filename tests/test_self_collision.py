@@ -316,80 +316,81 @@ def scene_moving_bodies(scene):
   return joint_moves_body(scene.mj_model, scene.joint_ids).any(axis=1)
 
 
-# A post beside link 1 (environment pair, clearance e_c = 0.05 m) while link 3 sits
-# 1.3 cm from link 1 (self pair, clearance 0): the self pair is the closer one,
+# A post 6 cm beside link 1 (environment pair, clearance e_c = 0.05 m) while link 3
+# sits 1.3 cm from link 1 (self pair, clearance 0): the self pair is the closer one,
 # the post the one that violates its envelope. The pair reported must be the
-# violating one (smallest margin d - clearance), not the closest.
-def _arm_beside_post(post_y):
-  post = f"""<worldbody><body name="post" pos="0.25 {post_y} 0">
+# violating one (smallest margin d - clearance), not the closest. One scene and its
+# three compiled checks serve the tests below.
+POST_CLEARANCE, POST_DT = 0.05, 0.02
+
+
+@pytest.fixture(scope="module")
+def arm_beside_post():
+  post = """<worldbody><body name="post" pos="0.25 -0.16 0">
     <geom name="post" type="sphere" size="0.05"/></body></worldbody>"""
-  return Scene.from_mjcf(_planar_arm(CLEAR_END, extra=post))
+  scene = Scene.from_mjcf(_planar_arm(CLEAR_END, extra=post))
+  lim = _limits(scene)
+  checks = dict(
+      certified=jax.jit(functools.partial(asb.asb_check, scene)),
+      sampled=jax.jit(functools.partial(asb.asb_check, scene, mode="sampled",
+                                        num_steps=asb.stop_horizon_steps(lim, POST_DT))),
+      tiny=jax.jit(functools.partial(asb.asb_check, scene, budget=1)))
+  return scene, lim, checks
+
+
+def _mj_pair_distances(scene, q):
+  m, d = scene.mj_model, mujoco.MjData(scene.mj_model)
+  d.qpos[scene.qpos_adr] = q
+  mujoco.mj_kinematics(m, d)
+  return np.array([mujoco.mj_geomDistance(m, d, a, b, 10.0, None) for a, b in scene.pairs])
 
 
 @pytest.mark.parametrize("mode", ["certified", "sampled"])
-def test_reported_pair_is_the_one_past_its_own_clearance(mode):
-  clearance, dt = 0.05, 0.02
-  names = lambda scene, p: set(scene.pair_names(int(p)))
-  # at rest, the post 3 cm from link 1: an initial violation of the envelope
-  scene = _arm_beside_post(-0.13)
-  lim = _limits(scene)
-  options = dict(mode=mode, num_steps=asb.stop_horizon_steps(lim, dt)) if mode == "sampled" else {}
-  check = jax.jit(functools.partial(asb.asb_check, scene, **options))
-  m, d = scene.mj_model, mujoco.MjData(scene.mj_model)
-  mujoco.mj_kinematics(m, d)
-  mj = np.array([mujoco.mj_geomDistance(m, d, a, b, 10.0, None) for a, b in scene.pairs])
+def test_reported_pair_is_the_one_past_its_own_clearance(arm_beside_post, mode):
+  scene, lim, checks = arm_beside_post
+  clearance, dt = POST_CLEARANCE, POST_DT
+  names = lambda p: set(scene.pair_names(int(p)))
+  # link 1 turned 0.12 rad onto the post (inside e_c, not touching); then at rest
+  # turning onto it: a collision during the stop
+  q = np.array([[-0.12, 0.0, 0.0], [0.0, 0.0, 0.0]])
+  qdot = np.array([[0.0, 0.0, 0.0], [-0.5, 0.0, 0.0]])
+  mj = _mj_pair_distances(scene, q[0])
   self_pair = int(np.flatnonzero(scene.pair_is_self)[np.argmin(mj[scene.pair_is_self])])
   post_pair = int(np.argmin(np.where(scene.pair_is_self, np.inf, mj)))
-  assert names(scene, post_pair) == {"post", "link1"}
+  assert names(post_pair) == {"post", "link1"}
   assert 0 < mj[self_pair] < mj[post_pair] < clearance  # the closest pair is not the violating one
-  r = check(lim, jnp.zeros((1, 3)), jnp.zeros((1, 3)), dt, 1.0, clearance)
+  r = checks[mode](lim, jnp.asarray(q), jnp.asarray(qdot), dt, 1.0, clearance)
   assert int(r.reason[0]) == Reason.INITIAL_COLLISION
   assert int(r.violation_pair[0]) == post_pair, asb.describe_result(scene, r, 0)
-  # the post 6 cm away, link 1 turning onto it: a collision during the stop
-  scene = _arm_beside_post(-0.16)
-  check = jax.jit(functools.partial(asb.asb_check, scene, **options))
-  qdot = np.array([[-0.5, 0.0, 0.0]])
-  r = check(lim, jnp.zeros((1, 3)), jnp.asarray(qdot), dt, 1.0, clearance)
-  assert int(r.reason[0]) == Reason.COLLISION, asb.describe_result(scene, r, 0)
-  assert names(scene, r.violation_pair[0]) == {"post", "link1"}, asb.describe_result(scene, r, 0)
-  times, dist = _dense_distances(scene, lim, np.zeros(3), qdot[0], dt)
-  p = int(r.violation_pair[0])
-  k = np.searchsorted(times, float(r.violation_time[0]) - 1e-12)
-  assert dist[k, p] < clearance and dist[:, self_pair].min() > 0  # MuJoCo C agrees
+  assert int(r.reason[1]) == Reason.COLLISION, asb.describe_result(scene, r, 1)
+  assert names(r.violation_pair[1]) == {"post", "link1"}, asb.describe_result(scene, r, 1)
+  times, dist = _dense_distances(scene, lim, q[1], qdot[1], dt)
+  k = np.searchsorted(times, float(r.violation_time[1]) - 1e-12)
+  assert dist[k, post_pair] < clearance and dist[:, self_pair].min() > 0  # MuJoCo C agrees
   if mode == "certified":
     # one evaluation, nothing certified yet: the walk waits on the smallest margin
-    tiny = jax.jit(functools.partial(asb.asb_check, scene, budget=1))
-    r = tiny(lim, jnp.zeros((1, 3)), jnp.asarray(qdot), dt, 1.0, clearance)
+    r = checks["tiny"](lim, jnp.asarray(q[1:]), jnp.asarray(qdot[1:]), dt, 1.0, clearance)
     assert int(r.reason[0]) == Reason.UNDECIDED
-    assert names(scene, r.undecided_pair[0]) == {"post", "link1"}, asb.describe_result(scene, r, 0)
+    assert names(r.undecided_pair[0]) == {"post", "link1"}, asb.describe_result(scene, r, 0)
 
 
-def test_min_margin_is_each_pairs_own_margin_against_mujoco_c():
+def test_min_margin_is_each_pairs_own_margin_against_mujoco_c(arm_beside_post):
   """min_margin = min over the evaluated times of d_p - c_p (e_c for the post, 0 for the
   self pair): in sampled mode exactly the brute force over the samples (MuJoCo C),
   in certified mode never below the dense minimum and >= 0 for every safe stop,
   while min_distance (the self pair, 1.3 cm) sits below e_c for the safe ones."""
-  clearance, dt = 0.05, 0.02
-  scene = _arm_beside_post(-0.2)
-  lim = _limits(scene)
+  scene, lim, checks = arm_beside_post
+  clearance, dt = POST_CLEARANCE, POST_DT
   rng = np.random.default_rng(3)
   qdot = np.concatenate([rng.uniform(-0.8, 0.8, size=(12, 3)), [[-0.8, 0.0, 0.0]]])
   q = np.zeros_like(qdot)
   c = np.where(scene.pair_is_self, scene.self_clearance, clearance)
-  samp = jax.jit(functools.partial(asb.asb_check, scene, mode="sampled",
-                                   num_steps=asb.stop_horizon_steps(lim, dt)))
-  cert = jax.jit(functools.partial(asb.asb_check, scene))
-  rs = samp(lim, jnp.asarray(q), jnp.asarray(qdot), dt, 1.0, clearance)
-  rc = cert(lim, jnp.asarray(q), jnp.asarray(qdot), dt, 1.0, clearance)
+  rs = checks["sampled"](lim, jnp.asarray(q), jnp.asarray(qdot), dt, 1.0, clearance)
+  rc = checks["certified"](lim, jnp.asarray(q), jnp.asarray(qdot), dt, 1.0, clearance)
   assert np.asarray(rc.safe).any() and not np.asarray(rc.safe).all()
-  m, d = scene.mj_model, mujoco.MjData(scene.mj_model)
-  def distances_at(qk):
-    d.qpos[scene.qpos_adr] = qk
-    mujoco.mj_kinematics(m, d)
-    return [mujoco.mj_geomDistance(m, d, a, b, 10.0, None) for a, b in scene.pairs]
   for i in range(len(q)):
     traj = asb_reference._np_stop(lim, q[i], qdot[i], dt)   # every sample, the rest included
-    samples = np.array([distances_at(qk) for qk in traj])
+    samples = np.array([_mj_pair_distances(scene, qk) for qk in traj])
     _, dense = _dense_distances(scene, lim, q[i], qdot[i], dt, sub=16)
     dense = np.vstack([dense, samples[-1:]])
     margins = samples - c
