@@ -431,28 +431,21 @@ def test_every_sampled_certified_cell_is_safe_in_a_dense_mujoco_rollout(cutterhe
 
 # A planar 3-link arm (link 3 folds back over link 1) beside a post, e_c = 0.05 m,
 # self clearance 0.02 m: cells violating now by each kind of pair.
-_POST_ARM = """
-<mujoco model="post_arm">
-  <custom>
+def _post_arm_xml():
+  """test_self_collision's planar arm (link 3 clear of link 1) with a post and the clearances."""
+  import importlib.util
+  spec = importlib.util.spec_from_file_location(
+      "self_collision_tests", ROOT / "tests" / "test_self_collision.py")
+  arms = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(arms)
+  extra = """<custom>
     <numeric name="jaxsafe/clearance" data="0.05"/>
     <numeric name="jaxsafe/self_clearance" data="0.02"/>
   </custom>
   <worldbody>
     <body name="post" pos="0.25 -0.2 0"><geom name="post" type="sphere" size="0.05"/></body>
-    <body name="link1">
-      <joint name="j1" axis="0 0 1" range="-3 3"/>
-      <geom name="link1" type="capsule" size="0.05" fromto="0 0 0 0.5 0 0"/>
-      <body name="link2" pos="0.5 0 0">
-        <joint name="j2" axis="0 0 1" range="-3 3"/>
-        <geom name="link2" type="capsule" size="0.05" fromto="0 0 0 -0.4 0.2 0"/>
-        <body name="link3" pos="-0.4 0.2 0">
-          <joint name="j3" axis="0 0 1" range="-3 3"/>
-          <geom name="link3" type="capsule" size="0.05" fromto="0 0 0 0.392 -0.079 0"/>
-        </body>
-      </body>
-    </body>
-  </worldbody>
-</mujoco>"""
+  </worldbody>"""
+  return arms._planar_arm(arms.CLEAR_END, extra=extra)
 
 
 def _mj_label_now(scene, q):
@@ -474,7 +467,7 @@ def _mj_label_now(scene, q):
 
 def test_violating_now_is_split_by_the_pair_that_violates():
   from jaxsafe.sweep.arm import classify_arm_states
-  scene = Scene.from_mjcf(_POST_ARM)
+  scene = Scene.from_mjcf(_post_arm_xml())
   limits = JointLimits.create([-3.0] * 3, 3.0, 1.0, 0.5, names=scene.joint_names)
   rng = np.random.default_rng(7)
   q = np.concatenate([rng.uniform([-0.7, -0.3, -0.4], [0.0, 0.3, 0.4], size=(60, 3)),
