@@ -25,6 +25,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxsafe import validation
 from jaxsafe.limits import JointLimits
 from jaxsafe.rounding import floor_with_rounding, rounding_residue_to_zero
 
@@ -72,6 +73,7 @@ def max_deceleration_command(limits: JointLimits, qdot, dt, alpha=1.0):
     (n,) qdot_dec(k+1) [rad/s]: ``qdot + a_min dt`` if ``qdot >= -a_min dt``,
     ``qdot + a_max dt`` if ``qdot <= -a_max dt``, else 0.
   """
+  validation.stop_arguments("max_deceleration_command", dt, alpha)
   qdot = jnp.asarray(qdot, limits.dtype)
   a_min = limits.a_min * alpha
   a_max = limits.a_max * alpha
@@ -152,6 +154,7 @@ def stop_profile(limits: JointLimits, q, qdot, dt, alpha=1.0) -> StopProfile:
   Returns:
     The :class:`StopProfile`.
   """
+  validation.stop_arguments("stop_profile", dt, alpha)
   q = jnp.asarray(q, limits.dtype)
   direction, speed, decel = _braking(limits, qdot, alpha)
   steps = stop_steps(limits, qdot, dt, alpha)
@@ -222,5 +225,7 @@ def stop_trajectory(limits: JointLimits, q, qdot, dt, num_steps: int,
     (q, qdot), each (num_steps + 1, n). ``qdot[j]`` for j >= 1 is the command
     held over step j, i.e. ``q[j] = q[j-1] + dt qdot[j]``.
   """
+  validation.integer("num_steps", num_steps, "stop_trajectory", low=0)
+  validation.stop_arguments("stop_trajectory", dt, alpha)
   ks = jnp.arange(num_steps + 1)
   return jax.vmap(lambda k: stop_state(limits, q, qdot, dt, k, alpha))(ks)

@@ -49,6 +49,11 @@ def command_or_stop(limits: JointLimits, qdot, dt, proposal, lb, ub, *, alpha=1.
     incompatible (n,) bool, the joints whose box is empty (whatever
     ``per_joint`` says).
   """
+  shapes = {name: jnp.shape(x) for name, x in (("qdot", qdot), ("proposal", proposal),
+                                                 ("lb", lb), ("ub", ub))}
+  if len(set(shapes.values())) != 1 or not shapes["qdot"] or shapes["qdot"][-1] != limits.n:
+    raise ValueError(f"command_or_stop: qdot, proposal, lb and ub must have the same shape "
+                     f"(..., {limits.n}) (one entry per joint), got {shapes}")
   incompatible = is_incompatible(lb, ub)
   stop = incompatible if per_joint else jnp.broadcast_to(jnp.any(incompatible),
                                                          incompatible.shape)

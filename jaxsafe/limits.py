@@ -15,6 +15,44 @@ import numpy as np
 
 __all__ = ["JointLimits"]
 
+_FIELDS = ("q_min", "q_max", "v_max", "a_max", "v_min", "a_min", "envelope")
+
+
+def _ordered(arrays):
+  return {f: arrays[f] for f in _FIELDS}
+
+
+def _check_values(arrays: dict, names, who: str) -> None:
+  """ValueError naming the joint and the field unless the values are valid limits.
+
+  ``arrays``: the seven fields as (n,) float arrays.
+  """
+  def fail(i, message):
+    name = f" ({names[i]!r})" if i < len(names) else ""
+    raise ValueError(f"{who}: joint {i}{name}: {message}")
+
+  for field in _FIELDS:
+    arr = arrays[field]
+    for i in np.flatnonzero(~np.isfinite(arr)):
+      fail(i, f"{field} = {arr[i]} is not finite")
+  a = arrays
+  for i in range(len(a["q_min"])):
+    if not a["q_min"][i] < a["q_max"][i]:
+      fail(i, f"q_min = {a['q_min'][i]} must be < q_max = {a['q_max'][i]}")
+    if not a["v_max"][i] > 0:
+      fail(i, f"v_max = {a['v_max'][i]} must be > 0")
+    if not a["v_min"][i] < 0:
+      fail(i, f"v_min = {a['v_min'][i]} must be < 0")
+    if not a["a_max"][i] > 0:
+      fail(i, f"a_max = {a['a_max'][i]} must be > 0")
+    if not a["a_min"][i] < 0:
+      fail(i, f"a_min = {a['a_min'][i]} must be < 0")
+    if not a["envelope"][i] >= 0:
+      fail(i, f"envelope = {a['envelope'][i]} must be >= 0")
+    if not a["q_min"][i] + a["envelope"][i] < a["q_max"][i] - a["envelope"][i]:
+      fail(i, f"envelope = {a['envelope'][i]} leaves no room in "
+           f"[{a['q_min'][i]}, {a['q_max'][i]}]")
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
@@ -100,32 +138,15 @@ class JointLimits:
     if len(names) != n:
       raise ValueError(f"JointLimits.names has {len(names)} entries, expected {n}")
 
-    def fail(i, message):
-      raise ValueError(f"JointLimits: joint {i} ({names[i]!r}): {message}")
-
-    for field, arr in arrays.items():
-      for i in np.flatnonzero(~np.isfinite(arr)):
-        fail(i, f"{field} = {arr[i]} is not finite")
-    a = arrays
-    for i in range(n):
-      if not a["q_min"][i] < a["q_max"][i]:
-        fail(i, f"q_min = {a['q_min'][i]} must be < q_max = {a['q_max'][i]}")
-      if not a["v_max"][i] > 0:
-        fail(i, f"v_max = {a['v_max'][i]} must be > 0")
-      if not a["v_min"][i] < 0:
-        fail(i, f"v_min = {a['v_min'][i]} must be < 0")
-      if not a["a_max"][i] > 0:
-        fail(i, f"a_max = {a['a_max'][i]} must be > 0")
-      if not a["a_min"][i] < 0:
-        fail(i, f"a_min = {a['a_min'][i]} must be < 0")
-      if not a["envelope"][i] >= 0:
-        fail(i, f"envelope = {a['envelope'][i]} must be >= 0")
-      if not a["q_min"][i] + a["envelope"][i] < a["q_max"][i] - a["envelope"][i]:
-        fail(i, f"envelope = {a['envelope'][i]} leaves no room in "
-             f"[{a['q_min'][i]}, {a['q_max'][i]}]")
-    dtype = dtype or jnp.result_type(float)
-    return cls(**{f: jnp.asarray(v, dtype=dtype) for f, v in a.items()},
-               names=names)
+    _check_values(arrays, names, "JointLimits")
+    dtype = jnp.dtype(dtype or jnp.result_type(float))
+    if not jnp.issubdtype(dtype, jnp.floating):
+      raise ValueError(f"JointLimits.create: dtype must be a floating type, got {dtype}")
+    limits = cls(**{f: jnp.asarray(v, dtype=dtype) for f, v in _ordered(arrays).items()},
+                 names=names)
+    # the cast may overflow (1e39 -> inf in float32) or underflow (1e-50 -> 0)
+    limits.check(f"JointLimits.create (in {dtype})")
+    return limits
 
   @property
   def n(self) -> int:
@@ -141,7 +162,39 @@ class JointLimits:
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
 
   def replace(self, **changes) -> "JointLimits":
-    return dataclasses.replace(self, **changes)
+    """The limits with some fields changed; concrete values are validated as in
+    :meth:`create` (traced ones, under ``jit``, by :meth:`valid` in the graph)."""
+    new = dataclasses.replace(self, **changes)
+    new.check("JointLimits.replace")
+    return new
+
+  def check(self, who: str = "JointLimits") -> None:
+    """Raises ValueError naming the joint and the field where concrete values are
+    invalid (the rules of :meth:`create`); a no-op for traced limits."""
+    leaves = [getattr(self, f) for f in _FIELDS]
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+      return
+    try:
+      arrays = {f: np.asarray(getattr(self, f)) for f in _FIELDS}
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+      return
+    shapes = {f: a.shape for f, a in arrays.items()}
+    if len(set(shapes.values())) != 1 or arrays["q_min"].ndim != 1:
+      raise ValueError(f"{who}: every field must have shape (n,), got {shapes}")
+    for f, a in arrays.items():
+      if not np.issubdtype(a.dtype, np.floating):
+        raise ValueError(f"{who}: JointLimits.{f} must be floating, got {a.dtype}")
+    _check_values({f: a.astype(np.float64) for f, a in arrays.items()}, self.names, who)
+
+  def valid(self):
+    """In-graph form of :meth:`check`: a bool scalar, True where every rule holds."""
+    ok = jnp.asarray(True)
+    for f in _FIELDS:
+      ok = ok & jnp.all(jnp.isfinite(getattr(self, f)))
+    lo, hi = self.controller_position_limits()
+    return (ok & jnp.all(self.q_min < self.q_max) & jnp.all(self.v_min < 0)
+            & jnp.all(self.v_max > 0) & jnp.all(self.a_min < 0) & jnp.all(self.a_max > 0)
+            & jnp.all(self.envelope >= 0) & jnp.all(lo < hi))
 
   def controller_position_limits(self) -> tuple[jax.Array, jax.Array]:
     """Position limits the controller enforces: shrunk by the envelope e_j."""

@@ -115,8 +115,9 @@ def integer(name: str, value, who: str | None = None, *, low: int | None = None,
     raise ValueError(f"{_prefix(who)}{name} must be an integer <= {high}, got {value}")
 
 
-def positive_scalar(name: str, value):
-  """Raises ValueError if a concrete ``value`` is not a finite number > 0.
+def positive_scalar(name: str, value, dtype=None):
+  """Raises ValueError if a concrete ``value`` is not a finite number > 0 (also
+  once cast to ``dtype``, where given: 1e-50 is 0 in float32).
 
   Traced values cannot be checked at trace time; they pass through with
   non-positive or non-finite entries replaced by NaN, so every verdict built
@@ -131,6 +132,11 @@ def positive_scalar(name: str, value):
       raise ValueError(f"{name} must be a scalar, got shape {arr.shape}")
     if not (np.isfinite(arr) and arr > 0):
       raise ValueError(f"{name} must be a finite number > 0, got {arr.item()}")
+    if dtype is not None:
+      cast = np.asarray(arr, np.dtype(dtype))
+      if not (np.isfinite(cast) and cast > 0):
+        raise ValueError(f"{name} = {arr.item()} is {cast.item()} in {np.dtype(dtype)}: "
+                         "it must stay a finite number > 0")
     return value
   value = jnp.asarray(value)
   return jnp.where(jnp.isfinite(value) & (value > 0), value, jnp.nan)
@@ -192,3 +198,42 @@ def qp_arguments(who: str, arrays: dict, *, max_iter=None, tol=None, kkt_tol=Non
       real_scalar(name, value, who, low=0.0, low_open=True)
   if damping is not None:
     real_scalar("damping", damping, who, low=0.0)
+
+
+def joint_limits(who: str, limits, scene=None) -> None:
+  """Concrete limits checked by :meth:`jaxsafe.JointLimits.check`, and with a
+  ``scene``, :func:`limits_within_travel_range`."""
+  limits.check(who)
+  if scene is not None:
+    limits_within_travel_range(who, scene, limits)
+
+
+def limits_within_travel_range(who: str, scene, limits) -> None:
+  """ValueError naming the joint where concrete position limits leave the model
+  range that the scene's motion bound relies on (``Scene.joint_travel_range``:
+  slide joints between a hinge and a geom). Traced limits: in the graph
+  (``jaxsafe.asb.verdict``: NON_FINITE_INPUT, invalid input)."""
+  if is_traced((limits.q_min, limits.q_max)):
+    return
+  rng = np.asarray(scene.joint_travel_range, np.float64)
+  q_min, q_max = np.asarray(limits.q_min, np.float64), np.asarray(limits.q_max, np.float64)
+  for k in np.flatnonzero((q_min < rng[:, 0]) | (q_max > rng[:, 1])):
+    raise ValueError(
+        f"{who}: joint {k} ({scene.joint_names[k]!r}): limits [{q_min[k]}, {q_max[k]}] leave "
+        f"the model range [{rng[k, 0]}, {rng[k, 1]}] (jnt_range) that the scene's motion bound "
+        "relies on for this slide joint (it lengthens the lever of a hinge before it); "
+        "widen the joint's range in the model or narrow the limits")
+
+
+def stop_arguments(who: str, dt, alpha=1.0) -> None:
+  """Concrete ``dt`` (finite, > 0) and ``alpha`` (in (0, 1]) of the closed-form stop (32);
+  traced values pass (the ASB checks turn bad ones into NON_FINITE_INPUT)."""
+  if is_concrete(dt):
+    d = np.asarray(dt, np.float64)
+    if not np.all(np.isfinite(d) & (d > 0)):
+      raise ValueError(f"{who}: dt must be a finite number > 0, got {dt!r}")
+  if is_concrete(alpha):
+    a = np.asarray(alpha, np.float64)
+    if not np.all(np.isfinite(a) & (a > 0) & (a <= 1)):
+      raise ValueError(f"{who}: alpha (the deceleration scale of (32)) must be in (0, 1], "
+                       f"got {alpha!r}")

@@ -70,7 +70,7 @@ def test_asb_check_rejects_bad_dt(tmp_path, capsys):
 @pytest.mark.parametrize("option, value", [
     ("--dt", "0"), ("--dt", "nan"), ("--alpha", "0"), ("--alpha", "1.5"),
     ("--clearance", "-0.01"), ("--budget", "0"), ("--batch", "0"), ("--v-max", "-1"),
-    ("--envelope", "-0.1"),
+    ("--envelope", "-0.1"), ("--seed", "-1"),
 ])
 def test_bad_options_are_refused_before_any_work(tmp_path, capsys, option, value):
   _refused(capsys, ["asb-check", "--scene", "plane", option, value, "--out", str(tmp_path)],
@@ -216,7 +216,10 @@ def test_simulate_writes_results_figures_and_refuses_bad_input(tmp_path, capsys)
   assert trace["q"].shape == (151, 3) and trace["self_distance"].shape == (151,)
   capsys.readouterr()
   for argv, word in ((["--dt", "-1"], "--dt"), (["--duration", "0"], "--duration"),
-                     (["--substeps", "0"], "--substeps")):
+                     (["--substeps", "0"], "--substeps"), (["--substeps", "100000000"], "--substeps"),
+                     (["--dt", "1e10"], "at least one control period"),
+                     (["--duration", "1e12"], "shorten the run"),
+                     (["--duration", "inf"], "--duration")):
     rc = cli.main(["simulate", "--experiment", "1", "--out", str(tmp_path / "bad")] + argv)
     err = capsys.readouterr().err
     assert rc == 2 and "Traceback" not in err and word in err, err

@@ -326,6 +326,13 @@ def test_cli_writes_npz_summary_figure_and_skips_a_render_without_gl(empty_map, 
     bad = parser.parse_args(["sweep", "--scene", "empty", "--slice", "phase:0", "--grid", "4", "4",
                              "--render-cell", "4", "0", "--out", str(tmp_path / "bad")])
     bad.func(bad)
+  for extra, words in ((["--clearance", "-1"], "--clearance must be a finite number >= 0"),
+                       (["--rows-per-chunk", "0"], "--rows-per-chunk must be an integer >= 1"),
+                       (["--devices", "abc"], "--devices must be 'all' or a number >= 1")):
+    with pytest.raises(ValueError, match=words):   # the CLI's one-line errors (InputError)
+      bad = parser.parse_args(["sweep", "--scene", "empty", "--slice", "phase:0", "--grid", "4",
+                               "4", "--out", str(tmp_path / "bad"), *extra])
+      bad.func(bad)
 
 
 @pytest.mark.slow   # a child process starts OpenGL (seconds)

@@ -50,6 +50,7 @@ def _check_arguments(who, scene, limits, q, qdot, dt, alpha, clearance, mode, bu
   if limits.n != scene.n:
     raise ValueError(f"{who}: limits have {limits.n} joints, the scene has {scene.n} "
                      f"({scene.joint_names})")
+  validation.joint_limits(who, limits, scene)
   for name, x in (("q", q), ("qdot", qdot)):
     validation.joint_positions(scene, name, x, who, batched=batched)
   if np.shape(q) != np.shape(qdot):

@@ -12,6 +12,13 @@ __all__ = ["describe_result", "reason_counts", "summarize_results", "describe", 
 
 def describe_result(scene: Scene, result: AsbResult, i: int) -> str:
   """One line saying what happened to candidate ``i`` of a batched result."""
+  size = int(np.size(result.reason))
+  if np.ndim(result.reason) != 1:
+    raise ValueError(f"describe_result: result must be batched (reason of shape (B,)), got "
+                     f"shape {np.shape(result.reason)}")
+  if not isinstance(i, (int, np.integer)) or isinstance(i, bool) or not -size <= i < size:
+    raise IndexError(f"describe_result: candidate index {i!r} is out of range for a batch of "
+                     f"{size}")
   r = Reason(int(result.reason[i]))
   if r == Reason.SAFE:
     return (f"safe: stops in {float(result.stop_time[i]):.3f} s, min distance "

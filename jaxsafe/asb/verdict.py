@@ -41,7 +41,7 @@ class Reason(enum.IntEnum):
   """Why a candidate is (not) safe. ``SAFE`` is the only safe code."""
 
   SAFE = 0
-  NON_FINITE_INPUT = 1        # q, qdot, dt, alpha or clearance not finite / invalid
+  NON_FINITE_INPUT = 1        # q, qdot, dt, alpha, clearance or limits not finite / invalid
   INITIAL_POSITION_LIMIT = 2  # q(0) outside the controller position limits
   INITIAL_VELOCITY_LIMIT = 3  # qdot(0) outside [v_min, v_max]
   INITIAL_COLLISION = 4       # a pair closer than the clearance at t = 0
@@ -223,11 +223,19 @@ def _joint_limit_violation(limits, q0, qdot0, dt, alpha, k_end, lo, hi):
   return bad_end.any(), first[joint], joint.astype(jnp.int32)
 
 
-def _initial_checks(limits, q, qdot, dt, alpha, clearance):
-  """Reason code for the start state alone (before any distance)."""
+def _initial_checks(scene, limits, q, qdot, dt, alpha, clearance):
+  """Reason code for the start state alone (before any distance).
+
+  Invalid traced limits (``JointLimits.valid``), or position limits that leave
+  the model range the motion bound relies on (``Scene.joint_travel_range``),
+  are invalid input: concrete ones are refused before tracing.
+  """
+  travel = jnp.asarray(scene.joint_travel_range, limits.dtype)
+  limits_ok = (limits.valid() & jnp.all(limits.q_min >= travel[:, 0])
+               & jnp.all(limits.q_max <= travel[:, 1]))
   finite = (jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qdot)) & jnp.isfinite(dt)
             & (dt > 0) & jnp.isfinite(alpha) & (alpha > 0) & (alpha <= 1)
-            & jnp.isfinite(clearance))
+            & jnp.isfinite(clearance) & (clearance >= 0) & limits_ok)
   lo, hi = checked_position_limits(limits)
   pos_bad = jnp.any((q < lo) | (q > hi))
   vel_bad = jnp.any((qdot < limits.v_min) | (qdot > limits.v_max))
@@ -283,7 +291,7 @@ def prepare_candidate(scene: Scene, limits: JointLimits, q, qdot, dt, alpha, cle
   clearance = jnp.asarray(scene.clearance if clearance is None else clearance, dtype)
   if tolerance is None:
     tolerance = 0.0 if dtype == jnp.float64 else 1e-5
-  reason0 = _initial_checks(limits, q, qdot, dt, alpha, clearance)
+  reason0 = _initial_checks(scene, limits, q, qdot, dt, alpha, clearance)
   ok0 = reason0 == Reason.SAFE
   # sanitise so that the closed forms below stay finite for rejected inputs
   q_s = jnp.where(ok0, q, 0.5 * (limits.q_min + limits.q_max))

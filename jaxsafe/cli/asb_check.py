@@ -77,6 +77,8 @@ def _check_options(args):
     raise InputError(f"--batch must be >= 1, got {args.batch}")
   if args.budget < 1:
     raise InputError(f"--budget must be >= 1, got {args.budget}")
+  if args.seed < 0:
+    raise InputError(f"--seed must be an integer >= 0, got {args.seed}")
   if args.states is not None and not os.path.isfile(args.states):
     raise InputError(f"--states {args.states!r}: no such file")
   if args.scene not in BUNDLED and not os.path.isfile(args.scene):

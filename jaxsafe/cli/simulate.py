@@ -53,12 +53,16 @@ def run(args) -> int:
 
   if args.dt is not None and not (args.dt > 0 and np.isfinite(args.dt)):
     raise ValueError(f"--dt must be a finite number > 0, got {args.dt}")
-  if not (args.servo_time_constant > 0 and args.substeps >= 1):
-    raise ValueError("--servo-time-constant must be > 0 and --substeps >= 1")
-  if args.duration is not None and not args.duration > 0:
-    raise ValueError(f"--duration must be > 0, got {args.duration}")
-  os.makedirs(args.out, exist_ok=True)
+  if not (args.servo_time_constant > 0 and 1 <= args.substeps <= 1000):
+    raise ValueError("--servo-time-constant must be > 0 and --substeps in 1..1000, got "
+                     f"{args.servo_time_constant} and {args.substeps}")
+  if args.duration is not None and not (args.duration > 0 and np.isfinite(args.duration)):
+    raise ValueError(f"--duration must be a finite number > 0, got {args.duration}")
   modes = (args.mode,) if args.mode else _DEFAULT_MODES[args.experiment]
+  for mode in modes:   # every setting refused before any run (--dt vs --duration)
+    experiment(args.experiment, mode, dt=args.dt, duration=args.duration,
+               smooth_policy=args.smooth_policy)
+  os.makedirs(args.out, exist_ok=True)
   runs = {}
   for mode in modes:
     exp = experiment(args.experiment, mode, dt=args.dt, duration=args.duration,

@@ -7,6 +7,8 @@ import os
 import platform
 import time
 
+from jaxsafe.cli.common import InputError, check_option
+
 __all__ = ["add_parser"]
 
 _SLICE_HELP = ("phase:J (q_J against qdot_J), pair:I,J (q_I against q_J at --qdot), or "
@@ -134,7 +136,16 @@ def run(args) -> int:
     raise ValueError(f"--grid needs at least 2 x 2 points, got {args.grid}")
   if not (args.dt > 0 and np.isfinite(args.dt)):
     raise ValueError(f"--dt must be a finite number > 0, got {args.dt}")
-  devices = "all" if args.devices == "all" else int(args.devices)
+  if args.clearance is not None:
+    check_option("--clearance", args.clearance, low=0.0)
+  if args.rows_per_chunk is not None and args.rows_per_chunk < 1:
+    raise InputError(f"--rows-per-chunk must be an integer >= 1, got {args.rows_per_chunk}")
+  if args.devices == "all":
+    devices = "all"
+  elif args.devices.isdigit() and int(args.devices) >= 1:
+    devices = int(args.devices)
+  else:
+    raise InputError(f"--devices must be 'all' or a number >= 1, got {args.devices!r}")
   scene = (load_bundled_scene(args.scene) if args.scene in BUNDLED_SCENES
            else Scene.from_mjcf(args.scene))
   limits = scene.limits

@@ -74,6 +74,20 @@ class Experiment:
   speed: float                 # site speed toward a waypoint [m/s]
   mode_of_waypoints: str       # "velocity" or "target"
 
+  # a run longer than this many control periods is refused (memory: the trace
+  # keeps every step's diagnostics)
+  MAX_STEPS = 2_000_000
+
+  def __post_init__(self):
+    steps = self.duration / self.config.dt
+    if not (np.isfinite(steps) and round(steps) >= 1):
+      raise ValueError(f"experiment {self.number}: duration {self.duration} s must cover at least "
+                       f"one control period dt = {self.config.dt} s")
+    if round(steps) > self.MAX_STEPS:
+      raise ValueError(f"experiment {self.number}: duration {self.duration} s at dt = "
+                       f"{self.config.dt} s is {round(steps):.3g} control periods, more than "
+                       f"{self.MAX_STEPS:,}; shorten the run")
+
   @property
   def num_steps(self) -> int:
     return int(round(self.duration / self.config.dt))

@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from jaxsafe import validation
 from jaxsafe.constraints import joint_command_bounds
 from jaxsafe.control_law import CommandStatus, command_solved, project_command
 from jaxsafe.controller.config import ControllerConfig
@@ -79,7 +80,8 @@ class StepInfo(NamedTuple):
     active_smooth_rows: (nbody,) bool, F_C rows active.
     smooth_rows_used: bool, F_C was part of the QP (Algorithm 2's test passed,
       or the rows were loosened: ``ControllerConfig.smooth_policy``).
-    min_distance: smallest body clearance value at q(k) [m].
+    min_distance: smallest clearance value to the environment at q(k), over the
+      robot bodies' closest pairs (self pairs not included) [m].
     asb_evaluations: int32 distance evaluations used by the ASB checks.
   """
 
@@ -176,7 +178,15 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
   """
   n = scene.n
   if limits.n != n:
-    raise ValueError(f"limits have {limits.n} joints, the scene has {n}")
+    raise ValueError(f"make_controller: limits have {limits.n} joints, the scene has {n}")
+  validation.joint_limits("make_controller", limits, scene)
+  if config.active_joints is not None:
+    idx = config.active_joints
+    if (isinstance(idx, (str, bytes)) or not all(isinstance(i, (int, np.integer)) for i in idx)
+        or not len(idx) or len(set(int(i) for i in idx)) != len(idx)
+        or not all(0 <= int(i) < n for i in idx)):
+      raise ValueError(f"ControllerConfig.active_joints must be distinct joint indices in "
+                       f"0..{n - 1} of {scene.joint_names}, at least one; got {idx!r}")
   dtype = limits.dtype
   dt = config.dt
   nbody = len(scene.robot_bodies)
@@ -213,6 +223,10 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     return ControllerState(q0, qdot0, jnp.asarray(0, jnp.int32), _empty_info(n, n_obstacle_rows, nbody, dtype))
 
   def step(state: ControllerState, q, qdot, desired):
+    for name, x in (("q", q), ("qdot", qdot)):
+      if jnp.shape(x) != (n,):  # shapes are static: checked while tracing
+        raise ValueError(f"Controller.step: {name} must have shape ({n},) (one entry per "
+                         f"joint {scene.joint_names}; vmap for a batch), got {jnp.shape(x)}")
     q = jnp.asarray(q, dtype)
     qdot = jnp.asarray(qdot, dtype)
     desired = jnp.asarray(desired, dtype)

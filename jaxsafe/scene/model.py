@@ -67,6 +67,11 @@ class Scene:
     motion_bound: (G, n) coefficients L [m/rad for hinges, 1 for slides]: over
       any joint motion, a point of robot geom g moves at most
       ``sum_j L[g, j] |dq_j|`` when every joint moves monotonically.
+    joint_travel_range: (n, 2) the model range (``jnt_range``) of each robot
+      slide joint whose travel the motion bound relies on (a slide between a
+      hinge and a geom lengthens the hinge's lever), ``(-inf, inf)`` for the
+      other joints: limits that let such a joint leave it are refused
+      (:func:`jaxsafe.validation.limits_within_travel_range`).
     pair_motion_bound: (P, n): a pair's distance changes by at most
       ``sum_j pair_motion_bound[p, j] |dq_j|`` (``motion.pair_motion_bound``,
       tightened for plane pairs by ``motion.plane_pair_factors``).
@@ -97,6 +102,7 @@ class Scene:
   robot_geoms: np.ndarray
   pair_robot_geom: np.ndarray
   motion_bound: np.ndarray
+  joint_travel_range: np.ndarray
   joint_ancestor: np.ndarray
   clearance: float
   pair_groups: tuple
@@ -170,7 +176,7 @@ class Scene:
     geom_a = np.searchsorted(robot_geoms, pairs[:, 0])
     geom_b = np.where(is_self, np.searchsorted(robot_geoms, pairs[:, 1]), -1)
     geom_ancestor = ancestor[m.geom_bodyid[robot_geoms]]
-    L = scene_motion.motion_bound(m, joint_ids, robot_geoms, ancestor)
+    L, travel_range = scene_motion.motion_bound(m, joint_ids, robot_geoms, ancestor)
     plane_factor = scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self)
     Lp = scene_motion.pair_motion_bound(L, geom_a, geom_b, geom_ancestor) * plane_factor
     limits, limits_error, clearance = limits_from_model(m, joint_ids, names)
@@ -185,7 +191,8 @@ class Scene:
                pair_body=np.where(is_self, -1, np.searchsorted(
                    robot_bodies, m.geom_bodyid[pairs[:, 0]])),
                robot_geoms=robot_geoms, pair_robot_geom=geom_a,
-               motion_bound=L, joint_ancestor=ancestor[robot_bodies], clearance=clearance,
+               motion_bound=L, joint_travel_range=travel_range,
+               joint_ancestor=ancestor[robot_bodies], clearance=clearance,
                pair_groups=groups, pair_is_self=is_self, self_collision=self_collision,
                pair_robot_geom_b=geom_b,
                pair_motion_bound=Lp,

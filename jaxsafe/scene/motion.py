@@ -25,8 +25,9 @@ __all__ = ["motion_bound", "pair_motion_bound", "plane_pair_factors", "LocalMoti
            "rows_times"]
 
 
-def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndarray:
-  """(G, n) bound L[g, j] on the speed of any point of geom g per unit |qdot_j|.
+def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> tuple[np.ndarray, np.ndarray]:
+  """(G, n) bound L[g, j] on the speed of any point of geom g per unit |qdot_j|, and the
+  (n, 2) joint ranges it relies on.
 
   For a hinge j, a point P of geom g moves at ``|axis_j x (P - anchor_j)| <=
   |P - anchor_j|`` per rad. ``|P - anchor_j|`` is bounded over all
@@ -39,26 +40,45 @@ def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndar
   ``|geom_pos| + geom_rbound``. For a slide joint j the bound is 1.
   Joints not in the robot are held at qpos0 but treated the same way.
 
+  The slide displacements come from the model's ``jnt_range``: the bound holds
+  only while those joints stay in it. ``travel_range[k]`` is that range for
+  each robot slide joint the bound relies on (``(-inf, inf)`` for the others);
+  checks refuse limits that let a joint leave it
+  (``jaxsafe.validation.limits_within_travel_range``).
+
   Args:
     m: the model; joint_ids: (n,) robot joints; robot_geoms: (G,) geom ids;
     ancestor: (nbody, n) bool, joint k moves body b.
 
+  Returns:
+    ``(L (G, n), travel_range (n, 2))``.
+
   Raises:
-    ValueError: a joint without finite range between a robot joint and a geom.
+    ValueError: a joint without finite range between a robot joint and a geom
+      (naming it).
   """
   n = len(joint_ids)
   L = np.zeros((len(robot_geoms), n))
   parent = m.body_parentid
+  relied_on = set()   # slide joints whose range enters L
+  unbounded = []
 
   def joint_extent(jj):
     if m.jnt_type[jj] == HINGE:
       return 2.0 * np.linalg.norm(m.jnt_pos[jj])
     if m.jnt_type[jj] == SLIDE:
       adr = m.jnt_qposadr[jj]
-      lo, hi = (m.jnt_range[jj] if m.jnt_limited[jj] else (-np.inf, np.inf))
+      if not m.jnt_limited[jj]:
+        unbounded.append(jj)
+        return np.inf
+      relied_on.add(int(jj))
+      lo, hi = m.jnt_range[jj]
       return max(abs(lo - m.qpos0[adr]), abs(hi - m.qpos0[adr]))
     # ball/free joints (held fixed at qpos0 for the robot, but be safe)
-    return 2.0 * np.linalg.norm(m.jnt_pos[jj]) if m.jnt_type[jj] == int(mujoco.mjtJoint.mjJNT_BALL) else np.inf
+    if m.jnt_type[jj] == int(mujoco.mjtJoint.mjJNT_BALL):
+      return 2.0 * np.linalg.norm(m.jnt_pos[jj])
+    unbounded.append(jj)
+    return np.inf
 
   def body_hop(b):
     """Bound on |origin(b) - origin(parent(b))| over configurations."""
@@ -88,9 +108,15 @@ def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> np.ndar
         c = parent[c]
       L[gi, k] = dist + tail
   if not np.all(np.isfinite(L)):
-    raise ValueError("a joint without finite range lies between a robot joint and a robot geom:"
-                     " the motion bound is infinite")
-  return L
+    names = sorted({mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(j)) or f"#{j}"
+                    for j in unbounded})
+    raise ValueError(f"joint(s) {names} (unlimited slide or free) lie between a robot joint and "
+                     "a robot geom: the motion bound would be infinite; give them a range")
+  travel_range = np.tile([-np.inf, np.inf], (n, 1))
+  for k, jj in enumerate(joint_ids):
+    if int(jj) in relied_on:
+      travel_range[k] = m.jnt_range[jj]
+  return L, travel_range
 
 
 def pair_motion_bound(L: np.ndarray, geom_a: np.ndarray, geom_b: np.ndarray,

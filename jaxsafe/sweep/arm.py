@@ -44,6 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsafe import validation
 from jaxsafe.asb import Reason, asb_check
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
@@ -275,6 +276,7 @@ def sweep_arm(scene: Scene, slice_: EStateSlice, axes, *, limits: JointLimits | 
   if slice_.n != scene.n or limits.n != scene.n:
     raise ValueError(f"the scene has {scene.n} joints ({scene.joint_names}); the slice has "
                      f"{slice_.n}, the limits {limits.n}")
+  validation.joint_limits("sweep_arm", limits, scene)
   axes = tuple(np.asarray(a, np.float64) for a in axes)
   if len(axes) != slice_.ndim:
     raise ValueError(f"the slice has {slice_.ndim} directions, got {len(axes)} axes")

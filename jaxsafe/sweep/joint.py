@@ -63,7 +63,7 @@ def classify_joint_state(limits: JointLimits, q, qdot, dt) -> CellVerdict:
   viable only with a margin above the rounding bound.
   """
   dtype = limits.dtype
-  dt = validation.positive_scalar("dt", dt)
+  dt = validation.positive_scalar("dt", dt, dtype)
   q = jnp.asarray(q, dtype).reshape(1)
   qdot = jnp.asarray(qdot, dtype).reshape(1)
   instant_safe = estate_check(limits, q, qdot).instant_safe
@@ -155,7 +155,8 @@ def sweep_joint(
     :class:`SweepResult`.
   """
   limits = validation.single_joint("sweep_joint", limits)
-  dt = validation.positive_scalar("dt", dt)
+  validation.joint_limits("sweep_joint", limits)
+  dt = validation.positive_scalar("dt", dt, limits.dtype)
   validation.integer("rows_per_chunk", rows_per_chunk, "sweep_joint", low=1, optional=True)
   q_axis = _grid_axis("q_grid", q_grid, float(limits.q_min[0]), float(limits.q_max[0]))
   v_axis = _grid_axis("v_grid", v_grid, float(limits.v_min[0]), float(limits.v_max[0]))
