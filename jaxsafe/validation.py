@@ -191,6 +191,10 @@ def qp_arguments(who: str, arrays: dict, *, max_iter=None, tol=None, kkt_tol=Non
     if value is not None and _dtype_of(value).kind not in "biuf":
       raise ValueError(f"{who}: {name} must be a real (float or integer) array, "
                        f"got dtype {_dtype_of(value)}")
+  for name in ("P", "A"):   # the matrix that gives the number of variables
+    shape = np.shape(arrays[name]) if arrays.get(name) is not None else None
+    if shape is not None and len(shape) >= 1 and shape[-1] == 0:
+      raise ValueError(f"{who}: {name} has shape {shape}: at least one variable is needed")
   integer("max_iter", max_iter, who, low=0, optional=True)
   integer("max_outer", max_outer, who, low=0, optional=True)
   for name, value in (("tol", tol), ("kkt_tol", kkt_tol)):

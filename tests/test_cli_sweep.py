@@ -62,6 +62,7 @@ def test_grid_beyond_memory_is_refused_with_the_estimate(tmp_path, capsys):
     (["--v-max", "inf"], ("--v-max",)),
     (["--q-min", "2"], ("q_min",)),
     (["--float32", "--dt", "1e-50"], ("dt = 1e-50 is 0.0 in float32",)),
+    (["--q-min=-1e308", "--q-max=1e308"], ("q_grid", "too wide to grid")),
 ])
 def test_bad_options_are_one_line(tmp_path, capsys, argv, words):
   _refused(capsys, ["sweep-joint", *argv, "--out", str(tmp_path)], *words)

@@ -176,3 +176,17 @@ def test_describe_result_refuses_an_index_out_of_range():
   for i in (1, 5, -2):
     with pytest.raises(IndexError, match="out of range for a batch of 1"):
       jaxsafe.describe_result(scene, res, i)
+
+
+def test_controller_refuses_bad_active_joints_and_q_shapes():
+  scene = Scene.from_mjcf(SLIDE_LEVER.format(top=1))
+  limits = JointLimits.create(**WIDE)
+  config = lambda joints: controller.ControllerConfig(mode="compatible", task="joint",
+                                                      obstacles=False, active_joints=joints)
+  for joints in ((-1,), (0, 0), (5,), (), ("swing",)):
+    with pytest.raises(ValueError, match="active_joints must be distinct joint indices"):
+      controller.make_controller(scene, limits, config(joints))
+  ctrl = controller.make_controller(scene, limits, config((1,)))
+  state = ctrl.init(jnp.zeros(2))
+  with pytest.raises(ValueError, match=r"Controller.step: q must have shape \(2,\)"):
+    ctrl.step(state, jnp.zeros(3), jnp.zeros(2), jnp.zeros(2))

@@ -204,3 +204,18 @@ def test_checks_accept_integers_and_let_traced_values_through():
   assert validation.is_concrete(np.ones(2)) and not validation.is_traced(np.ones(2))
   with pytest.raises(ValueError, match=r"alpha must have shape \(\)"):
     jax.jit(lambda a: validation.real_scalar("alpha", a))(jnp.ones(2))
+
+
+def test_more_entry_points_name_their_bad_arguments(scene, limits):
+  """Found by an adversarial review: each bad argument named, lists accepted as arrays."""
+  with pytest.raises(ValueError, match="joints must be a list of joint names, got 'swing'"):
+    Scene.from_mjcf(XML, joints="swing")     # a string is not iterated letter by letter
+  with pytest.raises(ValueError, match="joints is empty"):
+    Scene.from_mjcf(XML, joints=[])
+  with pytest.raises(ValueError, match="random_candidates: batch must be an integer >= 0"):
+    asb.random_candidates(scene, limits, -1)
+  with pytest.raises(ValueError, match=r"solve_qp: P has shape \(0, 0\): at least one variable"):
+    qp.solve_qp(np.zeros((0, 0)), np.zeros(0))
+  res = asb.asb_check(scene, limits, [[0.0, 0.0]], [[0.0, 0.0]], 0.01, 1.0, 0.0, mode="sampled",
+                      num_steps=2)                                # nested lists are arrays
+  assert res.reason.shape == (1,)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxsafe import validation
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
 
@@ -25,6 +26,11 @@ def random_candidates(scene: Scene, limits: JointLimits, batch: int, seed: int =
   Returns:
     (q, qdot), each (B, n).
   """
+  validation.integer("batch", batch, "random_candidates", low=0)
+  validation.integer("seed", seed, "random_candidates", low=0)
+  validation.real_scalar("speed_fraction", speed_fraction, "random_candidates", low=0.0)
+  if limits.n != scene.n:
+    raise ValueError(f"random_candidates: limits have {limits.n} joints, the scene has {scene.n}")
   rng = np.random.default_rng(seed)
   lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
   q = rng.uniform(lo, hi, size=(batch, scene.n))

@@ -13,6 +13,7 @@ import warnings
 from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxsafe import validation
@@ -213,6 +214,7 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   _check_motion_bound("asb_check", motion_bound)
   if mode == "sampled" and num_steps is None:
     num_steps = stop_horizon_steps(limits, dt, alpha)
+  q, qdot = jnp.asarray(q), jnp.asarray(qdot)   # nested lists are arrays, not pytrees
   # the per-candidate kernels, vmapped here over the batch
   vm = lambda f: jax.vmap(f, in_axes=(0, 0, None, None, None))
   ctx = vm(functools.partial(prepare_candidate, scene, limits, tolerance=tolerance))(

@@ -107,7 +107,11 @@ def _limits(scene, args):
     try:
       return scene.limits
     except ValueError as e:
-      raise InputError(f"{e}; or pass --v-max and --a-max") from e
+      unlimited = [name for name, j in zip(scene.joint_names, scene.joint_ids)
+                   if not scene.mj_model.jnt_limited[j]]
+      hint = ("set range= on those joints in the model (position limits come only from it)"
+              if unlimited else "or pass --v-max and --a-max")
+      raise InputError(f"{e}; {hint}") from e
   try:
     base = scene.limits
   except ValueError:

@@ -64,6 +64,11 @@ def robot_joint_ids(m: mujoco.MjModel, joints) -> np.ndarray:
     if not joint_ids:
       raise ValueError("the model has no hinge or slide joint to use as robot joints")
     return np.asarray(joint_ids, int)
+  if isinstance(joints, (str, bytes)) or not all(isinstance(name, str) for name in joints):
+    raise ValueError(f"joints must be a list of joint names, got {joints!r}")
+  if not len(joints):
+    raise ValueError("joints is empty: name at least one robot joint (or None for every hinge "
+                     "and slide joint)")
   joint_ids = []
   for name in joints:
     j = mujoco.mj_name2id(m, J, name)

@@ -185,6 +185,9 @@ def _grid_axis(name, grid, lo, hi):
     if grid < 2:
       raise ValueError(f"{name} must have at least 2 points, got {grid}")
     pad = 0.1 * (hi - lo)
+    if not (np.isfinite(pad) and np.isfinite(lo - pad) and np.isfinite(hi + pad)):
+      raise ValueError(f"{name}: the limits [{lo:g}, {hi:g}] are too wide to grid (the span "
+                       "overflows); pass the grid points instead")
     return np.linspace(lo - pad, hi + pad, int(grid))
   axis = np.asarray(grid, dtype=np.float64)
   if axis.ndim != 1 or axis.size < 1:
