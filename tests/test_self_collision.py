@@ -400,3 +400,49 @@ def test_min_margin_is_each_pairs_own_margin_against_mujoco_c(arm_beside_post):
     if bool(rc.safe[i]):
       assert float(rc.min_margin[i]) >= 0
       assert float(rc.min_distance[i]) < clearance   # the self pair: not a violation
+
+
+# ------------------------------------------------ found by an adversarial review
+def _self_clearance_arm(e_s):
+  return Scene.from_mjcf(_planar_arm(CLEAR_END, extra=(
+      f'<custom><numeric name="jaxsafe/self_clearance" data="{e_s}"/></custom>')))
+
+
+def test_arm_map_refuses_a_checkpoint_of_another_self_clearance(tmp_path):
+  """The self clearance decides cells (violating_self_collision vs certified): a map
+  of the same arm with another e_s must not resume from the checkpoint (it did,
+  and reported cells 5 cm from each other as certified under e_s = 8 cm)."""
+  from jaxsafe.sweep import CheckpointMismatch
+  from jaxsafe.sweep.arm import scene_digest, slice_axes, sweep_arm
+  from jaxsafe.sweep.arm_slice import joint_phase_slice
+  a, b = _self_clearance_arm(0.0), _self_clearance_arm(0.08)
+  assert scene_digest(a) != scene_digest(b)
+  limits = _limits(a)
+  sl = joint_phase_slice(np.array([0.0, 2.4, 2.0]), 2)
+  axes = slice_axes(sl, limits, (4, 4))
+  ckpt = tmp_path / "map.npz"
+  common = dict(limits=limits, dt=0.02, devices=1, budget=8)
+  sweep_arm(a, sl, axes, checkpoint=ckpt, **common)
+  with pytest.raises(CheckpointMismatch, match="scene.model_sha256"):
+    sweep_arm(b, sl, axes, checkpoint=ckpt, **common)
+
+
+def test_controller_runs_on_a_robot_checked_only_against_itself():
+  """No environment pair at all (the planar arm has only its self pair): the step
+  ran into an empty reduction; now its F_O rows are the self pairs' and
+  min_distance (environment only) is +inf. closed_loop keeps the controller's
+  dtype (float32 limits, float64 start state)."""
+  from jaxsafe.controller import ControllerConfig, closed_loop, make_controller
+  scene = _self_clearance_arm(0.0)
+  assert len(scene.robot_bodies) == 0 and scene.num_self_pairs == 1
+  for dtype in (jnp.float64, jnp.float32):
+    ctrl = make_controller(scene, _limits(scene, dtype),
+                           ControllerConfig(mode="alg1", task="joint", dt=0.02))
+    q0 = np.zeros(scene.n)
+    trace = closed_loop(ctrl, q0, np.zeros(scene.n),
+                        lambda k, q, qdot, p: jnp.full(3, 0.8, q.dtype), 5)
+    assert trace.q.dtype == dtype
+    assert np.all(np.isinf(np.asarray(trace.info.min_distance)))
+    assert np.all(np.isfinite(np.asarray(trace.q)))
+    values = np.asarray(jax.vmap(scene.pair_distance_values)(trace.q.astype(jnp.float64)))
+    assert values.min() >= 0.0

@@ -50,8 +50,9 @@ def closed_loop(controller: Controller, q0, qdot0, desired_fn: Callable, num_ste
     :class:`LoopTrace`.
   """
   dt = controller.config.dt
-  q0 = jnp.asarray(q0)
-  qdot0 = jnp.asarray(qdot0, q0.dtype)
+  state0 = controller.init(q0, qdot0)
+  # the controller's dtype (its limits'), whatever the start state's
+  q0, qdot0 = state0.stop_q, state0.stop_qdot
 
   def body(carry, k):
     state, q, qdot = carry
@@ -60,7 +61,7 @@ def closed_loop(controller: Controller, q0, qdot0, desired_fn: Callable, num_ste
     q_next = q + dt * command  # Sect. 2, exact execution
     return (state, q_next, command), (q_next, command, desired, state.info)
 
-  init = (controller.init(q0, qdot0), q0, qdot0)
+  init = (state0, q0, qdot0)
   _, (qs, qdots, desired, info) = jax.lax.scan(body, init, jnp.arange(num_steps))
   return LoopTrace(jnp.concatenate([q0[None], qs]), jnp.concatenate([qdot0[None], qdots]),
                    desired, info)

@@ -325,7 +325,9 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
         command_status=res.status.astype(jnp.int32), active_bounds=active_bounds,
         active_obstacle_rows=obstacle_active & solved,
         active_smooth_rows=smooth_active & solved, smooth_rows_used=res.smooth_rows_used,
-        min_distance=jnp.min(clear.distance), asb_evaluations=evaluations)
+        # +inf without environment pairs (a robot checked only against itself)
+        min_distance=jnp.min(clear.distance, initial=jnp.inf),
+        asb_evaluations=evaluations)
     # The validated stop now starts at sigma(k+1) = (q(k) + dt qdot(k+1), qdot(k+1)).
     new_state = ControllerState(q + dt * command, command, state.step + 1, info)
     return command, new_state

@@ -174,7 +174,10 @@ def scene_digest(scene: Scene) -> dict[str, str]:
                "geom_pos", "geom_quat", "geom_contype", "geom_conaffinity"):
     a = np.ascontiguousarray(getattr(m, name))
     h.update(name.encode() + a.dtype.str.encode() + str(a.shape).encode() + a.tobytes())
-  for a in (scene.pairs, scene.joint_ids, scene.motion_bound, np.asarray(scene.clearance)):
+  # what decides a cell beyond the model: pairs, bounds and both clearances
+  for a in (scene.pairs, scene.pair_is_self, scene.joint_ids, scene.motion_bound,
+            scene.joint_travel_range, np.asarray(scene.clearance),
+            np.asarray(scene.self_clearance), np.asarray(scene.self_collision)):
     h.update(np.ascontiguousarray(a).tobytes())
   out["scene.model_sha256"] = h.hexdigest()
   return out
