@@ -13,13 +13,26 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsafe import validation
+
 __all__ = ["JointLimits"]
 
 _FIELDS = ("q_min", "q_max", "v_max", "a_max", "v_min", "a_min", "envelope")
 
 
-def _ordered(arrays):
-  return {f: arrays[f] for f in _FIELDS}
+# The rules of valid limits, one place for the concrete check (``_check_values``,
+# naming the joint) and the in-graph one (``JointLimits.valid``): each a predicate
+# on the fields (numpy or jax arrays) and its message.
+_RULES = (
+    (lambda a: a["q_min"] < a["q_max"], "q_min = {q_min} must be < q_max = {q_max}"),
+    (lambda a: a["v_max"] > 0, "v_max = {v_max} must be > 0"),
+    (lambda a: a["v_min"] < 0, "v_min = {v_min} must be < 0"),
+    (lambda a: a["a_max"] > 0, "a_max = {a_max} must be > 0"),
+    (lambda a: a["a_min"] < 0, "a_min = {a_min} must be < 0"),
+    (lambda a: a["envelope"] >= 0, "envelope = {envelope} must be >= 0"),
+    (lambda a: a["q_min"] + a["envelope"] < a["q_max"] - a["envelope"],
+     "envelope = {envelope} leaves no room in [{q_min}, {q_max}]"),
+)
 
 
 def _check_values(arrays: dict, names, who: str) -> None:
@@ -35,23 +48,11 @@ def _check_values(arrays: dict, names, who: str) -> None:
     arr = arrays[field]
     for i in np.flatnonzero(~np.isfinite(arr)):
       fail(i, f"{field} = {arr[i]} is not finite")
-  a = arrays
-  for i in range(len(a["q_min"])):
-    if not a["q_min"][i] < a["q_max"][i]:
-      fail(i, f"q_min = {a['q_min'][i]} must be < q_max = {a['q_max'][i]}")
-    if not a["v_max"][i] > 0:
-      fail(i, f"v_max = {a['v_max'][i]} must be > 0")
-    if not a["v_min"][i] < 0:
-      fail(i, f"v_min = {a['v_min'][i]} must be < 0")
-    if not a["a_max"][i] > 0:
-      fail(i, f"a_max = {a['a_max'][i]} must be > 0")
-    if not a["a_min"][i] < 0:
-      fail(i, f"a_min = {a['a_min'][i]} must be < 0")
-    if not a["envelope"][i] >= 0:
-      fail(i, f"envelope = {a['envelope'][i]} must be >= 0")
-    if not a["q_min"][i] + a["envelope"][i] < a["q_max"][i] - a["envelope"][i]:
-      fail(i, f"envelope = {a['envelope'][i]} leaves no room in "
-           f"[{a['q_min'][i]}, {a['q_max'][i]}]")
+  holds = [rule(arrays) for rule, _ in _RULES]
+  for i in range(len(arrays["q_min"])):
+    for ok, (_, message) in zip(holds, _RULES):
+      if not ok[i]:
+        fail(i, message.format(**{f: arrays[f][i] for f in _FIELDS}))
 
 
 @jax.tree_util.register_dataclass
@@ -142,7 +143,7 @@ class JointLimits:
     dtype = jnp.dtype(dtype or jnp.result_type(float))
     if not jnp.issubdtype(dtype, jnp.floating):
       raise ValueError(f"JointLimits.create: dtype must be a floating type, got {dtype}")
-    limits = cls(**{f: jnp.asarray(v, dtype=dtype) for f, v in _ordered(arrays).items()},
+    limits = cls(**{f: jnp.asarray(v, dtype=dtype) for f, v in arrays.items()},
                  names=names)
     # the cast may overflow (1e39 -> inf in float32) or underflow (1e-50 -> 0)
     limits.check(f"JointLimits.create (in {dtype})")
@@ -171,13 +172,9 @@ class JointLimits:
   def check(self, who: str = "JointLimits") -> None:
     """Raises ValueError naming the joint and the field where concrete values are
     invalid (the rules of :meth:`create`); a no-op for traced limits."""
-    leaves = [getattr(self, f) for f in _FIELDS]
-    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+    if not validation.is_concrete(tuple(getattr(self, f) for f in _FIELDS)):
       return
-    try:
-      arrays = {f: np.asarray(getattr(self, f)) for f in _FIELDS}
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-      return
+    arrays = {f: np.asarray(getattr(self, f)) for f in _FIELDS}
     shapes = {f: a.shape for f, a in arrays.items()}
     if len(set(shapes.values())) != 1 or arrays["q_min"].ndim != 1:
       raise ValueError(f"{who}: every field must have shape (n,), got {shapes}")
@@ -188,13 +185,13 @@ class JointLimits:
 
   def valid(self):
     """In-graph form of :meth:`check`: a bool scalar, True where every rule holds."""
+    fields = {f: getattr(self, f) for f in _FIELDS}
     ok = jnp.asarray(True)
-    for f in _FIELDS:
-      ok = ok & jnp.all(jnp.isfinite(getattr(self, f)))
-    lo, hi = self.controller_position_limits()
-    return (ok & jnp.all(self.q_min < self.q_max) & jnp.all(self.v_min < 0)
-            & jnp.all(self.v_max > 0) & jnp.all(self.a_min < 0) & jnp.all(self.a_max > 0)
-            & jnp.all(self.envelope >= 0) & jnp.all(lo < hi))
+    for x in fields.values():
+      ok = ok & jnp.all(jnp.isfinite(x))
+    for rule, _ in _RULES:
+      ok = ok & jnp.all(rule(fields))
+    return ok
 
   def controller_position_limits(self) -> tuple[jax.Array, jax.Array]:
     """Position limits the controller enforces: shrunk by the envelope e_j."""

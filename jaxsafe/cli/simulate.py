@@ -59,14 +59,12 @@ def run(args) -> int:
   if args.duration is not None and not (args.duration > 0 and np.isfinite(args.duration)):
     raise ValueError(f"--duration must be a finite number > 0, got {args.duration}")
   modes = (args.mode,) if args.mode else _DEFAULT_MODES[args.experiment]
-  for mode in modes:   # every setting refused before any run (--dt vs --duration)
-    experiment(args.experiment, mode, dt=args.dt, duration=args.duration,
-               smooth_policy=args.smooth_policy)
+  # every setting refused (--dt vs --duration) before any run or output
+  experiments = {mode: experiment(args.experiment, mode, dt=args.dt, duration=args.duration,
+                                  smooth_policy=args.smooth_policy) for mode in modes}
   os.makedirs(args.out, exist_ok=True)
   runs = {}
-  for mode in modes:
-    exp = experiment(args.experiment, mode, dt=args.dt, duration=args.duration,
-                     smooth_policy=args.smooth_policy)
+  for mode, exp in experiments.items():
     t0 = time.perf_counter()
     if args.execution == "mjx":
       trace, tracking = run_experiment_mjx(exp, args.servo_time_constant, args.substeps)
