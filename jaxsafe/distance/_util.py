@@ -50,6 +50,27 @@ def any_perpendicular(u: Array) -> Array:
   return normalize(jnp.cross(u, e), jnp.array([1.0, 0.0, 0.0], u.dtype))
 
 
+def mat_vec(a: Array, v: Array) -> Array:
+  """``a @ v`` for (..., 3, 3) and (..., 3), as a product-sum.
+
+  XLA CPU compiles each small dot (vmapped: a batched dot) to a kernel of its
+  own; the product-sum fuses with its neighbours and compiles faster (the
+  robot FK of the cutter head 0.71 -> 0.31 s; summing the three terms by hand
+  is slower still: 0.88 s). The same values up to rounding.
+  """
+  return jnp.sum(a * v[..., None, :], axis=-1)
+
+
+def mat_t_vec(a: Array, v: Array) -> Array:
+  """``a.T @ v`` for (..., 3, 3) and (..., 3) (as :func:`mat_vec`)."""
+  return jnp.sum(a * v[..., :, None], axis=-2)
+
+
+def mat_mat(a: Array, b: Array) -> Array:
+  """``a @ b`` for (..., 3, 3) matrices (as :func:`mat_vec`)."""
+  return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
 def safe_div(a: Array, b: Array, default: float = 0.0,
              thr: float | Array | None = None) -> Array:
   """``a / b`` where ``|b| > thr``; ``default`` elsewhere (finite gradients)."""

@@ -23,7 +23,8 @@ import jax.numpy as jnp
 from jax import lax
 
 from jaxsafe.distance._types import GeomDistance
-from jaxsafe.distance._util import any_perpendicular, normalize, safe_div, safe_norm, tiny
+from jaxsafe.distance._util import (any_perpendicular, mat_t_vec, mat_vec, normalize, safe_div,
+                                    safe_norm, tiny)
 
 Array = jax.Array
 _sg = lax.stop_gradient
@@ -166,9 +167,9 @@ def _box_point_local(h: Array, p: Array):
 
 def box_point(pos: Array, mat: Array, h: Array, x: Array):
   """Core result between a box (a) and a point ``x`` (b), world frame."""
-  p = mat.T @ (x - pos)
+  p = mat_t_vec(mat, x - pos)
   sd, q, n = _box_point_local(h, p)
-  return sd, pos + mat @ q, x, mat @ n
+  return sd, pos + mat_vec(mat, q), x, mat_vec(mat, n)
 
 
 def _box_sq_outside(h: Array, p: Array) -> Array:
@@ -320,7 +321,7 @@ def cylinder_point(pos: Array, mat: Array, radius: Array, half_height: Array,
                    x: Array):
   """Core result between a solid cylinder (a) and a point ``x`` (b), exact."""
   dt = x.dtype
-  p = mat.T @ (x - pos)
+  p = mat_t_vec(mat, x - pos)
   rho = safe_norm(p[:2])
   radial = normalize(jnp.concatenate([p[:2], jnp.zeros(1, dt)]),
                      jnp.array([1.0, 0.0, 0.0], dt))
@@ -342,4 +343,4 @@ def cylinder_point(pos: Array, mat: Array, radius: Array, half_height: Array,
   sd = jnp.where(outside, safe_norm(delta), jnp.maximum(dr, dz))
   q = jnp.where(outside, q_out, q_in)
   n = jnp.where(outside, n_out, n_in)
-  return sd, pos + mat @ q, x, mat @ n
+  return sd, pos + mat_vec(mat, q), x, mat_vec(mat, n)

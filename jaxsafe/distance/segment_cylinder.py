@@ -52,6 +52,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from jaxsafe.distance import closed_form as cf
+from jaxsafe.distance._util import mat_t_vec
 
 Array = jax.Array
 _sg = lax.stop_gradient
@@ -111,8 +112,8 @@ def segment_cylinder(pos: Array, mat: Array, radius: Array, half_height: Array,
     above) when separated, an upper bound of the (negative) true signed
     distance when they intersect.
   """
-  c_l = mat.T @ (center - pos)
-  a_l = mat.T @ axis
+  c_l = mat_t_vec(mat, center - pos)
+  a_l = mat_t_vec(mat, axis)
   t, half_width = _bisect(lambda x: _slope(x, a_l, radius, half_height), c_l, a_l,
                           half_length, iterations)
   x = center + t * axis
@@ -163,8 +164,8 @@ def segment_box(pos: Array, mat: Array, h: Array, center: Array, axis: Array,
   distance: exact (never above) unless the segment enters the box, where it is
   an upper bound of the negative signed distance.
   """
-  c_l = mat.T @ (center - pos)
-  a_l = mat.T @ axis
+  c_l = mat_t_vec(mat, center - pos)
+  a_l = mat_t_vec(mat, axis)
   t, half_width = _bisect(lambda x: _box_slope(x, a_l, h), c_l, a_l, half_length,
                           iterations)
   x = center + t * axis

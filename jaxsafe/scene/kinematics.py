@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from jaxsafe.distance._util import mat_mat, mat_vec
 from jaxsafe.scene.pairs import HINGE, object_name
 
 if TYPE_CHECKING:
@@ -112,14 +113,14 @@ def kinematics_plan(m: mujoco.MjModel, joint_ids, ancestor, robot_geoms) -> Kine
 
 
 def _axis_angle_matrix(axis, angle):
-  """Rotation matrix about a unit ``axis`` by ``angle`` (Rodrigues)."""
-  x, y, z = axis[0], axis[1], axis[2]
-  zero = jnp.zeros_like(angle)
-  K = jnp.stack([jnp.stack([zero, -z + zero, y + zero]),
-                 jnp.stack([z + zero, zero, -x + zero]),
-                 jnp.stack([-y + zero, x + zero, zero])])
+  """Rotation matrix about a unit ``axis`` (numpy) by ``angle`` (Rodrigues:
+  ``I + sin K + (1 - cos) K^2``, K the cross-product matrix of the constant axis)."""
+  x, y, z = (float(v) for v in axis)
+  K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
   s, c = jnp.sin(angle), jnp.cos(angle)
-  return jnp.eye(3, dtype=K.dtype) + s * K + (1 - c) * (K @ K)
+  dt = jnp.result_type(angle)
+  return (jnp.asarray(np.eye(3), dt) + s * jnp.asarray(K, dt)
+          + (1 - c) * jnp.asarray(K @ K, dt))
 
 
 def _as_float(q):
@@ -141,18 +142,16 @@ def _body_poses(scene: Scene, q):
       pp, rp = pos[parent], rot[parent]
     else:
       pp, rp = (jnp.asarray(x, dt) for x in plan.static_pose[parent])
-    p = pp + rp @ jnp.asarray(bpos, dt)
-    r = rp @ jnp.asarray(brot, dt)
+    p = pp + mat_vec(rp, jnp.asarray(bpos, dt))
+    r = mat_mat(rp, jnp.asarray(brot, dt))
     for k, jtype, jpos, jaxis, q0 in joints:
       angle = q[k] - q0
-      jpos = jnp.asarray(jpos, dt)
-      jaxis = jnp.asarray(jaxis, dt)
-      anchor = p + r @ jpos
-      axis_w = r @ jaxis
+      anchor = p + mat_vec(r, jnp.asarray(jpos, dt))
+      axis_w = mat_vec(r, jnp.asarray(jaxis, dt))
       anchors[k], axes[k] = anchor, axis_w
       if jtype == HINGE:
-        r = r @ _axis_angle_matrix(jaxis, angle)
-        p = anchor - r @ jpos
+        r = mat_mat(r, _axis_angle_matrix(jaxis, angle))
+        p = anchor - mat_vec(r, jnp.asarray(jpos, dt))
       else:
         p = p + axis_w * angle
     pos[b], rot[b] = p, r
@@ -177,8 +176,15 @@ def robot_kinematics(scene: Scene, q):
   dt = q.dtype
   pos, rot, anchors, axes = _body_poses(scene, q)
   plan = scene.kinematics_plan
-  gpos = jnp.stack([pos[b] + rot[b] @ jnp.asarray(gp, dt) for b, gp, _ in plan.geoms])
-  gmat = jnp.stack([rot[b] @ jnp.asarray(gr, dt) for b, _, gr in plan.geoms])
+  if not plan.geoms:
+    return jnp.zeros((0, 3), dt), jnp.zeros((0, 3, 3), dt), anchors, axes
+  # each geom's body pose gathered from one stack, then one batched product
+  bodies = list(pos)
+  slot = np.array([bodies.index(b) for b, _, _ in plan.geoms])
+  bpos = jnp.stack([pos[b] for b in bodies])[slot]
+  brot = jnp.stack([rot[b] for b in bodies])[slot]
+  gpos = bpos + mat_vec(brot, jnp.asarray(np.stack([gp for _, gp, _ in plan.geoms]), dt))
+  gmat = mat_mat(brot, jnp.asarray(np.stack([gr for _, _, gr in plan.geoms]), dt))
   return gpos, gmat, anchors, axes
 
 
@@ -205,7 +211,7 @@ def site_kinematics(scene: Scene, site: int, q):
                      "is not on a body that the robot joints move")
   body, site_pos, moves = sites[site]
   pos, rot, anchors, axes = _body_poses(scene, q)
-  point = pos[body] + rot[body] @ jnp.asarray(site_pos, dt)
+  point = pos[body] + mat_vec(rot[body], jnp.asarray(site_pos, dt))
   return point, _masked_point_jacobian(scene, anchors, axes, point, jnp.asarray(moves))
 
 

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from jaxsafe.distance._util import mat_vec
 from jaxsafe.scene.pairs import HINGE, SLIDE
 
 __all__ = ["motion_bound", "pair_motion_bound", "plane_pair_factors", "LocalMotion",
@@ -318,7 +319,7 @@ def local_levers(plan: LocalMotion, gpos, gmat, anchors, axes):
       (:func:`jaxsafe.scene.kinematics.robot_kinematics`).
   """
   dtype = gpos.dtype
-  pts = gpos[:, None, :] + jnp.einsum("gij,gkj->gki", gmat, jnp.asarray(plan.offsets, dtype))
+  pts = gpos[:, None, :] + mat_vec(gmat[:, None], jnp.asarray(plan.offsets, dtype))
   rel = pts[:, :, None, :] - anchors[None, None, :, :]          # (G, 2, n, 3)
   to_axis = jnp.linalg.norm(jnp.cross(axes[None, None], rel), axis=-1)  # (G, 2, n)
   # |rel| <= L[g, j] (the global bound is a distance from the anchor): a static pad
@@ -387,7 +388,8 @@ def local_rows(plan: LocalMotion, lever, reach):
   valid for every monotone motion with ``|dq| <= reach`` (componentwise): the
   bound of such a motion is ``rows @ |dq|`` (the growth is evaluated at ``reach``)."""
   dtype = lever.dtype
-  per_geom = lever + jnp.asarray(plan.growth, dtype) @ reach     # (G, n)
+  # growth @ reach as a product-sum (a small dot compiles to a kernel of its own)
+  per_geom = lever + jnp.sum(jnp.asarray(plan.growth, dtype) * reach, axis=-1)   # (G, n)
   rows_geom = jnp.minimum(jnp.asarray(plan.L, dtype), per_geom)
   if plan.own.size == 0:
     return rows_geom, jnp.zeros((0, lever.shape[1]), dtype)
