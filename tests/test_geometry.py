@@ -967,3 +967,21 @@ def test_sphere_as_capsule_kernel_equals_the_sphere_kernel(kernel):
       assert ka_s[1] == 0.0 or ta != sphere   # the stale size[1] of a sphere is not used
       merged = kernel(ka, ka_s, pos[0], mat[0], kb, kb_s, pos[1], mat[1])
       np.testing.assert_allclose(float(merged.distance), float(own.distance), atol=1e-12)
+
+
+def test_small_products_match_matmul():
+  """The product-sums the FK and the kernels use instead of small dots equal matmul."""
+  from jaxsafe.distance._util import mat_mat, mat_t_vec, mat_vec
+  rng = np.random.default_rng(3)
+  a = rng.normal(size=(5, 4, 3, 3))
+  b = rng.normal(size=(5, 4, 3, 3))
+  v = rng.normal(size=(4, 3))
+  np.testing.assert_allclose(mat_mat(a, b), a @ b, rtol=1e-13, atol=1e-14)
+  np.testing.assert_allclose(mat_vec(a, v), np.einsum("...ij,...j->...i", a, v),
+                             rtol=1e-13, atol=1e-14)
+  np.testing.assert_allclose(mat_t_vec(a, v), np.einsum("...ji,...j->...i", a, v),
+                             rtol=1e-13, atol=1e-14)
+  jac = rng.normal(size=(6, 3, 7))   # non-square: a normal times a (3, n) Jacobian
+  nrm = rng.normal(size=(6, 3))
+  np.testing.assert_allclose(mat_t_vec(jac, nrm), np.einsum("bi,bij->bj", nrm, jac),
+                             rtol=1e-13, atol=1e-14)

@@ -51,7 +51,7 @@ def any_perpendicular(u: Array) -> Array:
 
 
 def mat_vec(a: Array, v: Array) -> Array:
-  """``a @ v`` for (..., 3, 3) and (..., 3), as a product-sum.
+  """``a @ v`` for (..., m, k) and (..., k) (broadcast), as a product-sum.
 
   XLA CPU compiles each small dot (vmapped: a batched dot) to a kernel of its
   own; the product-sum fuses with its neighbours and compiles faster (the
@@ -62,12 +62,12 @@ def mat_vec(a: Array, v: Array) -> Array:
 
 
 def mat_t_vec(a: Array, v: Array) -> Array:
-  """``a.T @ v`` for (..., 3, 3) and (..., 3) (as :func:`mat_vec`)."""
+  """``a.T @ v`` for (..., m, k) and (..., m) (as :func:`mat_vec`)."""
   return jnp.sum(a * v[..., :, None], axis=-2)
 
 
 def mat_mat(a: Array, b: Array) -> Array:
-  """``a @ b`` for (..., 3, 3) matrices (as :func:`mat_vec`)."""
+  """``a @ b`` for (..., m, k) and (..., k, l) (as :func:`mat_vec`)."""
   return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
 
 

@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 from jaxsafe.constraints import ControlConstraints
+from jaxsafe.distance._util import mat_t_vec
 from jaxsafe.geometry import (GeomDistance, geom_clearance, geom_distance, is_fast_clearance_pair,
                               kernel_sizes, kernel_types)
 from jaxsafe.scene import directional, kinematics, motion
@@ -269,7 +270,7 @@ def _line_jacobians(scene: Scene, res: GeomDistance, body_pair, anchors, axes):
   p = jnp.maximum(body_pair, 0)
   jac = jax.vmap(lambda pt, b: kinematics.point_jacobian(scene, anchors, axes, pt, b))(
       res.point_a[p], jnp.arange(len(scene.robot_bodies)))
-  return jnp.einsum("bi,bij->bj", res.normal[p], jac)
+  return mat_t_vec(jac, res.normal[p])     # normal^T J per body (a product-sum, as the FK)
 
 
 def _self_jacobians(scene: Scene, res: GeomDistance, anchors, axes):
@@ -280,7 +281,7 @@ def _self_jacobians(scene: Scene, res: GeomDistance, anchors, axes):
   jac = lambda pt, g: kinematics.point_jacobian_of_geom(scene, anchors, axes, pt, g)
   ja = jax.vmap(jac)(res.point_a[idx], jnp.asarray(scene.pair_robot_geom[idx]))
   jb = jax.vmap(jac)(res.point_b[idx], jnp.asarray(scene.pair_robot_geom_b[idx]))
-  return jnp.einsum("pi,pij->pj", res.normal[idx], ja - jb)
+  return mat_t_vec(ja - jb, res.normal[idx])
 
 
 def distances(scene: Scene, q) -> SceneDistances:

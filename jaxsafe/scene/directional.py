@@ -54,7 +54,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxsafe.distance._util import normalize
+from jaxsafe.distance._util import mat_t_vec, normalize
 from jaxsafe.scene.motion import rows_times
 
 __all__ = ["PAIRS_PER_GEOM", "DirectionalPlan", "directional_plan", "support_params",
@@ -223,23 +223,24 @@ def directional_terms(plan: DirectionalPlan, gpos, gmat, anchors, axes, normal, 
   params_a = jnp.asarray(plan.robot_params, dtype)[pg]           # (K, 8)
   sgn = jnp.asarray(sign, dtype)
   # local frame of the robot geom: h_A(d) = d . pos + support_value(R^T d)
-  n_loc = jnp.einsum("kij,ki->kj", ma, nvec)                      # (K, 3)
-  w_loc = jnp.einsum("kij,li->klj", ma, axes)                     # (K, n, 3)
+  # products as product-sums, not einsums: small dots compile to kernels of their own
+  n_loc = mat_t_vec(ma, nvec)                                     # (K, 3)
+  w_loc = mat_t_vec(ma[:, None], axes[None])                      # (K, n, 3)
   u_loc = sgn[None, :, None] * jnp.cross(n_loc[:, None, :], w_loc)   # R^T (s_k n x w_k)
   u = sgn[None, :, None] * jnp.cross(nvec[:, None, :], axes[None, :, :])
-  h_n = jnp.einsum("ki,ki->k", nvec, pa) + support_value(params_a, n_loc)
-  h_u = jnp.einsum("kli,ki->kl", u, pa) + support_value(params_a[:, None, :], u_loc)
+  h_n = jnp.sum(nvec * pa, axis=-1) + support_value(params_a, n_loc)
+  h_u = jnp.sum(u * pa[:, None], axis=-1) + support_value(params_a[:, None, :], u_loc)
   # environment: min_b n.b = n . pos_b - support_value_B(-R_b^T n); planes n . pos_b
   mb = take(plan.env_mat)
   pb = take(plan.env_pos)
-  low = (jnp.einsum("ki,ki->k", nvec, pb)
-         - support_value(take(plan.env_params), jnp.einsum("kij,ki->kj", mb, nvec)))
+  low = (jnp.sum(nvec * pb, axis=-1)
+         - support_value(take(plan.env_params), mat_t_vec(mb, nvec)))
   magnitude = take(plan.magnitude) + jnp.sqrt(jnp.sum(pa * pa, axis=1))
   g = low - h_n - 64 * eps * magnitude
   g = jnp.where(usable & jnp.isfinite(g), g, -jnp.inf)
   # first order: hinge c_k = h_A(u_k) - u_k . o_k, slide c_k = s_k n . w_k
-  c_hinge = h_u - jnp.einsum("kli,li->kl", u, anchors)
-  c_slide = sgn[None, :] * (nvec @ axes.T)
+  c_hinge = h_u - jnp.sum(u * anchors[None], axis=-1)
+  c_slide = sgn[None, :] * jnp.sum(nvec[:, None] * axes[None], axis=-1)
   c = jnp.where(jnp.asarray(plan.hinge)[None, :], c_hinge, c_slide)
   pad = 64 * eps * (magnitude[:, None] + jnp.sqrt(jnp.sum(anchors * anchors, axis=1))[None, :])
   c = jnp.maximum(c, 0.0) + pad
