@@ -185,7 +185,7 @@ def qp_arguments(who: str, arrays: dict, *, max_iter=None, tol=None, kkt_tol=Non
 
   Arrays (None: absent; A_eq / b_eq included) must be real; ``max_iter`` and ``max_outer``
   integers >= 0 (0: no working-set change / no proximal outer iteration); ``tol``,
-  ``kkt_tol`` > 0 and ``damping`` >= 0 where given and concrete.
+  ``kkt_tol`` in (0, 0.1) and ``damping`` >= 0 where given and concrete.
   """
   for name, value in arrays.items():
     if value is not None and _dtype_of(value).kind not in "biuf":
@@ -197,9 +197,10 @@ def qp_arguments(who: str, arrays: dict, *, max_iter=None, tol=None, kkt_tol=Non
       raise ValueError(f"{who}: {name} has shape {shape}: at least one variable is needed")
   integer("max_iter", max_iter, who, low=0, optional=True)
   integer("max_outer", max_outer, who, low=0, optional=True)
+  # scaled tolerances: 0.1 or more would make SOLVED say nothing
   for name, value in (("tol", tol), ("kkt_tol", kkt_tol)):
     if value is not None:
-      real_scalar(name, value, who, low=0.0, low_open=True)
+      real_scalar(name, value, who, low=0.0, low_open=True, high=0.1, high_open=True)
   if damping is not None:
     real_scalar("damping", damping, who, low=0.0)
 

@@ -175,6 +175,7 @@ def class_results(class_batch):
   box["b_eq"] = np.zeros_like(box["b_eq"])
   pbs["box_only_cond1e12"] = box
   pbs[REGRESSIONS] = _campaign_regressions()
+  pbs[SCALED] = _scaled_rows()
   args = [jnp.asarray(np.concatenate([pbs[name][k] for name in pbs])) for k in _KEYS]
   sols = {s: jax.tree_util.tree_map(np.asarray, class_batch[s](*args)) for s in SCHEDULES}
   out = {}
@@ -208,6 +209,33 @@ def _campaign_regressions():
   return out
 
 
+# Rows of norms 1e-6 .. 1e8 in one problem and objectives scaled 1e-6 .. 1e6
+# (red-team review 3): 54 of 64 such problems ended NOT_CONVERGED before the
+# rows were equilibrated (jaxsafe.qp.layer._row_scale) and the masked pivots
+# scaled (jaxsafe.qp.linalg.masked_matrix). The minimizer is the unscaled one.
+SCALED = "scaled_rows_and_objective"
+
+
+def _scaled_rows():
+  rng = np.random.default_rng(23)
+  pb = pad_equalities(random_class("well", rng, CLASS_COUNT))
+  pb["x_ref"] = np.stack([daqp_solve(pb, i)[0] for i in range(CLASS_COUNT)])
+  row = 10.0 ** rng.uniform(-6, 8, size=pb["h"].shape)
+  obj = 10.0 ** rng.uniform(-6, 6, size=(CLASS_COUNT, 1))
+  pb["G"] = pb["G"] * row[:, :, None]
+  pb["h"] = pb["h"] * row
+  pb["P"] = pb["P"] * obj[:, :, None]
+  pb["q"] = pb["q"] * obj
+  return pb
+
+
+def test_scaled_rows_and_objectives_are_solved(class_results):
+  pb, sols = class_results[SCALED]
+  for s, sol in sols.items():
+    np.testing.assert_array_equal(sol.status, QPStatus.SOLVED, err_msg=s)
+    np.testing.assert_allclose(sol.x, pb["x_ref"], atol=1e-6, err_msg=s)
+
+
 def test_campaign_regressions_are_solved_like_daqp(class_results):
   pb, sols = class_results[REGRESSIONS]
   for s, sol in sols.items():
@@ -222,7 +250,7 @@ def test_random_classes_statuses_are_right_and_at_least_daqps(class_results):
   """No INFEASIBLE on a feasible problem, no SOLVED on an infeasible one, no
   SOLVED worse than daqp's minimizer, at least as many solved as daqp."""
   for name, (pb, sols) in class_results.items():
-    if name == "box_only_cond1e12":
+    if name in ("box_only_cond1e12", SCALED):
       continue
     ref = [daqp_solve(pb, i) for i in range(CLASS_COUNT)]
     daqp_solved = sum(ok for _, ok in ref)
@@ -373,3 +401,63 @@ def test_qpsolvers_test_problems():
       if np.all(np.linalg.eigvalsh(P) > 1e-8 * np.abs(P).max()):   # unique minimizer
         np.testing.assert_allclose(x, x_ref, atol=1e-6 * (1 + np.abs(x_ref).max()),
                                    err_msg=(s, name))
+
+
+def test_statuses_of_semidefinite_unbounded_indefinite_and_scaled_problems():
+  """Red-team review 3, one batch of 2-variable problems:
+
+  * a box-only problem with P = diag(1e8, 0): the minimizer is at the bound
+    x2 = 1e4 (was SOLVED at x2 = 2181: one global scale of the dual residual
+    let a large x hide a stationarity error of 1);
+  * unbounded (P = diag(1, 0), q2 = -1, x2 free): never SOLVED (was SOLVED at 2e11);
+  * rows scaled by 1e8: SOLVED, multipliers of the original rows;
+  * P with an eigenvalue of -5e-5 (was NOT_CONVERGED) and -1e-12 relative:
+    NOT_POSITIVE_DEFINITE; -1e-17 (rounding of a semidefinite P): solved.
+  """
+  inf = np.inf
+  cases = [  # P, q, lb, ub, G, h
+      (np.diag([1e8, 0.0]), [0.0, -1.0], [-1.0, -1e4], [1.0, 1e4], np.eye(2), [inf, inf]),
+      (np.diag([1.0, 0.0]), [0.0, -1.0], [-inf, -inf], [inf, inf], np.eye(2), [inf, inf]),
+      (np.eye(2), [-2.0, -2.0], [-inf, -inf], [inf, inf], 1e8 * np.eye(2), [1e8, 5e8]),
+      (np.diag([1.0, -5e-5]), [0.0, 0.0], [-1.0, -1.0], [1.0, 1.0], np.eye(2), [inf, inf]),
+      (np.diag([1.0, -1e-12]), [0.0, 1e-9], [-1.0, -1.0], [1.0, 1.0], np.eye(2), [inf, inf]),
+      (np.diag([1.0, -1e-17]), [0.0, 1e-9], [-1.0, -1.0], [1.0, 1.0], np.eye(2), [inf, inf]),
+  ]
+  args = [jnp.asarray(np.stack([np.asarray(c[k], float) for c in cases])) for k in range(6)]
+  for s in SCHEDULES:
+    sol = jax.tree_util.tree_map(np.asarray, jax.jit(jax.vmap(
+        lambda *a: solve_qp(*a, schedule=s)))(*args))
+    st = sol.status
+    assert st[0] == QPStatus.SOLVED, (s, st)
+    np.testing.assert_allclose(sol.x[0], [0.0, 1e4], atol=1e-8)
+    assert st[1] != QPStatus.SOLVED, (s, st, sol.x[1])
+    assert st[2] == QPStatus.SOLVED, (s, st)
+    np.testing.assert_allclose(sol.x[2], [1.0, 2.0], atol=1e-12)
+    # 1 - 2 + 1e8 mu1 = 0 on the original row 1e8 x1 <= 1e8
+    np.testing.assert_allclose(sol.row_multipliers[2], [1e-8, 0.0], rtol=1e-10, atol=1e-20)
+    assert st[3] == QPStatus.NOT_POSITIVE_DEFINITE and st[4] == QPStatus.NOT_POSITIVE_DEFINITE, (
+        s, st)
+    assert st[5] == QPStatus.SOLVED, (s, st)
+    np.testing.assert_allclose(sol.x[5], [0.0, -1.0], atol=1e-12)
+
+
+def test_row_equilibration_keeps_gradients():
+  """d x / d (G, h) through the power-of-two row scaling: central differences."""
+  P = np.array([[2.0, 0.3], [0.3, 1.0]])
+  q = np.array([-1.0, -1.0])
+  G = np.array([[3e5, 1e5], [-1e-3, 2e-3]])
+  h = np.array([1e5, 5e-4])
+  f = jax.jit(lambda G, h: solve_qp(P, q, G=G, h=h).x @ np.array([1.0, -2.0]))
+  gG, gh = jax.grad(f, argnums=(0, 1))(G, h)
+  for arr, grad, k in ((G, gG, 0), (h, gh, 1)):
+    for idx in np.ndindex(arr.shape):
+      e = np.zeros_like(arr)
+      step = 1e-6 * max(abs(arr[idx]), 1e-3)
+      e[idx] = step
+      args_p = [G, h]
+      args_m = [G, h]
+      args_p[k] = arr + e
+      args_m[k] = arr - e
+      fd = (f(*args_p) - f(*args_m)) / (2 * step)
+      np.testing.assert_allclose(grad[idx], fd, rtol=1e-5, atol=1e-9 / step * 1e-6,
+                                 err_msg=f"{'Gh'[k]}{idx}")

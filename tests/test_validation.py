@@ -156,6 +156,7 @@ def test_asb_check_one_and_both_stops_refuse_bad_arguments(scene, limits, no_wor
     (lambda: qp.solve_qp(np.eye(2), np.zeros(2), max_iter=-1), ("max_iter must be an integer >= 0",)),
     (lambda: qp.solve_qp(np.eye(2), np.zeros(2), tol=-1.0), ("tol",)),
     (lambda: qp.solve_qp(np.eye(2), np.zeros(2), kkt_tol=np.nan), ("kkt_tol",)),
+    (lambda: qp.solve_qp(np.eye(2), np.zeros(2), kkt_tol=10.0), ("kkt_tol", "0.1")),
     (lambda: qp.solve_qp(np.eye(2), np.zeros(2), G=np.zeros((1, 2), object), h=np.zeros(1)),
      ("G must be a real",)),
     (lambda: qp.solve_least_squares(np.eye(2), np.zeros(2), damping=-1.0),

@@ -12,7 +12,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxsafe.qp import minimizer, proximal
+from jaxsafe.qp import linalg, minimizer, proximal
 from jaxsafe.qp.lane import sanitize
 from jaxsafe.qp.status import QPStatus
 
@@ -59,7 +59,10 @@ def forward(P, q, lb, ub, G, h, row_lo, options: Options) -> Forward:
                 & ~jnp.any(jnp.isnan(row_lo)))
   empty_box = jnp.any(~(lb <= ub) | (lb == jnp.inf) | (ub == -jnp.inf))
   impossible_row = jnp.any((h == -jnp.inf) | (row_lo == jnp.inf) | (row_lo > h))
-  bad = nonfinite | empty_box | impossible_row
+  # Convexity of P itself, within rounding: the outer iterations only see
+  # P + eps I (eps = rho max P_ii), which hides eigenvalues down to -eps.
+  not_convex = ~nonfinite & ~linalg.is_positive_semidefinite(jnp.where(nonfinite, 0, P))
+  bad = nonfinite | empty_box | impossible_row | not_convex
 
   # (2)-(6) The first try on P, then the proximal outer iterations, in one
   # loop (jaxsafe.qp.proximal); a lane that failed screening runs the dummy.
@@ -74,7 +77,7 @@ def forward(P, q, lb, ub, G, h, row_lo, options: Options) -> Forward:
       nonfinite, QPStatus.NONFINITE_INPUT,
       jnp.where(empty_box, QPStatus.INFEASIBLE_BOUNDS,
                 jnp.where(impossible_row, QPStatus.INFEASIBLE,
-                          jnp.where(r.not_convex, QPStatus.NOT_POSITIVE_DEFINITE,
+                          jnp.where(not_convex | r.not_convex, QPStatus.NOT_POSITIVE_DEFINITE,
                                     jnp.where(r.infeasible, QPStatus.INFEASIBLE,
                                               jnp.where(r.solved, QPStatus.SOLVED,
                                                         QPStatus.NOT_CONVERGED))))))

@@ -185,7 +185,11 @@ def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound, row_lo=None, row_side=
 
   Returns:
     KKTResiduals: box violations divided by ``1 + |bound|``, row violations
-    by ``|G_k| + |h_k|``, dual errors by ``1 + |q| + |P| |x| + |G^T mu|``.
+    by ``|G_k| + |h_k|``; the dual residual is the largest stationarity error
+    ``|g_i|`` beyond its rounding bound ``4 (n + m + 2) eps (|P| |x| + |G|^T
+    |mu| + |q| + |z|)_i``, bound multiplier of the wrong sign, or row multiplier
+    of the wrong sign times ``|G_k|``, divided by ``1 + max|q| + max|P x| +
+    max|G^T mu| + max|z|`` (computed values, as OSQP scales its residuals).
     NaN anywhere gives +inf.
   """
   m = G.shape[0]
@@ -194,15 +198,22 @@ def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound, row_lo=None, row_side=
   if row_side is None:
     row_side = jnp.ones((m,), P.dtype)
   Gmu = G.T @ mu
-  g = P @ x + q + Gmu + z
-  # P is positive (semi)definite here, so max_ij |P_ij| = max_i P_ii
-  # (|P_ij| <= sqrt(P_ii P_jj)): the diagonal gives it without a full pass.
-  dual_scale = (1 + jnp.max(jnp.abs(q)) + jnp.max(jnp.diagonal(P)) * jnp.max(jnp.abs(x))
-                + jnp.max(jnp.abs(Gmu), initial=0))
+  Px = P @ x
+  g = Px + q + Gmu + z
+  # The part of each g_i that rounding cannot explain (the error bound of
+  # summing its n + m + 2 terms), relative to the size of the computed terms
+  # (not |P| |x|: along a null direction of P, |P| |x| grows with x while P x
+  # stays 0, and a walk to x ~ 1e11 once passed with g_i = 1).
+  rounding = (4 * (x.shape[0] + m + 2) * jnp.finfo(P.dtype).eps
+              * (jnp.abs(P) @ jnp.abs(x) + jnp.abs(G.T) @ jnp.abs(mu) + jnp.abs(q) + jnp.abs(z)))
+  dual_scale = (1 + jnp.max(jnp.abs(q)) + jnp.max(jnp.abs(Px)) + jnp.max(jnp.abs(Gmu), initial=0)
+                + jnp.max(jnp.abs(z)))
   wrong_sign = jnp.where(lb == ub, 0, jnp.maximum(-at_bound * z, 0))
-  dual = jnp.maximum(jnp.max(jnp.abs(g)), jnp.max(wrong_sign))
+  dual = jnp.maximum(jnp.max(jnp.abs(g) - rounding), jnp.max(wrong_sign))
+  # a row multiplier of the wrong sign, in units of the gradient it adds
   row_wrong = jnp.where(row_lo == h, 0, jnp.maximum(-row_side * mu, 0))
-  dual = jnp.maximum(dual, jnp.max(row_wrong, initial=0)) / dual_scale
+  row_norm = jnp.sqrt(jnp.sum(G * G, axis=1))
+  dual = jnp.maximum(jnp.maximum(dual, jnp.max(row_wrong * row_norm, initial=0)), 0) / dual_scale
   v = scaled_violations(lb, ub, G, h, row_lo, x)
   primal = jnp.maximum(jnp.maximum(jnp.max(v.below_lb), jnp.max(v.above_ub)), 0)
   if m:

@@ -230,6 +230,16 @@ def _raise_on_failure(status):
     raise ValueError(f"solve_qp: {status_message(code)}{where}")
 
 
+def _row_scale(rows):
+  """(m,) a power of two per row bringing its norm into [0.7, 1.4] (1 for a zero
+  or non-finite row; constant: no derivative)."""
+  rows = jax.lax.stop_gradient(rows)
+  norm = jnp.sqrt(jnp.sum(rows * rows, axis=1))
+  usable = (norm > 0) & jnp.isfinite(norm)
+  power = jnp.round(-jnp.log2(jnp.where(usable, norm, 1)))
+  return jnp.where(usable, jnp.exp2(power), 1).astype(rows.dtype)
+
+
 def solve_qp(P, q, lb=None, ub=None, G=None, h=None, A_eq=None, b_eq=None, *,
              max_iter: int | None = None, tol: float | None = None,
              kkt_tol: float | None = None, throw: bool = False, schedule: str = "auto",
@@ -265,7 +275,8 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, A_eq=None, b_eq=None, *,
       compiled CPU kernel, :mod:`jaxsafe.qp.native`; a host callback, so the
       program cannot be exported) or ``"auto"`` (native on CPU for batches of
       128 or more, lockstep otherwise and on GPU). Only the speed differs
-      (and, in float32, the native kernel's float64 working-set search).
+      (and, in float32, the native kernel's float64 working-set search; and,
+      where the minimizer is not unique, which minimizer).
     throw: if True, a status other than SOLVED raises ``ValueError`` (under
       ``jit`` too, through a host callback; the error names the first failed
       batch element). With the default ``False``, check ``status``.
@@ -284,7 +295,8 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, A_eq=None, b_eq=None, *,
   # --- end of argument checks ---
   P = jnp.asarray(P)
   q = jnp.asarray(q)
-  dtype = jnp.result_type(P, q, jnp.float32)
+  # integer data take the default float (float64 under x64), float16 float32
+  dtype = jnp.promote_types(jnp.result_type(P, q, float), jnp.float32)
   if not jnp.issubdtype(dtype, jnp.floating):
     dtype = jnp.float32
   P = P.astype(dtype)
@@ -315,7 +327,16 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, A_eq=None, b_eq=None, *,
   rows = jnp.concatenate([G, A_eq], axis=0)
   up = jnp.concatenate([h, b_eq])
   lo = jnp.concatenate([jnp.full((m,), -jnp.inf, dtype), b_eq])
-  sol = _solve_compiled(P, q, lb, ub, rows, up, lo, m, options)
+  # Rows equilibrated by powers of two (exact: the scaled problem has the same
+  # x and KKT residuals; its multipliers are the original ones divided by the
+  # scale): rows of norms 1e-8 and 1e8 in one problem otherwise left the
+  # constraint-space matrix too ill-conditioned for the working-set search.
+  row_scale = _row_scale(rows)
+  sol = _solve_compiled(P, q, lb, ub, rows * row_scale[:, None], up * row_scale,
+                        lo * row_scale, m, options)
+  mu = sol.row_multipliers
+  sol = sol._replace(row_multipliers=mu * row_scale[:m],
+                     equality_multipliers=sol.equality_multipliers * row_scale[m:])
   if throw:
     jax.debug.callback(_raise_on_failure, sol.status)
   return sol
@@ -350,7 +371,7 @@ def solve_least_squares(A, b, lb=None, ub=None, damping=0.0, G=None, h=None, **k
   # --- end of argument checks ---
   A = jnp.asarray(A)
   b = jnp.asarray(b)
-  dtype = jnp.result_type(A, b, jnp.float32)
+  dtype = jnp.promote_types(jnp.result_type(A, b, float), jnp.float32)
   A = A.astype(dtype)
   b = b.astype(dtype)
   if A.ndim != 2 or b.shape != (A.shape[0],):

@@ -19,22 +19,28 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["masked_matrix", "spd_inverse"]
+__all__ = ["masked_matrix", "spd_inverse", "psd_floor", "is_positive_semidefinite"]
 
 
 def masked_matrix(M, mask):
-  """``M`` where both row and column are selected, identity elsewhere.
+  """``M`` where both row and column are selected, a scaled identity elsewhere.
+
+  The identity is scaled to ``max(1, max_i |M_ii|)``: its pivots pass any
+  relative pivot floor (``eps p max_i |M_ii|``), however large M's entries
+  (a unit identity failed the floor once M's diagonal passed ~1/eps: rows
+  scaled by 1e8 never solved).
 
   Args:
     M: (p, p) symmetric matrix.
     mask: (p,) bool.
 
   Returns:
-    (p, p) ``diag(mask) M diag(mask) + diag(1 - mask)``.
+    (p, p) ``diag(mask) M diag(mask) + s diag(1 - mask)``.
   """
   both = mask[:, None] & mask[None, :]
   eye = jnp.eye(M.shape[-1], dtype=bool)
-  return jnp.where(both, M, jnp.where(eye, 1, 0).astype(M.dtype))
+  fill = jnp.maximum(1, jnp.max(jnp.abs(jnp.diagonal(M)), initial=0)).astype(M.dtype)
+  return jnp.where(both, M, jnp.where(eye, fill, 0).astype(M.dtype))
 
 
 def spd_inverse(M, pivot_floor):
@@ -68,3 +74,25 @@ def spd_inverse(M, pivot_floor):
     return jnp.where(ek[:, None] | ek[None, :], 0, A) - jnp.outer(col, row), ok & good
 
   return jax.lax.fori_loop(0, p, pivot_step, (M, jnp.asarray(True)))
+
+
+def psd_floor(M):
+  """Rounding level of a symmetric (p, p) matrix's eigenvalues: ``100 p eps max_i |M_ii|``
+  (a positive semidefinite matrix formed in floating point, e.g. ``J^T J``, may
+  show eigenvalues this far below zero)."""
+  p = M.shape[-1]
+  return 100 * p * jnp.finfo(M.dtype).eps * jnp.max(jnp.abs(jnp.diagonal(M)), initial=0)
+
+
+def is_positive_semidefinite(M):
+  """Whether the symmetric matrix ``M`` is positive semidefinite within rounding.
+
+  The pivots of ``M + 2 t I`` (``t = psd_floor(M)``) are all above ``t`` when
+  ``lambda_min(M) >= 0`` (Cholesky pivots are at least the smallest
+  eigenvalue), and some pivot is not when ``lambda_min(M) < -t``; between the
+  two either answer may come. A zero matrix is semidefinite.
+  """
+  t = psd_floor(M)
+  t = jnp.where(t > 0, t, jnp.finfo(M.dtype).tiny)
+  _, ok = spd_inverse(M + 2 * t * jnp.eye(M.shape[-1], dtype=M.dtype), t)
+  return ok

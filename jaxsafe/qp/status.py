@@ -32,14 +32,18 @@ class QPStatus(enum.IntEnum):
   NOT_CONVERGED = 3
   """Neither SOLVED nor INFEASIBLE could be certified within the work
   budget (``max_iter`` changes per inner solve, ``max_outer`` proximal
-  iterations)."""
+  iterations). Also the outcome of an unbounded problem (a singular P and q
+  descending along a null direction that no constraint stops): the outer
+  iterations walk along it until the budget ends; unboundedness is not
+  reported, as it cannot be told from a huge minimizer in floating point."""
   NONFINITE_INPUT = 4
   """NaN in any input, or +-inf in P, q or G (bounds and h may be infinite)."""
   NOT_POSITIVE_DEFINITE = 5
-  """P is not positive semidefinite: ``P + eps I`` (``eps = rho max P_ii``,
-  rho 1e-6 in float64) has a non-positive pivot; the problem is not convex.
-  (A singular but semidefinite P, e.g. least squares with zero damping, is
-  solved.)"""
+  """P is not positive semidefinite: an eigenvalue below ``-t``, ``t = 100 n
+  eps max P_ii`` (rounding; :func:`jaxsafe.qp.linalg.is_positive_semidefinite`:
+  the pivots of ``P + 2 t I``); the problem is not convex. Between ``-t`` and 0
+  either this or a solve. (A singular but semidefinite P, e.g. least squares
+  with zero damping, is solved.)"""
 
 
 _MESSAGES = {
