@@ -441,6 +441,7 @@ def test_statuses_of_semidefinite_unbounded_indefinite_and_scaled_problems():
     np.testing.assert_allclose(sol.x[5], [0.0, -1.0], atol=1e-12)
 
 
+@pytest.mark.slow  # ~10 s of compile (value and gradient); the values are in the fast set
 def test_row_equilibration_keeps_gradients():
   """d x / d (G, h) through the power-of-two row scaling: central differences."""
   P = np.array([[2.0, 0.3], [0.3, 1.0]])
