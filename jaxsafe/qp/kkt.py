@@ -186,10 +186,9 @@ def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound, row_lo=None, row_side=
   Returns:
     KKTResiduals: box violations divided by ``1 + |bound|``, row violations
     by ``|G_k| + |h_k|``; the dual residual is the largest stationarity error
-    ``|g_i|`` beyond its rounding bound ``4 (n + m + 2) eps (|P| |x| + |G|^T
-    |mu| + |q| + |z|)_i``, bound multiplier of the wrong sign, or row multiplier
-    of the wrong sign times ``|G_k|``, divided by ``1 + max|q| + max|P x| +
-    max|G^T mu| + max|z|`` (computed values, as OSQP scales its residuals).
+    ``|g_i|``, bound multiplier of the wrong sign, or row multiplier of the
+    wrong sign times ``|G_k|``, divided by ``1 + max|q| + max|P x| + max|G^T
+    mu| + max|z|`` (computed values, as OSQP scales its residuals).
     NaN anywhere gives +inf.
   """
   m = G.shape[0]
@@ -200,16 +199,15 @@ def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound, row_lo=None, row_side=
   Gmu = G.T @ mu
   Px = P @ x
   g = Px + q + Gmu + z
-  # The part of each g_i that rounding cannot explain (the error bound of
-  # summing its n + m + 2 terms), relative to the size of the computed terms
-  # (not |P| |x|: along a null direction of P, |P| |x| grows with x while P x
-  # stays 0, and a walk to x ~ 1e11 once passed with g_i = 1).
-  rounding = (4 * (x.shape[0] + m + 2) * jnp.finfo(P.dtype).eps
-              * (jnp.abs(P) @ jnp.abs(x) + jnp.abs(G.T) @ jnp.abs(mu) + jnp.abs(q) + jnp.abs(z)))
+  # Scaled by the computed terms, not by |P| |x| (nor any bound on the
+  # rounding, which grows with |x| too): along a null direction of P, |P| |x|
+  # grows with x while P x stays 0, and a walk to x ~ 1e11 once passed with
+  # g_i = 1. The price: a minimizer ~1e7 times larger than |q| / |P| along a
+  # dense null direction of P is refused (NOT_CONVERGED), never misjudged.
   dual_scale = (1 + jnp.max(jnp.abs(q)) + jnp.max(jnp.abs(Px)) + jnp.max(jnp.abs(Gmu), initial=0)
                 + jnp.max(jnp.abs(z)))
   wrong_sign = jnp.where(lb == ub, 0, jnp.maximum(-at_bound * z, 0))
-  dual = jnp.maximum(jnp.max(jnp.abs(g) - rounding), jnp.max(wrong_sign))
+  dual = jnp.maximum(jnp.max(jnp.abs(g)), jnp.max(wrong_sign))
   # a row multiplier of the wrong sign, in units of the gradient it adds
   row_wrong = jnp.where(row_lo == h, 0, jnp.maximum(-row_side * mu, 0))
   row_norm = jnp.sqrt(jnp.sum(G * G, axis=1))
