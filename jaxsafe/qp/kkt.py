@@ -211,7 +211,7 @@ def kkt_residuals(P, q, lb, ub, G, h, x, z, mu, at_bound, row_lo=None, row_side=
   # a row multiplier of the wrong sign, in units of the gradient it adds
   row_wrong = jnp.where(row_lo == h, 0, jnp.maximum(-row_side * mu, 0))
   row_norm = jnp.sqrt(jnp.sum(G * G, axis=1))
-  dual = jnp.maximum(jnp.maximum(dual, jnp.max(row_wrong * row_norm, initial=0)), 0) / dual_scale
+  dual = jnp.maximum(dual, jnp.max(row_wrong * row_norm, initial=0)) / dual_scale
   v = scaled_violations(lb, ub, G, h, row_lo, x)
   primal = jnp.maximum(jnp.maximum(jnp.max(v.below_lb), jnp.max(v.above_ub)), 0)
   if m:

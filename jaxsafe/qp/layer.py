@@ -334,8 +334,7 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, A_eq=None, b_eq=None, *,
   row_scale = _row_scale(rows)
   sol = _solve_compiled(P, q, lb, ub, rows * row_scale[:, None], up * row_scale,
                         lo * row_scale, m, options)
-  mu = sol.row_multipliers
-  sol = sol._replace(row_multipliers=mu * row_scale[:m],
+  sol = sol._replace(row_multipliers=sol.row_multipliers * row_scale[:m],
                      equality_multipliers=sol.equality_multipliers * row_scale[m:])
   if throw:
     jax.debug.callback(_raise_on_failure, sol.status)

@@ -32,9 +32,8 @@ def _working_set_xla(P, q, lb, ub, G, h, row_lo, bad, tol, max_iter, schedule):
   n = P.shape[0]
   m = G.shape[0]
   dtype = P.dtype
-  eps = jnp.finfo(dtype).eps
   diag_max = jnp.max(jnp.abs(jnp.diagonal(P)))
-  Pinv, pd = linalg.spd_inverse(P, 100 * n * eps * diag_max)
+  Pinv, pd = linalg.spd_inverse(P, linalg.psd_floor(P))
   pd = pd & (diag_max > 0)
   dummy = bad | ~pd
   q, lb, ub, G, h, row_lo = sanitize(dummy, q, lb, ub, G, h, row_lo)
