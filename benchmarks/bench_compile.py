@@ -14,9 +14,13 @@ cell kernel on a ``--grid`` grid (one joint: Experiment 1 limits and the first
 joint of each scene). ``--groups`` adds ``scene.distances`` restricted to
 each geom-type group of pairs, to find which kernel dominates compile time.
 
+``--xla-flags`` adds flags to each measurement's ``XLA_FLAGS``, e.g. the
+commands' ``--xla_cpu_use_fusion_emitters=false`` (``jaxsafe.cli.common``).
+
 Examples::
 
   python benchmarks/bench_compile.py --out benchmarks/results/compile_cpu.json
+  python benchmarks/bench_compile.py --xla-flags=--xla_cpu_use_fusion_emitters=false
   python benchmarks/bench_compile.py --only distances:cutterhead --groups
 """
 
@@ -133,6 +137,7 @@ def main(argv=None) -> int:
   p.add_argument("--groups", action="store_true", help="per geom-type group distance compiles")
   p.add_argument("--only", default=None, help=argparse.SUPPRESS)  # FUNCTION:SCENE, in-process
   p.add_argument("--timeout", type=float, default=900.0, help="seconds per measurement")
+  p.add_argument("--xla-flags", default="", help="added to each measurement's XLA_FLAGS")
   p.add_argument("--out", default=None, help="JSON output path")
   args = p.parse_args(argv)
 
@@ -144,6 +149,7 @@ def main(argv=None) -> int:
   from jaxsafe.scene import BUNDLED_SCENES
   scenes = args.scenes or list(BUNDLED_SCENES)
   load_start = os.getloadavg()
+  xla_flags = f"{os.environ.get('XLA_FLAGS', '')} {args.xla_flags}".strip()
   results = []
   for function in args.functions:
     for scene_name in (["experiment1"] + scenes[:1] if function == "sweep_joint" else scenes):
@@ -153,7 +159,7 @@ def main(argv=None) -> int:
       t0 = time.perf_counter()
       try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout,
-                              env={**os.environ, "PYTHONPATH": ROOT})
+                              env={**os.environ, "PYTHONPATH": ROOT, "XLA_FLAGS": xla_flags})
         line = [l for l in proc.stdout.splitlines() if l.startswith("{")]
         row = json.loads(line[-1]) if line else {
             "function": function, "scene": scene_name, "error": proc.stderr[-2000:]}
@@ -164,6 +170,7 @@ def main(argv=None) -> int:
       results.append(row)
   report = {
       "results": results,
+      "xla_flags": xla_flags,
       "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                   "loadavg_start": load_start, "loadavg_end": os.getloadavg()},
       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

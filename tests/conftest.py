@@ -7,14 +7,18 @@ itself: ``-m`` (``-m slow``, ``-m ""`` for everything), ``-k`` or test ids
 (``tests/test_pinned.py::test_scenes_and_asb_pinned``).
 
 The plain run (the README's test command) compiles with XLA's backend
-optimization level 0 (``--xla_backend_optimization_level=0``): LLVM's code
-generation is most of a test's compile time on 2 cores, and the suite runs
-each program a few times only (the whole set: 9.0 -> 5.7 min on the 2-core
-VM). The HLO passes (fusion, simplification) are the same; results may differ
-in the last bits where a sum is fused or reassociated differently, which no
-test may depend on. Runs that select tests themselves (the slow set, a test id)
-keep XLA's default level, so CI compiles at both. An ``XLA_FLAGS`` that names
-a level itself is left alone.
+optimization level 0 (``--xla_backend_optimization_level=0``) and XLA CPU's
+classic elemental emitters instead of its MLIR fusion emitters
+(``--xla_cpu_use_fusion_emitters=false``): code generation is most of a test's
+compile time on 2 cores, and the suite runs each program a few times only (the
+whole set: 9.0 -> 5.7 min on the 2-core VM with the first flag; the second
+halves what is left of the certified check's compile, 3.3-3.7 -> 1.8-1.9 s,
+and takes ``tests/test_asb.py`` from 98 to 56 s). The HLO passes (fusion,
+simplification) are the same; results may differ in the last bits where a sum
+is fused or reassociated differently, which no test may depend on. Runs that
+select tests themselves (the slow set, a test id) keep XLA's defaults, so CI
+compiles both ways. An ``XLA_FLAGS`` that names either flag itself is left
+alone.
 """
 
 import os
@@ -28,9 +32,11 @@ import uuid  # noqa: E402
 
 import jax  # noqa: E402
 
-FAST_COMPILE_FLAG = "--xla_backend_optimization_level=0"
-
 jax.config.update("jax_enable_x64", True)
+
+from jaxsafe.cli.common import CPU_COMPILE_FLAG  # noqa: E402  (starts no JAX backend)
+
+FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0", CPU_COMPILE_FLAG)
 
 
 def pytest_configure(config):
@@ -41,8 +47,8 @@ def pytest_configure(config):
   # before any backend exists (test modules are imported later); xdist's
   # workers, started after this, inherit the environment
   if (not hasattr(config, "workerinput") and not _selects_itself(config)
-      and "xla_backend_optimization_level" not in os.environ["XLA_FLAGS"]):
-    os.environ["XLA_FLAGS"] += " " + FAST_COMPILE_FLAG
+      and not any(flag.split("=")[0] in os.environ["XLA_FLAGS"] for flag in FAST_COMPILE_FLAGS)):
+    os.environ["XLA_FLAGS"] += " " + " ".join(FAST_COMPILE_FLAGS)
   if hasattr(config, "workerinput"):
     run_id = config.workerinput["testrunuid"]
   elif getattr(config.option, "numprocesses", None):
@@ -79,8 +85,9 @@ def pytest_unconfigure(config):
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
-  if FAST_COMPILE_FLAG in os.environ.get("XLA_FLAGS", ""):
-    terminalreporter.write_line(f"compiled with {FAST_COMPILE_FLAG} (tests/conftest.py says why)")
+  used = [flag for flag in FAST_COMPILE_FLAGS if flag in os.environ.get("XLA_FLAGS", "")]
+  if used:
+    terminalreporter.write_line(f"compiled with {' '.join(used)} (tests/conftest.py says why)")
   n = getattr(config, "_jaxsafe_slow_deselected", 0)
   if n:
     terminalreporter.write_line(f"{n} slow tests left out; run them with: python -m pytest -m slow")

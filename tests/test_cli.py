@@ -195,6 +195,19 @@ def test_quiet_drops_only_the_warp_import_lines():
   assert "still printed" in out.stdout
 
 
+def test_commands_prefer_the_fast_cpu_compile_unless_xla_flags_name_it():
+  from jaxsafe.cli.common import CPU_COMPILE_FLAG, prefer_fast_cpu_compile
+  env = {}
+  prefer_fast_cpu_compile(env)
+  assert env["XLA_FLAGS"] == CPU_COMPILE_FLAG
+  env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
+  prefer_fast_cpu_compile(env)
+  assert env["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=4 {CPU_COMPILE_FLAG}"
+  env = {"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}   # the user's choice stays
+  prefer_fast_cpu_compile(env)
+  assert env["XLA_FLAGS"] == "--xla_cpu_use_fusion_emitters=true"
+
+
 def test_simulate_writes_results_figures_and_refuses_bad_input(tmp_path, capsys):
   """``jaxsafe simulate`` (experiment 1, compatible F_P', 0.3 s): results.json with
   the issue's keys and the paper's figures, a PNG and the trace per mode; bad

@@ -14,7 +14,9 @@ Commands:
 Bad input never gives a traceback: one line ``jaxsafe <command>: error: ...``
 on stderr and exit code 2. Ctrl-C gives exit code 130 (sweep-joint saves its
 checkpoint first and prints the command that resumes). The command modules
-import JAX and MuJoCo only inside ``run``, so ``--help`` stays fast.
+import JAX and MuJoCo only inside ``run``, so ``--help`` stays fast. On CPU the
+commands compile with XLA's classic emitters (``common.CPU_COMPILE_FLAG``; an
+``XLA_FLAGS`` that names the setting is left alone).
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ def main(argv=None) -> int:
   parser = build_parser()
   args = parser.parse_args(argv)
   args.argv = argv
+  common.prefer_fast_cpu_compile()
   # Ctrl-C raised inside a garbage-collector callback (JAX's) is swallowed by
   # Python ("Exception ignored in ..."): remember every SIGINT so the run can
   # never end with exit code 0 after one.

@@ -11,9 +11,27 @@ import os
 import shlex
 
 __all__ = ["InputError", "HelpFormatter", "check_option", "output_directory",
-           "available_memory_bytes", "default_max_memory_gib", "command_line"]
+           "available_memory_bytes", "default_max_memory_gib", "command_line",
+           "CPU_COMPILE_FLAG", "prefer_fast_cpu_compile"]
 
 GIB = 2 ** 30
+
+# XLA CPU's classic elemental emitters instead of its MLIR fusion emitters: the
+# commands' programs compile in ~2/3 of the time (the cutter-head map 38 -> 24 s,
+# the certified check 4.4 -> 3.3 s on 2 cores) and run as fast
+# (benchmarks/RESULTS.md, "CPU compile with the classic emitters").
+CPU_COMPILE_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
+
+def prefer_fast_cpu_compile(environ=os.environ) -> None:
+  """Adds :data:`CPU_COMPILE_FLAG` to ``XLA_FLAGS`` unless it names the setting.
+
+  Read when JAX's backend starts (importing jaxsafe does not start it), so it
+  acts on this process's computations only if called before the first one.
+  """
+  flags = environ.get("XLA_FLAGS", "")
+  if CPU_COMPILE_FLAG.split("=")[0] not in flags:
+    environ["XLA_FLAGS"] = f"{flags} {CPU_COMPILE_FLAG}".strip()
 
 
 class InputError(ValueError):

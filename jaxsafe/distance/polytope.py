@@ -22,6 +22,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 from jax import lax
 
 from jaxsafe.distance import closed_form as cf
@@ -33,8 +34,9 @@ Array = jax.Array
 _sg = lax.stop_gradient
 _BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
 
-_SIGNS = jnp.array([[sx, sy, sz] for sx in (-1.0, 1.0) for sy in (-1.0, 1.0)
-                    for sz in (-1.0, 1.0)])  # (8, 3)
+# numpy, not jnp: a module-level jnp array would start JAX's backend at import
+_SIGNS = np.array([[sx, sy, sz] for sx in (-1.0, 1.0) for sy in (-1.0, 1.0)
+                   for sz in (-1.0, 1.0)])  # (8, 3)
 
 
 def _edges_local(h: Array):

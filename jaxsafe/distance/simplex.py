@@ -6,6 +6,7 @@ import itertools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxsafe.distance._util import tiny
 
@@ -64,8 +65,9 @@ def _closest_on_subset(W: Array, idx: tuple[int, ...]):
   return lam, ok & jnp.all(lam >= 0), jnp.zeros((), dt)
 
 
-_EDGES = jnp.array(list(itertools.combinations(range(4), 2)))  # (6, 2)
-_TRIS = jnp.array(list(itertools.combinations(range(4), 3)))  # (4, 3)
+# numpy, not jnp: a module-level jnp array would start JAX's backend at import
+_EDGES = np.array(list(itertools.combinations(range(4), 2)))  # (6, 2)
+_TRIS = np.array(list(itertools.combinations(range(4), 3)))  # (4, 3)
 
 
 def _edge(W, idx):
