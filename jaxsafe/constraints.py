@@ -103,9 +103,14 @@ def estate_check(limits: JointLimits, q, qdot, qddot=None,
   Returns:
     :class:`EStateCheck`.
   """
+  validation.boolean("use_envelope", use_envelope, "estate_check")
   dtype = limits.dtype
-  q = validation.joint_vector("q", q, limits.n, dtype, batched=True)
-  qdot = validation.joint_vector("qdot", qdot, limits.n, dtype, batched=True)
+  q = validation.joint_vector("q", q, limits.n, dtype, batched=True, who="estate_check")
+  qdot = validation.joint_vector("qdot", qdot, limits.n, dtype, batched=True, who="estate_check")
+  if qddot is not None:
+    qddot = validation.joint_vector("qddot", qddot, limits.n, dtype, batched=True,
+                                    who="estate_check")
+  validation.broadcastable("estate_check", q=q, qdot=qdot, qddot=qddot)
   if use_envelope:
     q_min, q_max = limits.controller_position_limits()
   else:
@@ -113,7 +118,6 @@ def estate_check(limits: JointLimits, q, qdot, qddot=None,
   if qddot is None:
     acc_max = acc_min = jnp.full_like(q, -jnp.inf)
   else:
-    qddot = validation.joint_vector("qddot", qddot, limits.n, dtype, batched=True)
     acc_max, acc_min = qddot - limits.a_max, limits.a_min - qddot
   margin = jnp.stack(jnp.broadcast_arrays(
       q - q_max,
@@ -246,12 +250,17 @@ def joint_command_bounds(
   if past_limit not in ("infeasible", "deny"):
     raise ValueError(
         f"joint_command_bounds: past_limit must be 'infeasible' or 'deny', got {past_limit!r}")
-  if isinstance(deceleration, (int, float)) and not 0 < deceleration <= 1:
-    raise ValueError(f"joint_command_bounds: deceleration must lie in (0, 1], got {deceleration}")
+  if validation.is_concrete(deceleration) and np.ndim(deceleration) == 0 and not (
+      isinstance(deceleration, (bool, np.bool_))
+      or not np.asarray(deceleration).dtype.kind in "iuf"
+      or 0 < float(np.asarray(deceleration)) <= 1):
+    raise ValueError(f"joint_command_bounds: deceleration must lie in (0, 1], got {deceleration!r}")
   dtype = limits.dtype
-  dt = validation.positive_scalar("dt", dt)
-  q = validation.joint_vector("q", q, limits.n, dtype)
-  qdot = validation.joint_vector("qdot", qdot, limits.n, dtype)
+  # traced: NaN where invalid, so the bounds are NaN (incompatible)
+  dt, deceleration = validation.stop_arguments("joint_command_bounds", dt, deceleration, dtype,
+                                               alpha_name="deceleration")
+  q = validation.joint_vector("q", q, limits.n, dtype, who="joint_command_bounds")
+  qdot = validation.joint_vector("qdot", qdot, limits.n, dtype, who="joint_command_bounds")
   q_min, q_max, v_min, v_max, a_min, a_max = rounding_safe_limits(limits, dt)
   past_max = q > q_max
   past_min = q < q_min

@@ -24,6 +24,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxsafe import validation
 from jaxsafe.limits import JointLimits
@@ -73,7 +74,7 @@ def max_deceleration_command(limits: JointLimits, qdot, dt, alpha=1.0):
     (n,) qdot_dec(k+1) [rad/s]: ``qdot + a_min dt`` if ``qdot >= -a_min dt``,
     ``qdot + a_max dt`` if ``qdot <= -a_max dt``, else 0.
   """
-  validation.stop_arguments("max_deceleration_command", dt, alpha)
+  dt, alpha = validation.stop_arguments("max_deceleration_command", dt, alpha, limits.dtype)
   qdot = jnp.asarray(qdot, limits.dtype)
   a_min = limits.a_min * alpha
   a_max = limits.a_max * alpha
@@ -132,8 +133,10 @@ class StopProfile(NamedTuple):
 def stop_steps(limits: JointLimits, qdot, dt, alpha=1.0):
   """(n,) int32 number of steps of (32) until each joint is at rest.
 
-  Non-finite velocities give the int32 maximum: they never stop.
+  Non-finite velocities give the int32 maximum: they never stop (so do an
+  invalid traced dt or alpha, NaN by :func:`jaxsafe.validation.stop_arguments`).
   """
+  dt, alpha = validation.stop_arguments("stop_steps", dt, alpha, limits.dtype)
   _, speed, decel = _braking(limits, qdot, alpha)
   steps = _stop_steps(speed, decel, dt)
   big = jnp.iinfo(jnp.int32).max
@@ -149,13 +152,20 @@ def stop_profile(limits: JointLimits, q, qdot, dt, alpha=1.0) -> StopProfile:
     q: (n,) joint positions q(k) [rad].
     qdot: (n,) joint velocities qdot(k) [rad/s].
     dt: control period [s].
-    alpha: acceleration scale.
+    alpha: acceleration scale in (0, 1].
 
   Returns:
-    The :class:`StopProfile`.
+    The :class:`StopProfile`. Under ``jit``, an invalid traced dt or alpha
+    gives NaN positions and times (the rule of
+    :func:`jaxsafe.constraints.joint_command_bounds`), never a shorter stop.
+
+  Raises:
+    ValueError: naming the argument, for q or qdot not real of shape (n,), a
+      dt or alpha not a real scalar, and (concrete) dt <= 0, alpha outside (0, 1].
   """
-  validation.stop_arguments("stop_profile", dt, alpha)
-  q = jnp.asarray(q, limits.dtype)
+  dt, alpha = validation.stop_arguments("stop_profile", dt, alpha, limits.dtype)
+  q = validation.joint_vector("q", q, limits.n, limits.dtype, who="stop_profile")
+  qdot = validation.joint_vector("qdot", qdot, limits.n, limits.dtype, who="stop_profile")
   direction, speed, decel = _braking(limits, qdot, alpha)
   steps = stop_steps(limits, qdot, dt, alpha)
   displacement = direction * _displacement(speed, decel, dt, jnp.inf)
@@ -197,6 +207,7 @@ def stop_state(limits: JointLimits, q, qdot, dt, k, alpha=1.0):
   Returns:
     (q_k, qdot_k), each (n,).
   """
+  dt, alpha = validation.stop_arguments("stop_state", dt, alpha, limits.dtype)
   q = jnp.asarray(q, limits.dtype)
   qdot = jnp.asarray(qdot, limits.dtype)
   direction, speed, decel = _braking(limits, qdot, alpha)
@@ -207,6 +218,10 @@ def stop_state(limits: JointLimits, q, qdot, dt, k, alpha=1.0):
       k == 0, qdot,
       jnp.where(k <= m, direction * _remaining_speed(speed, decel, dt, k), 0.0))
   return q_k, qdot_k
+
+
+# stop_trajectory's samples; a longer stop is a closed form (stop_profile/stop_state)
+_MAX_TRAJECTORY_BYTES = 2**31
 
 
 def stop_trajectory(limits: JointLimits, q, qdot, dt, num_steps: int,
@@ -225,7 +240,16 @@ def stop_trajectory(limits: JointLimits, q, qdot, dt, num_steps: int,
     (q, qdot), each (num_steps + 1, n). ``qdot[j]`` for j >= 1 is the command
     held over step j, i.e. ``q[j] = q[j-1] + dt qdot[j]``.
   """
-  validation.integer("num_steps", num_steps, "stop_trajectory", low=0)
-  validation.stop_arguments("stop_trajectory", dt, alpha)
+  validation.integer("num_steps", num_steps, "stop_trajectory", low=0,
+                     high=validation.INT32_MAX - 1)
+  dt, alpha = validation.stop_arguments("stop_trajectory", dt, alpha, limits.dtype)
+  q = validation.joint_vector("q", q, limits.n, limits.dtype, who="stop_trajectory")
+  qdot = validation.joint_vector("qdot", qdot, limits.n, limits.dtype, who="stop_trajectory")
+  # (num_steps + 1) x n x 2 values: refuse what cannot be allocated before XLA tries
+  size = 2 * (num_steps + 1) * limits.n * np.dtype(limits.dtype).itemsize
+  if size > _MAX_TRAJECTORY_BYTES:
+    raise ValueError(f"stop_trajectory: num_steps = {num_steps} needs {size / 2**30:.3g} GiB "
+                     f"for its samples (more than {_MAX_TRAJECTORY_BYTES / 2**30:g} GiB); use "
+                     "stop_profile or stop_state for a long stop")
   ks = jnp.arange(num_steps + 1)
   return jax.vmap(lambda k: stop_state(limits, q, qdot, dt, k, alpha))(ks)

@@ -35,6 +35,46 @@ _RULES = (
 )
 
 
+def _field_array(who: str, field: str, value):
+  """``value`` as a float64 numpy array; ValueError naming the field for None, a bool,
+  a string, a complex or an object value (``True`` is no velocity, ``"1"`` no position)."""
+  if value is None:
+    raise ValueError(f"{who}: {field} is required, got None")
+  try:
+    kind = np.asarray(value).dtype.kind
+  except Exception:   # ragged lists and the like
+    kind = "O"
+  if kind not in "iuf" or isinstance(value, (bool, np.bool_, str, bytes)):
+    raise ValueError(f"{who}: {field} must be real numbers (float or integer; not bool, "
+                     f"str, complex or None), got {value!r}")
+  return np.asarray(value, dtype=np.float64)
+
+
+def _check_names(who: str, names, n: int) -> tuple:
+  """The joint names as a tuple of n distinct strings; ValueError otherwise."""
+  if isinstance(names, (str, bytes)):
+    raise ValueError(f"{who}: names must be a sequence of joint names, got the single "
+                     f"string {names!r}")
+  try:
+    names = tuple(names)
+  except TypeError:
+    raise ValueError(f"{who}: names must be a sequence of joint names, got {names!r}") from None
+  bad = [x for x in names if not isinstance(x, str)]
+  if bad:
+    raise ValueError(f"{who}: names must be strings, got {bad[0]!r} in {names!r}")
+  if len(names) != n:
+    raise ValueError(f"{who}: names has {len(names)} entries, expected {n} (one per joint)")
+  dup = sorted({x for x in names if names.count(x) > 1})
+  if dup:
+    raise ValueError(f"{who}: names must be distinct, {dup} repeat in {names!r}")
+  return names
+
+
+# XLA on CPU flushes subnormals to 0: a subnormal v or a limit would become 0 (checked
+# in the limits' dtype, after the cast).
+_NO_SUBNORMAL = ("v_max", "a_max", "v_min", "a_min")
+
+
 def _check_values(arrays: dict, names, who: str) -> None:
   """ValueError naming the joint and the field unless the values are valid limits.
 
@@ -114,9 +154,9 @@ class JointLimits:
     raw["envelope"] = envelope
     arrays = {}
     for field, value in raw.items():
-      if value is None:
+      if value is None and field in ("v_min", "a_min"):
         continue
-      arr = np.asarray(value, dtype=np.float64)
+      arr = _field_array("JointLimits.create", field, value)
       if arr.ndim > 1:
         raise ValueError(
             f"JointLimits.{field} must be a scalar or a 1-D array, got shape "
@@ -134,10 +174,8 @@ class JointLimits:
       arrays["v_min"] = -arrays["v_max"]
     if "a_min" not in arrays:
       arrays["a_min"] = -arrays["a_max"]
-    names = tuple(names) if names is not None else tuple(
-        f"joint{i}" for i in range(n))
-    if len(names) != n:
-      raise ValueError(f"JointLimits.names has {len(names)} entries, expected {n}")
+    names = (_check_names("JointLimits.create", names, n) if names is not None
+             else tuple(f"joint{i}" for i in range(n)))
 
     _check_values(arrays, names, "JointLimits")
     dtype = jnp.dtype(dtype or jnp.result_type(float))
@@ -164,9 +202,34 @@ class JointLimits:
 
   def replace(self, **changes) -> "JointLimits":
     """The limits with some fields changed; concrete values are validated as in
-    :meth:`create` (traced ones, under ``jit``, by :meth:`valid` in the graph)."""
-    new = dataclasses.replace(self, **changes)
-    new.check("JointLimits.replace")
+    :meth:`create` (traced ones, under ``jit``, by :meth:`valid` in the graph).
+
+    A new field is cast to the limits' dtype first (1e39 is inf in float32: refused)
+    and must have the field's shape (a scalar is broadcast to it); ``names`` must
+    be one distinct string per joint.
+    """
+    who = "JointLimits.replace"
+    unknown = sorted(set(changes) - set(_FIELDS) - {"names"})
+    if unknown:
+      raise ValueError(f"{who}: unknown fields {unknown}; the fields are {_FIELDS + ('names',)}")
+    cast = {}
+    for field, value in changes.items():
+      if field == "names":
+        cast[field] = _check_names(who, value, self.n)
+        continue
+      old = getattr(self, field)
+      if validation.is_concrete(value):
+        _field_array(who, field, value)   # refuses bool, str, complex, None
+      else:
+        validation.real_array(field, value, np.shape(value), who)
+      shape = np.shape(old)
+      if np.shape(value) not in (shape, ()):
+        raise ValueError(f"{who}: {field} must have shape {shape} (one entry per joint "
+                         f"{self.names}) or be a scalar, got {np.shape(value)}")
+      with np.errstate(over="ignore"):   # an overflow to inf is refused by check below
+        cast[field] = jnp.broadcast_to(jnp.asarray(value, self.dtype), shape)
+    new = dataclasses.replace(self, **cast)
+    new.check(who)
     return new
 
   def check(self, who: str = "JointLimits") -> None:
@@ -182,6 +245,12 @@ class JointLimits:
       if not np.issubdtype(a.dtype, np.floating):
         raise ValueError(f"{who}: JointLimits.{f} must be floating, got {a.dtype}")
     _check_values({f: a.astype(np.float64) for f, a in arrays.items()}, self.names, who)
+    for f in _NO_SUBNORMAL:
+      a = arrays[f]
+      for i in np.flatnonzero(np.abs(a) < np.finfo(a.dtype).tiny):
+        name = f" ({self.names[i]!r})" if i < len(self.names) else ""
+        raise ValueError(f"{who}: joint {i}{name}: {f} = {a[i]} is subnormal in {a.dtype} "
+                         "(XLA on CPU flushes it to 0)")
 
   def valid(self):
     """In-graph form of :meth:`check`: a bool scalar, True where every rule holds."""

@@ -13,6 +13,7 @@ and what was received.
 from __future__ import annotations
 
 import numbers
+import operator
 
 import jax
 import jax.numpy as jnp
@@ -34,6 +35,11 @@ def is_concrete(x) -> bool:
           jax.errors.ConcretizationTypeError):
     return False
   return True
+
+
+# Integer options (budgets, slots, step counts) become int32 in the graph: a
+# larger one wraps around (10**12 budget -> a negative int32: nothing decided).
+INT32_MAX = int(np.iinfo(np.int32).max)
 
 
 def _prefix(who):
@@ -75,13 +81,22 @@ def real_array(name: str, value, shape, who: str | None = None, what: str = "") 
                      f"got {got}")
 
 
+def scalar_type(name: str, value, who: str | None = None) -> None:
+  """Raises ValueError unless ``value`` is a real scalar (shape (), not a bool); no value check."""
+  real_array(name, value, (), who)
+  if _dtype_of(value).kind == "b":
+    raise ValueError(f"{_prefix(who)}{name} must be a real number, got the bool {value!r}")
+
+
 def real_scalar(name: str, value, who: str | None = None, *, low=None, high=None,
-                low_open: bool = False, high_open: bool = False) -> None:
+                low_open: bool = False, high_open: bool = False, dtype=None) -> None:
   """Raises ValueError unless ``value`` is a real scalar, finite and in range (if concrete).
 
-  A traced scalar is checked for shape and dtype only.
+  A bool is refused (``True`` is no period or scale). With ``dtype``, the value
+  cast to it is checked too (1e-50 is 0 in float32). A traced scalar is checked
+  for shape and dtype only.
   """
-  real_array(name, value, (), who)
+  scalar_type(name, value, who)
   if not is_concrete(value):
     return
   v = float(np.asarray(value))
@@ -90,20 +105,30 @@ def real_scalar(name: str, value, who: str | None = None, *, low=None, high=None
   expected = (f"in {lo}, {hi}" if low is not None and high is not None
               else f"{'>' if low_open else '>='} {low:g}" if low is not None
               else f"{'<' if high_open else '<='} {high:g}" if high is not None else "")
-  bad = not np.isfinite(v)
-  if low is not None:
-    bad |= v <= low if low_open else v < low
-  if high is not None:
-    bad |= v >= high if high_open else v > high
-  if bad:
+
+  def bad(x):
+    out = not np.isfinite(x)
+    if low is not None:
+      out |= x <= low if low_open else x < low
+    if high is not None:
+      out |= x >= high if high_open else x > high
+    return out
+
+  if bad(v):
     raise ValueError(f"{_prefix(who)}{name} must be a finite number {expected}".rstrip()
                      + f", got {v!r}")
+  if dtype is not None:
+    with np.errstate(over="ignore", under="ignore"):
+      cast = float(np.asarray(v, np.dtype(dtype)))
+    if bad(cast):
+      raise ValueError(f"{_prefix(who)}{name} = {v!r} is {cast!r} in {np.dtype(dtype)}: it must "
+                       f"stay a finite number {expected}".rstrip())
 
 
 def integer(name: str, value, who: str | None = None, *, low: int | None = None,
             high: int | None = None, optional: bool = False) -> None:
   """Raises ValueError unless ``value`` is a Python/NumPy integer in [``low``, ``high``];
-  None if optional."""
+  None if optional. ``high=INT32_MAX`` for an option that becomes an int32 in the graph."""
   if value is None and optional:
     return
   if isinstance(value, bool) or not isinstance(value, numbers.Integral):
@@ -112,47 +137,109 @@ def integer(name: str, value, who: str | None = None, *, low: int | None = None,
   if low is not None and value < low:
     raise ValueError(f"{_prefix(who)}{name} must be an integer >= {low}, got {value}")
   if high is not None and value > high:
-    raise ValueError(f"{_prefix(who)}{name} must be an integer <= {high}, got {value}")
+    why = " (it is an int32 in the compiled graph)" if high >= INT32_MAX - 1 else ""
+    raise ValueError(f"{_prefix(who)}{name} must be an integer <= {high}{why}, got {value}")
 
 
-def positive_scalar(name: str, value, dtype=None):
-  """Raises ValueError if a concrete ``value`` is not a finite number > 0 (also
-  once cast to ``dtype``, where given: 1e-50 is 0 in float32).
+def int32_option(name: str, value, who: str | None = None, *, low: int | None = None,
+                 optional: bool = False) -> None:
+  """:func:`integer` for an option that becomes an int32 in the graph (<= INT32_MAX)."""
+  integer(name, value, who, low=low, high=INT32_MAX, optional=optional)
+
+
+def index(name: str, value, size: int, who: str | None = None, names=None) -> int:
+  """The Python int of an index into ``size`` entries (negative from the end), or of a
+  name in ``names``; raises ValueError naming the argument unless it is an integer
+  (not a bool, float or string) in range."""
+  if names is not None and isinstance(value, str):
+    if value not in names:
+      raise ValueError(f"{_prefix(who)}{name} = {value!r} is not one of {tuple(names)}")
+    return list(names).index(value)
+  if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+    try:   # a concrete 0-d integer array (numpy or jax) is an index too
+      if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise TypeError
+      arr = np.asarray(value)
+      if arr.ndim != 0 or arr.dtype.kind not in "iu":
+        raise TypeError
+      value = operator.index(arr.item())
+    except Exception:
+      also = " or a joint name" if names is not None else ""
+      raise ValueError(f"{_prefix(who)}{name} must be an integer{also}, got {value!r}") from None
+  value = int(value)
+  if not -size <= value < size:
+    raise ValueError(f"{_prefix(who)}{name} = {value} is out of range for {size} entries")
+  return value % size if size else value
+
+
+def boolean(name: str, value, who: str | None = None) -> None:
+  """Raises ValueError unless ``value`` is a Python or NumPy bool (``"no"`` is truthy)."""
+  if not isinstance(value, (bool, np.bool_)):
+    raise ValueError(f"{_prefix(who)}{name} must be True or False, got {value!r}")
+
+
+def choice(name: str, value, allowed, who: str | None = None) -> None:
+  """Raises ValueError unless ``value`` is one of ``allowed``."""
+  if not isinstance(value, (str, type(None))) or value not in allowed:
+    raise ValueError(f"{_prefix(who)}{name} must be one of "
+                     f"{', '.join(map(repr, allowed))}, got {value!r}")
+
+
+def positive_scalar(name: str, value, dtype=None, who: str | None = None):
+  """Raises ValueError if a concrete ``value`` is not a real finite number > 0 (also
+  once cast to ``dtype``, where given: 1e-50 is 0 in float32); a bool or a
+  non-scalar is refused, traced or not.
 
   Traced values cannot be checked at trace time; they pass through with
   non-positive or non-finite entries replaced by NaN, so every verdict built
   on them is "not safe".
   """
   if is_concrete(value):
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "biuf":
-      raise ValueError(f"{name} must be a real number, got dtype {arr.dtype}")
-    arr = arr.astype(np.float64)
-    if arr.ndim != 0:
-      raise ValueError(f"{name} must be a scalar, got shape {arr.shape}")
-    if not (np.isfinite(arr) and arr > 0):
-      raise ValueError(f"{name} must be a finite number > 0, got {arr.item()}")
-    if dtype is not None:
-      cast = np.asarray(arr, np.dtype(dtype))
-      if not (np.isfinite(cast) and cast > 0):
-        raise ValueError(f"{name} = {arr.item()} is {cast.item()} in {np.dtype(dtype)}: "
-                         "it must stay a finite number > 0")
+    real_scalar(name, value, who, low=0.0, low_open=True, dtype=dtype)
     return value
+  scalar_type(name, value, who)
   value = jnp.asarray(value)
   return jnp.where(jnp.isfinite(value) & (value > 0), value, jnp.nan)
 
 
-def joint_vector(name: str, value, n: int, dtype, batched: bool = False):
+def control_period(who: str, dt, dtype=None):
+  """:func:`positive_scalar` for the control period ``dt`` [s], and a concrete dt
+  whose square stays finite in ``dtype`` (the closed forms (26)-(32) use dt^2;
+  1e300 s would raise OverflowError deep inside). Returns dt (traced: NaN where
+  invalid)."""
+  dt = positive_scalar("dt", dt, dtype, who)
+  if is_concrete(dt):
+    d = float(np.asarray(dt))
+    big = float(np.finfo(np.dtype(dtype) if dtype is not None else np.float64).max)
+    if not d * d < big:
+      raise ValueError(f"{who}: dt = {d!r} s is too large: dt^2 overflows in "
+                       f"{np.dtype(dtype) if dtype is not None else np.float64}")
+  return dt
+
+
+def joint_vector(name: str, value, n: int, dtype, batched: bool = False, who: str | None = None):
   """Converts to an array of ``n`` joints (last axis); raises on a wrong shape or dtype."""
   kind = _dtype_of(value).kind
   if kind not in "biuf":
-    raise ValueError(f"{name} must be a real (float or integer) array, got dtype {_dtype_of(value)}")
+    raise ValueError(f"{_prefix(who)}{name} must be a real (float or integer) array, "
+                     f"got dtype {_dtype_of(value)}")
   arr = jnp.asarray(value, dtype)
   if arr.ndim == 0 or arr.shape[-1] != n or (not batched and arr.ndim != 1):
-    expected = f"(B, {n})" if batched else f"({n},)"
+    expected = f"(..., {n})" if batched else f"({n},)"
     raise ValueError(
-        f"{name} must have shape {expected} (one entry per joint), got {arr.shape}")
+        f"{_prefix(who)}{name} must have shape {expected} (one entry per joint), got {arr.shape}")
   return arr
+
+
+def broadcastable(who: str, **arrays) -> None:
+  """Raises ValueError naming the arrays unless their shapes broadcast together
+  (leading batch axes of joint arrays: (4, n) with (1, n) or (n,), not with (3, n))."""
+  shapes = {k: tuple(np.shape(v)) for k, v in arrays.items() if v is not None}
+  try:
+    np.broadcast_shapes(*shapes.values())
+  except ValueError:
+    raise ValueError(f"{who}: the batch axes of {', '.join(shapes)} do not broadcast: "
+                     + ", ".join(f"{k} {s}" for k, s in shapes.items())) from None
 
 
 def joint_positions(scene, name: str, value, who: str, batched: bool = False) -> None:
@@ -173,7 +260,7 @@ def single_joint(who: str, limits):
 def scene_method_args(scene, who: str, q, *, exact_per_group=0, dt=1.0, clearance=None) -> None:
   """The argument checks of the ``Scene`` methods (q of shape (n,), dt > 0, e_c >= 0)."""
   joint_positions(scene, "q", q, who)
-  integer("exact_per_group", exact_per_group, who, low=0)
+  int32_option("exact_per_group", exact_per_group, who, low=0)
   real_scalar("dt", dt, who, low=0.0, low_open=True)
   if clearance is not None:
     real_scalar("clearance", clearance, who, low=0.0)
@@ -195,8 +282,9 @@ def qp_arguments(who: str, arrays: dict, *, max_iter=None, tol=None, kkt_tol=Non
     shape = np.shape(arrays[name]) if arrays.get(name) is not None else None
     if shape is not None and len(shape) >= 1 and shape[-1] == 0:
       raise ValueError(f"{who}: {name} has shape {shape}: at least one variable is needed")
-  integer("max_iter", max_iter, who, low=0, optional=True)
-  integer("max_outer", max_outer, who, low=0, optional=True)
+  int32_option("max_iter", max_iter, who, low=0, optional=True)
+  # the outer loop runs while k <= max_outer, k an int32: INT32_MAX would never end
+  integer("max_outer", max_outer, who, low=0, high=INT32_MAX - 1, optional=True)
   # scaled tolerances: 0.1 or more would make SOLVED say nothing
   for name, value in (("tol", tol), ("kkt_tol", kkt_tol)):
     if value is not None:
@@ -230,15 +318,22 @@ def limits_within_travel_range(who: str, scene, limits) -> None:
         "widen the joint's range in the model or narrow the limits")
 
 
-def stop_arguments(who: str, dt, alpha=1.0) -> None:
-  """Concrete ``dt`` (finite, > 0) and ``alpha`` (in (0, 1]) of the closed-form stop (32);
-  traced values pass (the ASB checks turn bad ones into NON_FINITE_INPUT)."""
-  if is_concrete(dt):
-    d = np.asarray(dt, np.float64)
-    if not np.all(np.isfinite(d) & (d > 0)):
-      raise ValueError(f"{who}: dt must be a finite number > 0, got {dt!r}")
+def stop_arguments(who: str, dt, alpha=1.0, dtype=None, alpha_name: str = "alpha"):
+  """``dt`` (finite, > 0) and ``alpha`` (in (0, 1]) of the closed-form stop (32).
+
+  Both must be real scalars (not bools). Concrete values are checked here (also
+  after the cast to ``dtype``); traced ones come back with NaN where invalid,
+  the rule of :func:`joint_command_bounds`, so an invalid traced value gives
+  NaN stops, never a shorter one. Returns ``(dt, alpha)``.
+  """
+  dt = control_period(who, dt, dtype)
+  scalar_type(alpha_name, alpha, who)   # traced or not
   if is_concrete(alpha):
-    a = np.asarray(alpha, np.float64)
-    if not np.all(np.isfinite(a) & (a > 0) & (a <= 1)):
-      raise ValueError(f"{who}: alpha (the deceleration scale of (32)) must be in (0, 1], "
-                       f"got {alpha!r}")
+    a = float(np.asarray(alpha))
+    cast = a if dtype is None else float(np.asarray(a, np.dtype(dtype)))
+    if not (0 < a <= 1 and 0 < cast <= 1):
+      raise ValueError(f"{who}: {alpha_name} (the deceleration scale of (32)) must be in (0, 1], "
+                       f"got {alpha!r}" + (f" ({cast!r} in {np.dtype(dtype)})" if cast != a else ""))
+    return dt, alpha
+  alpha = jnp.asarray(alpha)
+  return dt, jnp.where((alpha > 0) & (alpha <= 1), alpha, jnp.nan)

@@ -110,6 +110,10 @@ def _states_case(tmp_path, kind):
   if kind == "columns":
     np.savez(path, q=np.zeros((2, 3)), qdot=np.zeros((2, 3)))
     return path, ("--states", "q must have shape (B, 1)", "got (2, 3)")
+  if kind == "xml":        # np.load would call it pickled data
+    path = tmp_path / "scene.xml"
+    path.write_text("<mujoco/>\n")
+    return path, ("--states", "scene.xml", "not a NumPy .npz file", "q (B, n)")
   if kind == "complex":
     np.savez(path, q=np.zeros((2, 1), complex), qdot=np.zeros((2, 1)))
     return path, ("--states", "q must be a real", "complex")
@@ -117,7 +121,7 @@ def _states_case(tmp_path, kind):
 
 
 @pytest.mark.parametrize("kind", ["missing", "keys", "empty", "text", "corrupt", "columns",
-                                  "complex"])
+                                  "complex", "xml"])
 def test_bad_states_file_is_named_in_one_line(tmp_path, capsys, kind):
   path, words = _states_case(tmp_path, kind)
   _refused(capsys, ["asb-check", "--scene", "plane", "--joints", "j1_azimuth",
@@ -236,3 +240,41 @@ def test_simulate_writes_results_figures_and_refuses_bad_input(tmp_path, capsys)
     rc = cli.main(["simulate", "--experiment", "1", "--out", str(tmp_path / "bad")] + argv)
     err = capsys.readouterr().err
     assert rc == 2 and "Traceback" not in err and word in err, err
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["sweep", "--slice", "phase:1", "--q", "nan", "0", "0", "0", "0", "0"], ("--q", "nan")),
+    (["sweep", "--slice", "phase:1", "--alpha", "2"], ("--alpha", "2")),
+    (["sweep", "--slice", "phase:1", "--budget", "0"], ("--budget", "0")),
+    (["sweep", "--slice", "phase:1", "--dt", "-1"], ("--dt", "-1")),
+    (["sweep", "--slice", "phase:1", "--max-memory", "0"], ("--max-memory",)),
+    (["sweep", "--slice", "phase:1", "--grid", "100000", "100000", "--max-memory", "4"],
+     ("--grid 100000 100000 needs about", "GiB", "--max-memory 4")),
+    (["simulate", "--experiment", "1", "--dt", "10"], ("--dt 10", "longer than the run")),
+    (["simulate", "--experiment", "1", "--substeps", "8"], ("--substeps", "--execution mjx")),
+    (["simulate", "--experiment", "2", "--servo-time-constant", "0.05"],
+     ("--servo-time-constant", "--execution mjx")),
+    (["simulate", "--experiment", "1", "--smooth-policy", "drop"],
+     ("--smooth-policy", "experiment 3")),
+    (["simulate", "--experiment", "3", "--mode", "alg1", "--smooth-policy", "drop"],
+     ("--smooth-policy", "Algorithm 2")),
+    (["simulate", "--experiment", "1", "--execution", "mjx", "--substeps", "0"], ("--substeps",)),
+])
+def test_options_are_named_and_none_is_silently_ignored(tmp_path, capsys, argv, words):
+  rc = cli.main(argv + ["--out", str(tmp_path / "out")])
+  err = capsys.readouterr().err
+  lines = [line for line in err.splitlines() if line.strip()]
+  assert rc == 2 and len(lines) == 1 and lines[0].startswith(f"jaxsafe {argv[0]}: error: "), err
+  for word in words:
+    assert word in lines[0], (word, lines[0])
+  assert "base_q" not in err and "asb_check" not in err
+
+
+@pytest.mark.parametrize("command", [["sweep", "--slice", "phase:1", "--grid", "6", "6"],
+                                     ["simulate", "--experiment", "1"]])
+def test_out_pointing_at_a_file_is_refused_by_every_command(tmp_path, capsys, command):
+  f = tmp_path / "taken"
+  f.write_text("x")
+  rc = cli.main(command + ["--out", str(f)])
+  err = capsys.readouterr().err
+  assert rc == 2 and "--out" in err and "not a directory" in err and "Errno" not in err, err

@@ -1,10 +1,16 @@
 """sweep-joint: bad input in one line, memory refused up front, Ctrl-C saves and resumes."""
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
 
+import jaxsafe.sweep
 from jaxsafe import cli
 from jaxsafe.sweep import grid as grid_module
 
@@ -100,6 +106,117 @@ def test_ctrl_c_saves_the_checkpoint_prints_the_resume_command_and_resumes(
   resumed, whole = np.load(out / "sweep.npz"), np.load(tmp_path / "whole" / "sweep.npz")
   for f in FIELDS:
     np.testing.assert_array_equal(resumed[f], whole[f])
+
+
+def _interrupt_after(monkeypatch, chunks, interrupt):
+  """Calls ``interrupt()`` once the checkpoint holds ``chunks`` chunks."""
+  save = grid_module._save_checkpoint
+  saved = []
+
+  def save_then_interrupt(*a, **k):
+    save(*a, **k)
+    saved.append(1)
+    if len(saved) == chunks:
+      interrupt()
+  monkeypatch.setattr(grid_module, "_save_checkpoint", save_then_interrupt)
+  return saved
+
+
+def test_a_swallowed_ctrl_c_stops_before_the_next_chunk(tmp_path, capsys, monkeypatch):
+  # Python swallows a KeyboardInterrupt raised inside a gc callback (JAX's): the
+  # handler's flag still stops the loop, as a normal Ctrl-C does
+  def swallowed():
+    try:
+      signal.raise_signal(signal.SIGINT)
+    except KeyboardInterrupt:
+      pass
+  saved = _interrupt_after(monkeypatch, 3, swallowed)
+  out = tmp_path / "sweep"
+  rc = cli.main(["sweep-joint", "--grid", "500", "500", "--no-progress", "--out", str(out)])
+  err = capsys.readouterr().err
+  assert rc == 130 and len(saved) == 3, err
+  assert "3 of 8 chunks saved" in err and "resume with: jaxsafe sweep-joint" in err
+  assert not (out / "sweep.npz").exists()
+  assert not grid_module.stop_requested.is_set()     # main clears it for the next run
+
+
+def _wait_for_sigterm_handler(pid, timeout=60.0):
+  """Until the process catches SIGTERM (main's handlers are installed; Linux /proc)."""
+  end = time.monotonic() + timeout
+  while time.monotonic() < end:
+    try:
+      with open(f"/proc/{pid}/status") as f:
+        caught = next(int(line.split()[1], 16) for line in f if line.startswith("SigCgt:"))
+    except (OSError, StopIteration):
+      time.sleep(1.0)     # no /proc: a second is enough on an idle machine
+      return
+    if caught >> (signal.SIGTERM - 1) & 1:
+      return
+    time.sleep(0.01)
+
+
+def test_ctrl_c_while_jax_is_imported_is_one_line_and_exit_130(tmp_path):
+  """A real SIGINT while the command imports JAX (before the fix: a traceback, or
+  swallowed in a gc callback and the run finished with exit code 0)."""
+  proc = subprocess.Popen([sys.executable, "-m", "jaxsafe.cli", "sweep-joint", "--grid", "600",
+                           "600", "--no-progress", "--out", str(tmp_path / "out")],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          env={k: v for k, v in os.environ.items() if k != "XLA_FLAGS"})
+  _wait_for_sigterm_handler(proc.pid)
+  time.sleep(0.5)       # into `import jax` (seconds)
+  proc.send_signal(signal.SIGINT)
+  _, err = proc.communicate(timeout=300)
+  lines = [line for line in err.splitlines() if line.strip()]
+  assert proc.returncode == 130, err
+  assert len(lines) == 1 and lines[0].startswith("jaxsafe sweep-joint: interrupted (Ctrl-C)"), err
+
+
+def test_an_interrupted_checkpoint_write_leaves_no_temporary_file(tmp_path, capsys, monkeypatch):
+  replace = os.replace
+
+  def interrupted(src, dst):
+    if str(src).endswith(".tmp.npz"):
+      raise KeyboardInterrupt
+    return replace(src, dst)
+  monkeypatch.setattr(grid_module.os, "replace", interrupted)
+  out = tmp_path / "sweep"
+  rc = cli.main(["sweep-joint", "--grid", "500", "500", "--no-progress", "--out", str(out)])
+  assert rc == 130 and "before any chunk was saved" in capsys.readouterr().err
+  assert sorted(os.listdir(out)) == []
+
+
+def test_a_tampered_checkpoint_is_called_invalid(tmp_path, capsys, monkeypatch):
+  args = ["sweep-joint", "--grid", "500", "500", "--no-progress", "--out", str(tmp_path)]
+  def interrupt():
+    raise KeyboardInterrupt
+  _interrupt_after(monkeypatch, 2, interrupt)
+  assert cli.main(args) == 130
+  partial = tmp_path / "sweep.partial.npz"
+  with np.load(partial) as saved:
+    arrays = dict(saved)
+  arrays["label"] = arrays["label"][:2]          # same fingerprint, a short array
+  np.savez(partial, **arrays)
+  capsys.readouterr()
+  _refused(capsys, args, "sweep.partial.npz", "is invalid", "label", "--restart")
+
+
+def test_out_of_memory_is_one_line(tmp_path, capsys, monkeypatch):
+  # what numpy raises when --max-memory is set above the memory there is
+  def allocate(*a, **k):
+    raise MemoryError("Unable to allocate 74.5 GiB for an array with shape (100000, 100000) "
+                      "and data type float64")
+  monkeypatch.setattr(jaxsafe.sweep, "sweep_joint", allocate)
+  _refused(capsys, ["sweep-joint", "--grid", "1000", "1000", "--max-memory", "1e9",
+                    "--out", str(tmp_path)], "out of memory", "74.5 GiB")
+
+
+@pytest.mark.parametrize("value", ["-1e-1", "-1e300", "-.5", "-2"])
+def test_negative_numbers_are_option_values(value):
+  args = cli.build_parser().parse_args(["sweep-joint", "--q-min", value, "--out", "x"])
+  assert args.q_min == float(value)
+  args = cli.build_parser().parse_args(["sweep", "--slice", "phase:0", "--q", value, "0",
+                                        "--out", "x"])
+  assert args.q == [float(value), 0.0]
 
 
 def test_help_is_complete(capsys):

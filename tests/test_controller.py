@@ -196,3 +196,44 @@ def test_experiment3_chatter_alg2_against_alg1_and_dropped_sat():
   _, _, dropped = _experiment3("alg2", "drop")
   assert dropped["chatter"]["task_stop_switches_per_s"] > 50.0
   assert relaxed["chatter"]["task_stop_switches_per_s"] == 0.0
+
+
+# ------------------------------------------------------------- review 4 (inputs): F14
+@pytest.mark.parametrize("change, words", [
+    (dict(dt=np.inf), "dt must be a finite number > 0"),
+    (dict(dt="0.002"), "dt must be a real"),
+    (dict(dt=np.array([0.1, 0.2])), r"dt must have shape \(\)"),
+    (dict(damping=-1.0), "damping must be a finite number >= 0"),
+    (dict(damping=np.nan), "damping must be a finite number >= 0"),
+    (dict(clearance=-0.1), "clearance must be a finite number >= 0"),
+    (dict(asb_budget=0), "asb_budget must be an integer >= 1"),
+    (dict(asb_budget=10**12), "asb_budget must be an integer <= 2147483647"),
+    (dict(exact_per_group=-1), "exact_per_group must be an integer >= 0"),
+    (dict(qp_max_iter=-1), "qp_max_iter must be an integer >= 0"),
+    (dict(asb_mode="bogus"), "asb_mode must be one of 'certified', 'sampled'"),
+    (dict(past_limit="bogus"), "past_limit must be one of"),
+    (dict(position="bogus"), "position must be one of"),
+    (dict(smooth_gain=-1.0), "smooth_gain must be a finite number >= 0"),
+    (dict(smooth_gain=np.nan), "smooth_gain must be a finite number >= 0"),
+    (dict(security_distance=-1.0), "security_distance must be a finite number >= 0"),
+    (dict(obstacles="no"), "obstacles must be True or False"),
+    (dict(active_joints=(True,)), "active_joints must be distinct joint indices"),
+])
+def test_config_fields_are_validated_by_name(change, words):
+  """F14: these were accepted, then failed on the first trace naming an internal function
+  (or never: smooth_gain = NaN, clearance < 0 in the compatible mode)."""
+  with pytest.raises(ValueError, match="ControllerConfig: " + words):
+    ControllerConfig(**change)
+
+
+def test_make_controller_and_init_check_their_arguments():
+  scene, limits = _scene()
+  with pytest.raises(ValueError, match="make_controller: config must be a ControllerConfig"):
+    make_controller(scene, limits, None)
+  ctrl = make_controller(scene, limits, ControllerConfig(mode="compatible", dt=np.float32(DT)))
+  for q0 in (0.0, np.zeros(scene.n + 1), np.zeros((2, scene.n))):
+    with pytest.raises(ValueError, match=rf"Controller.init: q0 must have shape \({scene.n},\)"):
+      ctrl.init(q0)
+  with pytest.raises(ValueError, match="Controller.init: q0 must be a real"):
+    ctrl.init(np.zeros(scene.n) + 0j)
+  assert ctrl.init(np.zeros(scene.n, np.float32)).stop_q.shape == (scene.n,)

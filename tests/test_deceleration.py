@@ -123,3 +123,45 @@ def test_float32_matches_float64():
   q32, _ = f(l32)
   assert q32.dtype == jnp.float32
   np.testing.assert_allclose(q32, q64, atol=2e-5)
+
+
+# ------------------------------------------------------ review 4 (inputs): F08, F16
+def test_stop_profile_and_trajectory_check_shapes_dtypes_and_scalars():
+  """F08: (2,) q for one joint was broadcast, complex q lost its imaginary part, a (2,) dt
+  was broadcast, alpha=True was accepted, dt="0.002" gave a numpy TypeError."""
+  limits = JointLimits.create(-1.0, 1.0, 1.5, 2.0)
+  q, v = jnp.array([0.7]), jnp.array([1.2])
+  cases = [
+      (lambda: stop_profile(limits, jnp.array([0.7, 0.1]), v, 0.002),
+       r"stop_profile: q must have shape \(1,\)"),
+      (lambda: stop_profile(limits, jnp.ones((3, 1, 1)), jnp.ones((3, 1, 1)), 0.002),
+       r"stop_profile: q must have shape \(1,\)"),
+      (lambda: stop_profile(limits, jnp.array([0.1 + 1j]), v, 0.002), "q must be a real"),
+      (lambda: stop_profile(limits, q, v, jnp.array([0.002, 0.002])),
+       r"stop_profile: dt must have shape \(\)"),
+      (lambda: stop_profile(limits, q, v, 0.002, alpha=True), "alpha must be a real number"),
+      (lambda: stop_profile(limits, q, v, "0.002"), "stop_profile: dt must be a real"),
+      (lambda: stop_trajectory(limits, q, jnp.ones(2), 0.002, 3),
+       r"stop_trajectory: qdot must have shape \(1,\)"),
+      (lambda: stop_trajectory(limits, q, v, 0.002, 10**12),
+       "stop_trajectory: num_steps must be an integer <="),
+      (lambda: stop_trajectory(limits, q, v, 0.002, 10**9), "stop_trajectory: num_steps = "),
+  ]
+  for call, words in cases:
+    with pytest.raises(ValueError, match=words):
+      call()
+
+
+def test_invalid_traced_dt_or_alpha_give_nan_stops_not_shorter_ones():
+  """F08: under jit alpha = 2 gave a shorter stop (0.8788 for 1.0588), dt < 0 gave q."""
+  limits = JointLimits.create(-1.0, 1.0, 1.5, 2.0)
+  q, v = jnp.array([0.7]), jnp.array([1.2])
+  by_alpha = jax.jit(lambda a: stop_profile(limits, q, v, 0.002, a).stop_position)
+  assert float(by_alpha(1.0)[0]) == pytest.approx(1.0588)
+  for bad in (2.0, -0.5, 0.0, np.nan):
+    assert np.isnan(by_alpha(bad)).all(), bad
+  by_dt = jax.jit(lambda d: stop_profile(limits, q, v, d))
+  p = by_dt(-0.002)
+  assert np.isnan(p.stop_position).all() and int(p.stop_steps[0]) == np.iinfo(np.int32).max
+  traj = jax.jit(lambda a: stop_trajectory(limits, q, v, 0.002, 3, a)[0])(2.0)
+  assert np.isnan(traj[1:]).all()

@@ -190,3 +190,22 @@ def test_controller_refuses_bad_active_joints_and_q_shapes():
   state = ctrl.init(jnp.zeros(2))
   with pytest.raises(ValueError, match=r"Controller.step: q must have shape \(2,\)"):
     ctrl.step(state, jnp.zeros(3), jnp.zeros(2), jnp.zeros(2))
+
+
+def test_joint_function_scalars_and_options_are_named():
+  """Review 4, F16: dt=1e300 raised OverflowError, dt=True was 1 s, use_envelope="no" was
+  truthy, a q/qdot batch mismatch gave JAX's broadcasting error."""
+  limits = JointLimits.create(q_min=-1.0, q_max=1.0, v_max=1.5, a_max=2.0, envelope=0.1)
+  q, v = jnp.array([0.7]), jnp.array([1.2])
+  with pytest.raises(ValueError, match=r"joint_command_bounds: dt = 1e\+300 s is too large"):
+    jaxsafe.joint_command_bounds(limits, q, v, 1e300)
+  with pytest.raises(ValueError, match="joint_command_bounds: dt must be a real number, got the bool"):
+    jaxsafe.joint_command_bounds(limits, q, v, True)
+  with pytest.raises(ValueError, match="estate_check: use_envelope must be True or False"):
+    jaxsafe.estate_check(limits, q, v, use_envelope="no")
+  with pytest.raises(ValueError, match=r"estate_check: the batch axes of q, qdot do not broadcast"):
+    jaxsafe.estate_check(limits, jnp.zeros((4, 1)), jnp.zeros((3, 1)))
+  assert jaxsafe.estate_check(limits, jnp.zeros((4, 1)), jnp.zeros((1, 1))).instant_safe.shape == (4,)
+  lb, ub = jaxsafe.joint_command_bounds(limits, q, v, np.float32(0.002))   # numpy scalars pass
+  traced = jax.jit(lambda d: jaxsafe.joint_command_bounds(limits, q, v, 0.002, deceleration=d))
+  assert np.isnan(traced(2.0)[0]).all() and np.isfinite(traced(0.9)[0]).all()

@@ -462,3 +462,12 @@ def test_row_equilibration_keeps_gradients():
       fd = (f(*args_p) - f(*args_m)) / (2 * step)
       np.testing.assert_allclose(grad[idx], fd, rtol=1e-5, atol=1e-9 / step * 1e-6,
                                  err_msg=f"{'Gh'[k]}{idx}")
+
+
+def test_throw_raises_cleanly_outside_jit(capfd):
+  """Review 4, F16: eager throw=True printed a 'jax.debug.callback failed' traceback first."""
+  with pytest.raises(ValueError, match=r"solve_qp: non-finite input"):
+    solve_qp(np.eye(2) * np.nan, np.ones(2), throw=True)
+  assert "callback failed" not in capfd.readouterr().err
+  with pytest.raises(ValueError, match="solve_qp: throw must be True or False"):
+    solve_qp(np.eye(2), np.ones(2), throw="yes")

@@ -185,6 +185,30 @@ def test_joint_subset_and_bad_joints():
     Scene.from_mjcf("/no/such/file.xml")
 
 
+def test_ball_joint_moving_robot_bodies_is_refused_unless_held_on_purpose():
+  # red-team review 4: the default (every hinge/slide joint) held a wrist ball
+  # joint at qpos0 without a word, so a stop was "safe" that the real joint
+  # could swing into the post
+  xml = """
+  <mujoco><compiler autolimits="true"/>
+    <custom><numeric name="jaxsafe/v_max" data="1"/><numeric name="jaxsafe/a_max" data="2"/></custom>
+    <worldbody>
+      <geom name="post" type="sphere" size="0.05" pos="0.3 0 0.2"/>
+      <body name="ball_base" pos="0 -1 0"><joint name="env_ball" type="ball"/>
+        <geom name="crate" type="box" size="0.1 0.1 0.1"/></body>
+      <body name="l1" pos="0 0 0.1"><joint name="j1" axis="0 0 1" range="-1 1"/>
+        <geom name="link1" type="capsule" fromto="0 0 0 0.2 0 0" size="0.02"/>
+        <body name="wrist" pos="0.2 0 0"><joint name="wrist_ball" type="ball"/>
+          <geom name="tool" type="capsule" fromto="0 0 0.02 0 0 0.12" size="0.02"/></body>
+      </body>
+    </worldbody>
+  </mujoco>"""
+  with pytest.raises(ValueError, match=r"\['wrist_ball'\] move robot bodies"):
+    Scene.from_mjcf(xml)   # env_ball moves no robot body: not named
+  held = Scene.from_mjcf(xml, joints=["j1"])   # chosen: held at qpos0, as documented
+  assert held.joint_names == ("j1",)
+
+
 def test_unsupported_geom_raises_naming_it():
   xml = """
   <mujoco>
@@ -586,3 +610,42 @@ def test_scene_repr_is_short(scenes):
   text = repr(scenes["cutterhead"])
   assert "scene_cutterhead.xml" in text and "j1_azimuth" in text and "pairs=198 (16 self)" in text
   assert len(text) < 400
+
+
+# ------------------------------------------------ review 4 (inputs): F07, F13, F16
+def test_obstacle_rows_refuse_bad_dt_and_envelope_and_fail_closed_when_traced(scenes):
+  """F07: dt = 0 gave h = +inf (no constraint), e_c < 0 loosened every row, NaN passed."""
+  b = scenes["plane"].body_clearances(jnp.zeros(scenes["plane"].n))
+  assert np.isfinite(np.asarray(b.constraints(0.002, 0.1).h)).any()
+  for args, words in (((0.0, 0.1), "dt must be a finite number > 0"),
+                      ((-1.0, 0.1), "dt must be a finite number > 0"),
+                      ((0.002, -0.1), "clearance must be a finite number >= 0"),
+                      ((0.002, np.nan), "clearance must be a finite number >= 0"),
+                      ((0.002, 0.1, -1.0), "self_clearance must be a finite number >= 0"),
+                      ((True, 0.1), "dt must be a real number")):
+    with pytest.raises(ValueError, match="BodyClearances.constraints: " + words):
+      b.constraints(*args)
+  rows = jax.jit(lambda dt, e: b.constraints(dt, e).h)
+  assert np.isfinite(np.asarray(rows(0.002, 0.1))).any()
+  for dt, e in ((0.0, 0.1), (-1.0, 0.1), (0.002, -0.1), (0.002, np.inf)):
+    assert np.isnan(np.asarray(rows(dt, e))).all(), (dt, e)   # the QP: NONFINITE_INPUT
+
+
+def test_from_mjcf_refuses_unknown_numerics_and_bad_arguments(tmp_path):
+  """F13: a typo (jaxsafe/clearence) left e_c = 0 silently; self_collision="no" was truthy."""
+  xml = OTHER_ARM.replace("<worldbody>", '<custom><numeric name="jaxsafe/clearence" data="0.1"/>'
+                          '</custom><worldbody>', 1)
+  with pytest.raises(ValueError, match=r"unknown <numeric name='jaxsafe/clearence'>.*"
+                                       r"'jaxsafe/clearance'"):
+    Scene.from_mjcf(xml)
+  with pytest.raises(ValueError, match="self_collision must be True, False or None, got 'no'"):
+    Scene.from_mjcf(OTHER_ARM, self_collision="no")
+  with pytest.raises(ValueError, match="is a directory, not an MJCF file"):
+    Scene.from_mjcf(str(tmp_path))
+  with pytest.raises(ValueError, match="path_or_xml must be a file path .* got int"):
+    Scene.from_mjcf(3)
+  inverted = OTHER_ARM.replace('range="-2 2"', 'range="2 -2"', 1).replace(
+      "<worldbody>", '<custom><numeric name="jaxsafe/v_max" data="1"/>'
+      '<numeric name="jaxsafe/a_max" data="1"/></custom><worldbody>', 1)
+  with pytest.raises(ValueError, match=r"joints \['shoulder \[2, -2\]'\] have an inverted range"):
+    Scene.from_mjcf(inverted).limits

@@ -6,6 +6,7 @@ import json
 import os
 import pathlib
 import shutil
+import signal
 import subprocess
 import sys
 import textwrap
@@ -20,7 +21,9 @@ from jaxsafe.asb import Reason
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene, load_bundled_scene, models_dir
 from jaxsafe.sweep import CheckpointMismatch, Region, ivs_boundaries, sweep_joint
-from jaxsafe.sweep.arm import rows_for_process, slice_axes, sweep_arm
+from jaxsafe.sweep import arm as arm_module
+from jaxsafe.sweep import grid as grid_module
+from jaxsafe.sweep.arm import rows_for_process, slice_axes, sweep_arm, sweep_arm_output_bytes
 from jaxsafe.sweep.arm_boundaries import region_contours
 from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, CERTIFIED_LABELS, VIOLATING_LABELS,
                                       ArmRegion, with_asb2_verdict)
@@ -245,6 +248,73 @@ def test_resume_gives_the_uninterrupted_result_and_changes_are_refused(empty_map
   with pytest.raises(CheckpointMismatch, match="scene.model_sha256"):
     sweep_arm(Scene.from_mjcf(models / "scene_empty.xml", self_collision=False), sl, axes,
               dt=DT, **common)
+
+
+def test_bad_arguments_and_grids_beyond_memory_are_refused_before_any_compile(empty_map,
+                                                                             monkeypatch):
+  scene, sl, axes, full = empty_map
+  # the estimate is the arrays the map returns
+  fields = ("label", "asb1_reason", "asb2_reason", "min_distance", "stop_time", "evaluations")
+  assert sweep_arm_output_bytes(GRID, scene.limits.dtype) == sum(
+      getattr(full, f).nbytes for f in fields)
+
+  def no_compile(*a, **k):
+    raise AssertionError("compiled")
+  monkeypatch.setattr(arm_module, "_arm_kernel", no_compile)
+  huge = (np.linspace(-1, 1, 10**6), np.linspace(-1, 1, 10**6))
+  with pytest.raises(ValueError, match=r"sweep_arm: the 1000000 x 1000000 grid needs \d+ bytes"):
+    sweep_arm(scene, sl, huge)
+  # the checks of asb_check, by argument name
+  for kwargs, word in ((dict(clearance=-1.0), "clearance"), (dict(clearance=np.nan), "clearance"),
+                       (dict(alpha=2.0), "alpha"), (dict(dt=0.0), "dt"), (dict(budget=0), "budget"),
+                       (dict(exact_per_group=-1), "exact_per_group"), (dict(devices="x"), "devices"),
+                       (dict(devices=True), "devices")):
+    with pytest.raises(ValueError, match=f"sweep_arm: {word}"):
+      sweep_arm(scene, sl, axes, **kwargs)
+  with pytest.raises(ValueError, match=r"sweep_arm: axes\[0\] .* 1 not finite"):
+    sweep_arm(scene, sl, (np.array([0.0, np.nan, 1.0]), axes[1]))
+  # the axes helper: whole sizes >= 2 and a pad >= 0 (2.5 was cut to 2, -1 reversed the axes)
+  for grid, pad, word in (((2.5, 5), 0.1, r"grid\[0\] must be an integer"),
+                          ((5, 1), 0.1, r"grid\[1\] must be an integer >= 2"),
+                          ((5,), 0.1, "grid needs 2 sizes"), ((5, 5), -1.0, "pad"),
+                          ((5, 5), np.nan, "pad")):
+    with pytest.raises(ValueError, match=f"slice_axes: {word}"):
+      slice_axes(sl, scene.limits, grid, pad)
+
+
+def test_cli_resumes_after_sigterm_and_refuses_another_maps_checkpoint(empty_map, tmp_path,
+                                                                       monkeypatch, capsys):
+  """`jaxsafe sweep` follows sweep-joint's policy: SIGTERM saves and prints the command
+  that resumes; that same command (no --resume needed) resumes; another map's
+  checkpoint is refused and kept."""
+  import jaxsafe.scene
+  from jaxsafe import cli
+  scene, _, _, full = empty_map
+  monkeypatch.setattr(jaxsafe.scene, "load_bundled_scene", lambda name, **kw: scene)
+  out = tmp_path / "map"
+  argv = ["sweep", "--scene", "empty", "--slice", "phase:j1_azimuth", "--grid", *map(str, GRID),
+          "--rows-per-chunk", str(ROWS), "--devices", "1", "--no-progress", "--out", str(out)]
+  save = grid_module._save_checkpoint
+  saves = []
+
+  def save_then_terminate(*a, **k):
+    save(*a, **k)
+    saves.append(1)
+    if len(saves) == 1:
+      signal.raise_signal(signal.SIGTERM)
+  monkeypatch.setattr(grid_module, "_save_checkpoint", save_then_terminate)
+  assert cli.main(argv + ["--alpha", str(ALPHA)]) == 143
+  err = capsys.readouterr().err
+  assert "interrupted (SIGTERM): 1 of 3 chunks saved" in err, err
+  assert f"resume with: jaxsafe {' '.join(argv)} --alpha {ALPHA}" in err
+  assert cli.main(argv + ["--alpha", "0.6"]) == 2
+  err = capsys.readouterr().err
+  assert "alpha differs" in err and "--restart" in err
+  assert (out / "sweep.partial.npz").exists()
+  assert cli.main(argv + ["--alpha", str(ALPHA), "--resume"]) == 0
+  assert len(saves) == 3            # the two chunks left, not the whole map again
+  np.testing.assert_array_equal(np.load(out / "sweep.npz")["label"], full.label)
+  assert not (out / "sweep.partial.npz").exists()
 
 
 @pytest.mark.slow   # a second process compiles the sharded map

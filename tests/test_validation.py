@@ -220,3 +220,100 @@ def test_more_entry_points_name_their_bad_arguments(scene, limits):
   res = asb.asb_check(scene, limits, [[0.0, 0.0]], [[0.0, 0.0]], 0.01, 1.0, 0.0, mode="sampled",
                       num_steps=2)                                # nested lists are arrays
   assert res.reason.shape == (1,)
+
+
+# ----------------------------------------------- review 4 (inputs): F05, F11, F12, F15, F16
+@pytest.mark.parametrize("call, words", [
+    (lambda s, L: asb.asb_check(s, L, np.zeros((1, 2)), np.zeros((1, 2)), 0.01, budget=10**12),
+     "asb_check: budget must be an integer <= 2147483647"),
+    (lambda s, L: asb.asb_check(s, L, np.zeros((1, 2)), np.zeros((1, 2)), 0.01, slots=2**31),
+     "asb_check: slots must be an integer <= 2147483647"),
+    (lambda s, L: asb.asb_check(s, L, np.zeros((1, 2)), np.zeros((1, 2)), 0.01, mode="sampled",
+                                num_steps=2**40), "num_steps must be an integer <= 2147483647"),
+    (lambda s, L: asb.asb_check(s, L, np.zeros((1, 2)), np.zeros((1, 2)), 0.01,
+                                exact_per_group=2**32), "exact_per_group must be an integer <="),
+    (lambda s, L: qp.solve_qp(np.eye(1), np.ones(1), max_outer=10**12),
+     "solve_qp: max_outer must be an integer <= 2147483646"),
+    (lambda s, L: qp.solve_qp(np.eye(1), np.ones(1), max_iter=2**31),
+     "solve_qp: max_iter must be an integer <= 2147483647"),
+    (lambda s, L: s.body_clearances(np.zeros(2), exact_per_group=2**31),
+     "Scene.body_clearances: exact_per_group must be an integer <="),
+])
+def test_int32_options_are_bounded_before_tracing(scene, limits, no_work, call, words):
+  """F05: 10**12 used to pass, then wrap around in int32 (nothing decided, no error)."""
+  with pytest.raises(ValueError, match=words):
+    call(scene, limits)
+
+
+def test_asb_check_refuses_an_empty_batch_and_float32_underflow(scene, limits, no_work):
+  """F12: B = 0 failed after tracing in a gather; F15: dt = 1e-50 is 0 in float32."""
+  with pytest.raises(ValueError, match=r"asb_check: q and qdot hold no candidate \(batch size B = 0\)"):
+    asb.asb_check(scene, limits, np.zeros((0, 2)), np.zeros((0, 2)), 0.01)
+  L32 = limits.astype(jnp.float32)
+  with pytest.raises(ValueError, match=r"asb_check: dt = 1e-50 is 0.0 in float32"):
+    asb.asb_check(scene, L32, np.zeros((1, 2)), np.zeros((1, 2)), 1e-50)
+  with pytest.raises(ValueError, match="asb_check: dt must be a real number, got the bool"):
+    asb.asb_check(scene, limits, np.zeros((1, 2)), np.zeros((1, 2)), True)
+
+
+def _fake_result(B, pair=-1, joint=-1, reason=asb.Reason.SAFE):
+  i = lambda v: np.full(B, v, np.int32)
+  f = lambda v: np.full(B, v, float)
+  return asb.AsbResult(safe=np.full(B, reason == asb.Reason.SAFE), reason=i(int(reason)),
+                       violation_time=f(np.inf), violation_pair=i(pair), violation_joint=i(joint),
+                       certified_until=f(1.0), min_distance=f(0.1), min_distance_pair=i(pair),
+                       min_margin=f(0.1), min_margin_pair=i(pair), stop_time=f(0.5),
+                       evaluations=i(3), undecided_pair=i(-1), undecided_time=f(np.inf))
+
+
+def test_describe_result_checks_the_scene_the_index_and_the_type(scene):
+  """F11/F16: another scene's pair index, a non-integer index, BothStopsResult, None."""
+  P = scene.num_pairs
+  ok = _fake_result(2, pair=P - 1, reason=asb.Reason.INITIAL_COLLISION)
+  assert "initial_collision of" in asb.describe_result(scene, ok, 1)
+  assert asb.describe_result(scene, ok, np.int64(0)) == asb.describe_result(scene, ok, -2)
+  with pytest.raises(ValueError, match=rf"violation_pair holds {P}, but the scene has {P} pairs"):
+    asb.describe_result(scene, _fake_result(2, pair=P, reason=asb.Reason.COLLISION), 0)
+  with pytest.raises(ValueError, match="violation_joint holds 5, but the scene has 2 joints"):
+    asb.describe_result(scene, _fake_result(2, joint=5, reason=asb.Reason.POSITION_LIMIT), 0)
+  for i in (1.5, "0", True):
+    with pytest.raises(ValueError, match="candidate index i must be an integer"):
+      asb.describe_result(scene, ok, i)
+  with pytest.raises(IndexError, match="out of range for a batch of 2"):
+    asb.describe_result(scene, ok, 2)
+  both = asb.BothStopsResult(ok, _fake_result(2), np.zeros(2, bool))
+  text = asb.describe_result(scene, both, 0)
+  assert text.startswith("not safe: ASB1") and "ASB2 (scaled) safe" in text
+  for f in (asb.summarize_results, asb.reason_counts):
+    with pytest.raises(ValueError, match="result must be an AsbResult"):
+      f(None)
+
+
+def test_slice_helpers_name_bad_joint_indices_and_arrays():
+  """F16: 1.5 / True / a name without names, a short qdot, an overflowing direction."""
+  from jaxsafe.sweep import arm_slice
+  names = ("a", "b", "c")
+  for i in (1.5, True, "b"):
+    with pytest.raises(ValueError, match="joint_phase_slice: joint i must be an integer"):
+      arm_slice.joint_phase_slice(np.zeros(3), i)
+  assert arm_slice.joint_phase_slice(np.zeros(3), "b", names=names).axis_labels[0] == "q of b [rad]"
+  with pytest.raises(ValueError, match="joint_phase_slice: joint i = 'x' is not one of"):
+    arm_slice.joint_phase_slice(np.zeros(3), "x", names=names)
+  with pytest.raises(ValueError, match=r"joint_phase_slice: qdot must have shape \(3,\)"):
+    arm_slice.joint_phase_slice(np.zeros(3), 1, qdot=np.zeros(2))
+  with pytest.raises(ValueError, match="names has 1 entries for 3 joints"):
+    arm_slice.joint_pair_slice(np.zeros(3), 0, 1, names=("a",))
+  sl = arm_slice.direction_speed_slice(np.zeros(3), 0, np.full(3, 1e300))
+  np.testing.assert_allclose(sl.directions[1, 3:], np.full(3, 3 ** -0.5))
+
+
+def test_scalar_checks_refuse_bools_and_check_the_cast():
+  with pytest.raises(ValueError, match="x: dt must be a real number, got the bool True"):
+    validation.real_scalar("dt", True, "x", low=0.0, low_open=True)
+  with pytest.raises(ValueError, match="dt = 1e-50 is 0.0 in float32"):
+    validation.real_scalar("dt", 1e-50, "x", low=0.0, low_open=True, dtype=jnp.float32)
+  with pytest.raises(ValueError, match="x: dt = 1e[+]300 s is too large"):
+    validation.control_period("x", 1e300)
+  validation.real_scalar("dt", np.float32(0.002), "x", low=0.0, low_open=True, dtype=jnp.float32)
+  assert validation.control_period("x", jnp.asarray(0.002)) is not None
+  assert np.isnan(jax.jit(lambda d: validation.control_period("x", d))(-1.0))

@@ -56,17 +56,24 @@ def _check_arguments(who, scene, limits, q, qdot, dt, alpha, clearance, mode, bu
     validation.joint_positions(scene, name, x, who, batched=batched)
   if np.shape(q) != np.shape(qdot):
     raise ValueError(f"{who}: q and qdot shapes differ: {np.shape(q)} vs {np.shape(qdot)}")
-  validation.real_scalar("dt", dt, who, low=0.0, low_open=True)
-  validation.real_scalar("alpha", alpha, who, low=0.0, high=1.0, low_open=True)
+  if batched and np.shape(q)[0] == 0:
+    # nothing to check; the compacted driver cannot gather from an empty batch
+    raise ValueError(f"{who}: q and qdot hold no candidate (batch size B = 0); "
+                     "give at least one state of shape (1, n)")
+  # in the limits' dtype too: 1e-50 s is 0 in float32 (as validation.positive_scalar)
+  validation.control_period(who, dt, limits.dtype)
+  validation.real_scalar("alpha", alpha, who, low=0.0, high=1.0, low_open=True,
+                         dtype=limits.dtype)
   if clearance is not None:
-    validation.real_scalar("clearance", clearance, who, low=0.0)
+    validation.real_scalar("clearance", clearance, who, low=0.0, dtype=limits.dtype)
   if tolerance is not None:
     validation.real_scalar("tolerance", tolerance, who, low=0.0)
   _check_mode(mode)
-  validation.integer("budget", budget, who, low=1)
-  validation.integer("num_steps", num_steps, who, low=1, optional=True)
-  validation.integer("slots", slots, who, low=1, optional=True)
-  validation.integer("exact_per_group", exact_per_group, who, low=0)
+  # int32 in the graph: a larger value would wrap around
+  validation.int32_option("budget", budget, who, low=1)
+  validation.int32_option("num_steps", num_steps, who, low=1, optional=True)
+  validation.int32_option("slots", slots, who, low=1, optional=True)
+  validation.int32_option("exact_per_group", exact_per_group, who, low=0)
   validation.real_scalar("advance", advance, who, low=0.0, high=2.0, low_open=True, high_open=True)
 
 
@@ -203,7 +210,10 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
 
   Raises:
     ValueError: naming the argument, for a q or qdot not of shape (B, n) or not
-      real, an unknown ``mode``, and (where concrete) dt <= 0, alpha outside
+      real, an empty batch (B = 0: refused rather than an empty result, so a
+      forgotten filter is not read as "nothing unsafe"), an unknown ``mode``,
+      integer options above 2^31 - 1 (int32 in the graph), and (where
+      concrete) dt <= 0 (also once cast to the limits' dtype), alpha outside
       (0, 1], clearance < 0, budget < 1, advance outside (0, 2) or a
       non-finite scalar. Traced scalars are checked in the graph instead
       (reason NON_FINITE_INPUT).

@@ -4,21 +4,68 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxsafe.asb.check import BothStopsResult
 from jaxsafe.asb.verdict import REASON_NAMES, AsbResult, Reason
 from jaxsafe.scene import Scene
 
 __all__ = ["describe_result", "reason_counts", "summarize_results", "describe", "summarize"]
 
 
+_PAIR_FIELDS = ("violation_pair", "min_distance_pair", "min_margin_pair", "undecided_pair")
+
+
+def _check_result(who: str, result) -> None:
+  if not isinstance(result, AsbResult):
+    raise ValueError(f"{who}: result must be an AsbResult (from asb_check; for a "
+                     f"BothStopsResult pass .asb1 or .asb2), got {type(result).__name__}")
+
+
+def _check_belongs(scene: Scene, result: AsbResult) -> None:
+  """ValueError where the result's pair or joint indices cannot belong to ``scene``.
+
+  AsbResult stores no scene: this catches a result of a scene with more pairs or
+  joints, not one whose indices happen to fit (pass the scene the result came from).
+  """
+  for field, size, what in [(f, scene.num_pairs, "pairs") for f in _PAIR_FIELDS] + [
+      ("violation_joint", scene.n, "joints")]:
+    v = np.asarray(getattr(result, field))
+    bad = (v < -1) | (v >= size)
+    if bad.any():
+      raise ValueError(f"describe_result: result.{field} holds {int(v[bad].flat[0])}, but the "
+                       f"scene has {size} {what}: the result is not from this scene")
+
+
+def _index(who: str, i, size: int) -> int:
+  """Python int of candidate index ``i`` (an integer; negative from the end)."""
+  if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)):
+    arr = np.asarray(i) if not isinstance(i, (str, bytes, bool, np.bool_, float)) else None
+    if arr is None or arr.ndim != 0 or arr.dtype.kind not in "iu":
+      raise ValueError(f"{who}: candidate index i must be an integer, got {i!r}")
+    i = int(arr)
+  if not -size <= i < size:
+    raise IndexError(f"{who}: candidate index {i!r} is out of range for a batch of {size}")
+  return int(i)
+
+
 def describe_result(scene: Scene, result: AsbResult, i: int) -> str:
-  """One line saying what happened to candidate ``i`` of a batched result."""
-  size = int(np.size(result.reason))
+  """One line saying what happened to candidate ``i`` of a batched result.
+
+  ``result``: an :class:`AsbResult` of ``asb_check`` on ``scene``, or a
+  ``BothStopsResult`` (ASB1 and ASB2, Algorithm 2), described stop by stop.
+  """
+  if not isinstance(scene, Scene):
+    raise ValueError(f"describe_result: scene must be a jaxsafe Scene, got {type(scene).__name__}")
+  if isinstance(result, BothStopsResult):
+    both = [describe_result(scene, r, i) for r in (result.asb1, result.asb2)]
+    verdict = "safe" if both[0].startswith("safe") and both[1].startswith("safe") else "not safe"
+    return f"{verdict}: ASB1 (full deceleration) {both[0]}; ASB2 (scaled) {both[1]}"
+  _check_result("describe_result", result)
   if np.ndim(result.reason) != 1:
     raise ValueError(f"describe_result: result must be batched (reason of shape (B,)), got "
                      f"shape {np.shape(result.reason)}")
-  if not isinstance(i, (int, np.integer)) or isinstance(i, bool) or not -size <= i < size:
-    raise IndexError(f"describe_result: candidate index {i!r} is out of range for a batch of "
-                     f"{size}")
+  size = int(np.size(result.reason))
+  i = _index("describe_result", i, size)
+  _check_belongs(scene, result)
   r = Reason(int(result.reason[i]))
   if r == Reason.SAFE:
     return (f"safe: stops in {float(result.stop_time[i]):.3f} s, min distance "
@@ -44,6 +91,7 @@ def describe_result(scene: Scene, result: AsbResult, i: int) -> str:
 
 def reason_counts(result: AsbResult) -> dict:
   """``{reason name: candidates}`` for the reasons present, in :class:`Reason` order."""
+  _check_result("reason_counts", result)
   reason = np.asarray(result.reason)
   return {REASON_NAMES[r]: int((reason == r).sum()) for r in range(len(Reason))
           if (reason == r).any()}
@@ -51,6 +99,7 @@ def reason_counts(result: AsbResult) -> dict:
 
 def summarize_results(result: AsbResult) -> dict:
   """Candidates, safe ones, counts per reason and evaluation statistics (plain numbers)."""
+  _check_result("summarize_results", result)
   reason = np.asarray(result.reason)
   ev = np.asarray(result.evaluations)
   return {

@@ -12,17 +12,19 @@ Commands:
                 with the safe controller; figures and results.json.
 
 Bad input never gives a traceback: one line ``jaxsafe <command>: error: ...``
-on stderr and exit code 2. Ctrl-C gives exit code 130 (sweep-joint saves its
-checkpoint first and prints the command that resumes). The command modules
-import JAX and MuJoCo only inside ``run``, so ``--help`` stays fast. On CPU the
-commands compile with XLA's classic emitters (``common.CPU_COMPILE_FLAG``; an
-``XLA_FLAGS`` that names the setting is left alone).
+on stderr and exit code 2 (so does running out of memory). Ctrl-C gives exit
+code 130 and SIGTERM 143, at any time: the sweeps stop before their next chunk
+(their checkpoint holds every finished one) and print the command that
+resumes. Importing this package imports neither JAX nor MuJoCo (the commands
+import them inside ``run``), so ``--help`` is fast and ``main`` installs its
+signal handlers before JAX is imported. On CPU the commands compile with XLA's
+classic emitters (``common.CPU_COMPILE_FLAG``; an ``XLA_FLAGS`` that names the
+setting is left alone).
 """
 
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import zipfile
 
@@ -35,7 +37,7 @@ _INPUT_ERRORS = (ValueError, OSError, zipfile.BadZipFile, EOFError, common.Input
 
 
 def build_parser() -> argparse.ArgumentParser:
-  parser = argparse.ArgumentParser(
+  parser = common.ArgumentParser(
       prog="jaxsafe", description="Motion safety for multibody robots (Rubrecht et al. 2012).",
       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
   sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -54,42 +56,30 @@ def _one_line(error: BaseException) -> str:
 
 
 def main(argv=None) -> int:
-  """Runs one command; returns the exit code (0 done, 2 bad input, 130 interrupted)."""
+  """Runs one command; returns the exit code (0 done, 2 bad input, 130 Ctrl-C, 143 SIGTERM)."""
   argv = list(sys.argv[1:] if argv is None else argv)
-  parser = build_parser()
-  args = parser.parse_args(argv)
-  args.argv = argv
-  common.prefer_fast_cpu_compile()
-  # Ctrl-C raised inside a garbage-collector callback (JAX's) is swallowed by
-  # Python ("Exception ignored in ..."): remember every SIGINT so the run can
-  # never end with exit code 0 after one.
-  interrupted = []
-
-  def on_sigint(signum, frame):
-    interrupted.append(signum)
-    raise KeyboardInterrupt
-
-  previous = None
-  try:
-    previous = signal.signal(signal.SIGINT, on_sigint)
-  except ValueError:   # not the main thread: keep the default handler
-    pass
-  try:
-    code = args.func(args)
-  except KeyboardInterrupt:
-    print(f"jaxsafe {args.command}: interrupted (Ctrl-C)", file=sys.stderr)
-    return 130
-  except _INPUT_ERRORS as e:
-    print(f"jaxsafe {args.command}: error: {_one_line(e)}", file=sys.stderr)
-    return 2
-  finally:
-    if previous is not None:
-      signal.signal(signal.SIGINT, previous)
-  if interrupted and code == 0:
-    print(f"jaxsafe {args.command}: interrupted (Ctrl-C); the outputs may be incomplete, "
-          "run the command again", file=sys.stderr)
-    return 130
-  return code
+  with common.signal_handlers() as received:
+    args = build_parser().parse_args(argv)
+    args.argv = argv
+    common.prefer_fast_cpu_compile()
+    try:
+      code = args.func(args)
+    except KeyboardInterrupt:
+      print(f"jaxsafe {args.command}: interrupted ({common.interrupt_name()})", file=sys.stderr)
+      return common.interrupt_exit_code()
+    except MemoryError as e:
+      print(f"jaxsafe {args.command}: error: out of memory ({_one_line(e)}); use a coarser grid "
+            "or a smaller batch", file=sys.stderr)
+      return 2
+    except _INPUT_ERRORS as e:
+      print(f"jaxsafe {args.command}: error: {_one_line(e)}", file=sys.stderr)
+      return 2
+    # a signal whose KeyboardInterrupt was swallowed never ends with exit code 0
+    if received and code == 0:
+      print(f"jaxsafe {args.command}: interrupted ({common.interrupt_name()}); the outputs may "
+            "be incomplete, run the command again", file=sys.stderr)
+      return common.interrupt_exit_code()
+    return code
 
 
 if __name__ == "__main__":

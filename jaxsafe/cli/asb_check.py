@@ -8,7 +8,8 @@ import platform
 import sys
 import time
 
-from jaxsafe.cli.common import HelpFormatter, InputError, check_option, output_directory
+from jaxsafe.cli.common import (HelpFormatter, InputError, check_option, check_stop_options,
+                                output_directory)
 
 __all__ = ["add_parser", "run", "BUNDLED"]
 
@@ -65,18 +66,13 @@ def add_parser(sub):
 
 
 def _check_options(args):
-  check_option("--dt", args.dt, low=0.0, low_open=True)
-  check_option("--alpha", args.alpha, low=0.0, high=1.0, low_open=True)
-  if args.clearance is not None:
-    check_option("--clearance", args.clearance, low=0.0)
+  check_stop_options(args)
   for option, values, low_open in (("--v-max", args.v_max, True), ("--a-max", args.a_max, True),
                                    ("--envelope", args.envelope, False)):
     for v in values or ():
       check_option(option, v, low=0.0, low_open=low_open)
   if args.batch < 1:
     raise InputError(f"--batch must be >= 1, got {args.batch}")
-  if args.budget < 1:
-    raise InputError(f"--budget must be >= 1, got {args.budget}")
   if args.seed < 0:
     raise InputError(f"--seed must be an integer >= 0, got {args.seed}")
   if args.states is not None and not os.path.isfile(args.states):
@@ -150,6 +146,12 @@ def _load_states(path, scene):
   import numpy as np
 
   from jaxsafe import validation
+  with open(path, "rb") as f:
+    magic = f.read(6)
+  # np.load takes anything else for a pickle and says so: name the format instead
+  if not magic.startswith((b"PK", b"\x93NUMPY")):
+    raise InputError(f"--states {path!r} is not a NumPy .npz file; it must hold arrays q (B, n) "
+                     "and qdot (B, n) (np.savez(path, q=q, qdot=qdot))")
   try:
     data = np.load(path, allow_pickle=False)
   except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:

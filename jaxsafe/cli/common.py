@@ -1,20 +1,33 @@
-"""Helpers shared by the commands: option checks, the output directory, memory.
+"""Helpers shared by the commands: the parser, option checks, the output directory,
+memory, signals and the sweeps' checkpoint policy.
 
-Imports nothing heavy (no JAX, no MuJoCo): ``jaxsafe --help`` stays fast.
+Imports nothing heavy (no JAX, no MuJoCo): ``jaxsafe --help`` stays fast, and
+``main`` installs its signal handlers before any command imports JAX.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
+import re
 import shlex
+import signal
+import sys
 
-__all__ = ["InputError", "HelpFormatter", "check_option", "output_directory",
-           "available_memory_bytes", "default_max_memory_gib", "command_line",
-           "CPU_COMPILE_FLAG", "prefer_fast_cpu_compile"]
+from jaxsafe._memory import GIB, available_memory_bytes
 
-GIB = 2 ** 30
+__all__ = ["InputError", "ArgumentParser", "HelpFormatter", "check_option", "check_stop_options",
+           "output_directory", "available_memory_bytes", "default_max_memory_gib",
+           "check_memory", "PLOT_BYTES_PER_CELL", "command_line", "CPU_COMPILE_FLAG",
+           "prefer_fast_cpu_compile", "signal_handlers", "stop_on_signal", "interrupt_name",
+           "interrupt_exit_code",
+           "resumable_sweep"]
+
+# Host bytes per cell a map's plot needs besides the result (matplotlib's float
+# copies of the label grid and its RGBA image), counted in the memory estimates.
+PLOT_BYTES_PER_CELL = 40
 
 # XLA CPU's classic elemental emitters instead of its MLIR fusion emitters: the
 # commands' programs compile in ~2/3 of the time (the cutter-head map 38 -> 24 s,
@@ -36,6 +49,16 @@ def prefer_fast_cpu_compile(environ=os.environ) -> None:
 
 class InputError(ValueError):
   """Bad command-line input; the message is the one line the user sees."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+  """argparse with every negative number an option value: ``--q-min -1e-1``,
+  ``--q -0.5 0 0`` (argparse itself takes ``-1e-1`` and ``-inf`` for options)."""
+
+  def __init__(self, *args, **kwargs):
+    super().__init__(*args, **kwargs)
+    self._negative_number_matcher = re.compile(
+        r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -65,6 +88,18 @@ def check_option(option: str, value, *, low=None, high=None, low_open=False,
     raise InputError(f"{option} must be {expected}, got {value}")
 
 
+def check_stop_options(args) -> None:
+  """--dt, --alpha, --clearance and --budget of the commands that check stops
+  (named as options: the API's errors say dt, alpha, budget)."""
+  check_option("--dt", args.dt, low=0.0, low_open=True)
+  if args.alpha is not None:
+    check_option("--alpha", args.alpha, low=0.0, high=1.0, low_open=True)
+  if args.clearance is not None:
+    check_option("--clearance", args.clearance, low=0.0)
+  if args.budget < 1:
+    raise InputError(f"--budget must be an integer >= 1, got {args.budget}")
+
+
 def output_directory(path: str) -> str:
   """Creates the output directory; refuses a path that is an existing file."""
   if os.path.exists(path) and not os.path.isdir(path):
@@ -76,27 +111,123 @@ def output_directory(path: str) -> str:
   return path
 
 
-def available_memory_bytes() -> int:
-  """MemAvailable of /proc/meminfo, else the physical memory; 0 if unknown."""
-  try:
-    with open("/proc/meminfo") as f:
-      for line in f:
-        if line.startswith("MemAvailable:"):
-          return int(line.split()[1]) * 1024
-  except (OSError, ValueError, IndexError):
-    pass
-  try:
-    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-  except (ValueError, OSError, AttributeError):
-    return 0
-
-
 def default_max_memory_gib() -> float:
   """80 % of the memory available now [GiB] (16 GiB where unknown)."""
   available = available_memory_bytes()
   return round(0.8 * available / GIB, 1) if available else 16.0
 
 
+def check_memory(grid, needed: int, max_memory_gib: float) -> None:
+  """Refuses a ``--grid`` whose estimated host memory ``needed`` [bytes] exceeds --max-memory."""
+  if needed > max_memory_gib * GIB:
+    raise InputError(
+        f"--grid {' '.join(map(str, grid))} needs about {needed / GIB:.1f} GiB of memory, more "
+        f"than --max-memory {max_memory_gib:g} GiB; use a coarser grid (or raise --max-memory)")
+
+
 def command_line(argv, drop=()) -> str:
   """``jaxsafe ARGS`` as a shell line, without the flags in ``drop``."""
   return shlex.join(["jaxsafe"] + [a for a in argv if a not in drop])
+
+
+# The signals main() caught (SIGINT, SIGTERM) and the events to set on one.
+# Python swallows a KeyboardInterrupt raised inside a garbage-collector
+# callback (JAX's, "Exception ignored in ..."): the sweeps' chunk loops also
+# poll an event (jaxsafe.sweep.grid.stop_requested), so a run stops anyway.
+_received: list[int] = []
+_stop_events: list = []
+_SIGNAL_NAMES = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
+
+
+def _on_signal(signum, frame):
+  _received.append(signum)
+  for event in _stop_events:
+    event.set()
+  raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def signal_handlers():
+  """SIGINT and SIGTERM raise KeyboardInterrupt and are remembered; the
+  handlers found are put back on exit (outside the main thread: left alone).
+
+  A KeyboardInterrupt Python swallows (raised in a gc callback) is not printed
+  as "Exception ignored in ...": it is remembered, the run stops at its next check.
+  """
+  previous = {}
+  try:
+    for signum in _SIGNAL_NAMES:
+      previous[signum] = signal.signal(signum, _on_signal)
+  except ValueError:   # not the main thread
+    pass
+  hook = sys.unraisablehook
+
+  def unraisable(info):
+    if not (_received and isinstance(info.exc_value, KeyboardInterrupt)):
+      hook(info)
+
+  sys.unraisablehook = unraisable
+  try:
+    yield _received
+  finally:
+    sys.unraisablehook = hook
+    for signum, handler in previous.items():
+      signal.signal(signum, handler)
+    for event in _stop_events:
+      event.clear()
+    _stop_events.clear()
+    _received.clear()
+
+
+def stop_on_signal(event) -> None:
+  """Sets ``event`` on every signal caught (now, if one was caught already)."""
+  _stop_events.append(event)
+  if _received:
+    event.set()
+
+
+def interrupt_name() -> str:
+  """How the run was interrupted: "Ctrl-C" or "SIGTERM"."""
+  return _SIGNAL_NAMES.get(_received[0] if _received else signal.SIGINT, "Ctrl-C")
+
+
+def interrupt_exit_code() -> int:
+  """130 after Ctrl-C (or a KeyboardInterrupt), 143 after SIGTERM (128 + signal)."""
+  return 128 + (_received[0] if _received else signal.SIGINT)
+
+
+def resumable_sweep(command: str, args, checkpoint: str | None, sweep):
+  """Runs ``sweep(resume)`` under the sweep commands' one checkpoint policy.
+
+  A checkpoint of the same map is resumed; one of another map is refused
+  (``--restart`` starts over); an interrupt prints how many chunks are saved
+  and the command that resumes.
+
+  Returns:
+    ``sweep``'s result, or None after an interrupt (reported; exit with
+    :func:`interrupt_exit_code`).
+  """
+  from jaxsafe.sweep import CheckpointMismatch
+  from jaxsafe.sweep.grid import stop_requested
+  stop_on_signal(stop_requested)
+  try:
+    if stop_requested.is_set():   # a signal swallowed while JAX was imported
+      raise KeyboardInterrupt
+    return sweep(not args.restart)
+  except CheckpointMismatch as e:
+    raise InputError(f"{e} (on the command line: --restart)") from e
+  except KeyboardInterrupt:
+    how = interrupt_name()
+    again = command_line(getattr(args, "argv", []), drop=("--restart", "--resume"))
+    done = None
+    if checkpoint is not None and os.path.exists(checkpoint):
+      import numpy as np
+      with np.load(checkpoint) as saved:
+        done = saved["done"]
+    if done is not None and done.any():
+      print(f"jaxsafe {command}: interrupted ({how}): {int(done.sum())} of {done.size} chunks "
+            f"saved in {checkpoint}; resume with: {again}", file=sys.stderr)
+    else:
+      print(f"jaxsafe {command}: interrupted ({how}) before any chunk was saved; nothing to "
+            f"resume, run again: {again}", file=sys.stderr)
+    return None

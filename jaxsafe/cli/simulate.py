@@ -6,7 +6,12 @@ import json
 import os
 import time
 
-__all__ = ["add_parser"]
+from jaxsafe.cli.common import InputError, check_option, output_directory
+
+__all__ = ["add_parser", "run"]
+
+# --execution mjx's options, their defaults (None on the parser: given or not).
+_MJX_DEFAULTS = {"servo_time_constant": 0.02, "substeps": 4}
 
 
 def add_parser(sub):
@@ -21,24 +26,52 @@ def add_parser(sub):
   p.add_argument("--execution", choices=("exact", "mjx"), default="exact",
                  help="exact: q(k+1) = q(k) + dt qdot(k+1); mjx: MJX dynamics, the command as "
                  "the setpoint of joint velocity servos (mjx.step, --substeps per period)")
-  p.add_argument("--servo-time-constant", type=float, default=0.02,
-                 help="--execution mjx: time constant tau of each joint's velocity servo [s]")
-  p.add_argument("--substeps", type=int, default=4,
-                 help="--execution mjx: physics steps per control period")
-  p.add_argument("--smooth-policy", choices=("relax", "drop"), default="relax",
-                 help="experiment 3, Algorithm 2: when the maximum deceleration violates the SAT "
-                 "rows F_C, loosen them just enough (relax) or drop them as Algorithm 2 prints "
-                 "(drop)")
+  p.add_argument("--servo-time-constant", type=float, default=None,
+                 help="--execution mjx only: time constant tau of each joint's velocity servo "
+                 f"[s] (default {_MJX_DEFAULTS['servo_time_constant']})")
+  p.add_argument("--substeps", type=int, default=None,
+                 help="--execution mjx only: physics steps per control period "
+                 f"(default {_MJX_DEFAULTS['substeps']})")
+  p.add_argument("--smooth-policy", choices=("relax", "drop"), default=None,
+                 help="experiment 3 with Algorithm 2 only: when the maximum deceleration "
+                 "violates the SAT rows F_C, loosen them just enough (relax, the default) or "
+                 "drop them as Algorithm 2 prints (drop)")
   p.add_argument("--dt", type=float, default=None, help="control period [s]")
   p.add_argument("--duration", type=float, default=None, help="length of the run [s]")
-  p.add_argument("--out", required=True, help="output directory")
+  p.add_argument("--out", required=True, metavar="DIR",
+                 help="output directory (created): results.json, a figure and a trace per mode")
   p.set_defaults(func=run)
 
 
 _DEFAULT_MODES = {1: ("naive", "compatible"), 2: ("alg1",), 3: ("alg2", "alg1")}
 
 
+def _check_options(args, modes):
+  """Options refused before any run, each named; none is silently ignored."""
+  if args.dt is not None:
+    check_option("--dt", args.dt, low=0.0, low_open=True)
+  if args.duration is not None:
+    check_option("--duration", args.duration, low=0.0, low_open=True)
+  for option, value in (("--servo-time-constant", args.servo_time_constant),
+                        ("--substeps", args.substeps)):
+    if value is not None and args.execution != "mjx":
+      raise InputError(f"{option} applies to --execution mjx only (this run: "
+                       f"--execution {args.execution})")
+  if args.servo_time_constant is not None:
+    check_option("--servo-time-constant", args.servo_time_constant, low=0.0, low_open=True)
+  if args.substeps is not None and not 1 <= args.substeps <= 1000:
+    raise InputError(f"--substeps must be an integer in 1..1000, got {args.substeps}")
+  if args.smooth_policy is not None and (args.experiment != 3 or "alg2" not in modes):
+    raise InputError(f"--smooth-policy applies to experiment 3 with Algorithm 2 only (this run: "
+                     f"experiment {args.experiment}, modes {', '.join(modes)})")
+
+
 def run(args) -> int:
+  modes = (args.mode,) if args.mode else _DEFAULT_MODES[args.experiment]
+  _check_options(args, modes)
+  servo_time_constant, substeps = (
+      _MJX_DEFAULTS[k] if getattr(args, k) is None else getattr(args, k) for k in _MJX_DEFAULTS)
+  smooth_policy = args.smooth_policy or "relax"
   import jax
   jax.config.update("jax_enable_x64", True)
   import matplotlib
@@ -51,41 +84,37 @@ def run(args) -> int:
   from jaxsafe.controller.servo import predicted_clearance_envelope, predicted_joint_envelope
   from jaxsafe.controller.figures import plot_run
 
-  if args.dt is not None and not (args.dt > 0 and np.isfinite(args.dt)):
-    raise ValueError(f"--dt must be a finite number > 0, got {args.dt}")
-  if not (args.servo_time_constant > 0 and 1 <= args.substeps <= 1000):
-    raise ValueError("--servo-time-constant must be > 0 and --substeps in 1..1000, got "
-                     f"{args.servo_time_constant} and {args.substeps}")
-  if args.duration is not None and not (args.duration > 0 and np.isfinite(args.duration)):
-    raise ValueError(f"--duration must be a finite number > 0, got {args.duration}")
-  modes = (args.mode,) if args.mode else _DEFAULT_MODES[args.experiment]
   # every setting refused (--dt vs --duration) before any run or output
   experiments = {mode: experiment(args.experiment, mode, dt=args.dt, duration=args.duration,
-                                  smooth_policy=args.smooth_policy) for mode in modes}
-  os.makedirs(args.out, exist_ok=True)
+                                  smooth_policy=smooth_policy) for mode in modes}
+  for exp in experiments.values():
+    if exp.config.dt > exp.duration:   # the run would be one period, its figures meaningless
+      raise InputError(f"--dt {exp.config.dt:g} s is longer than the run ({exp.duration:g} s): "
+                       "pass a shorter --dt or a longer --duration")
+  out_dir = output_directory(args.out)
   runs = {}
   for mode, exp in experiments.items():
     t0 = time.perf_counter()
     if args.execution == "mjx":
-      trace, tracking = run_experiment_mjx(exp, args.servo_time_constant, args.substeps)
+      trace, tracking = run_experiment_mjx(exp, servo_time_constant, substeps)
     else:
       trace = run_experiment(exp)
     metrics = trace_metrics(exp, trace)
     if args.execution == "mjx":
-      metrics["servo_time_constant_s"] = args.servo_time_constant
+      metrics["servo_time_constant_s"] = servo_time_constant
       metrics["max_tracking_error_rad"] = float(np.abs(np.asarray(tracking.tracking_error)).max())
       metrics["predicted_joint_envelope_rad"] = float(np.max(np.asarray(
-          predicted_joint_envelope(exp.limits, args.servo_time_constant))))
+          predicted_joint_envelope(exp.limits, servo_time_constant))))
       metrics["joint_envelope_rad"] = float(np.max(np.asarray(exp.limits.envelope)))
       metrics["predicted_clearance_envelope_m"] = predicted_clearance_envelope(
-          exp.scene, exp.limits, args.servo_time_constant)
+          exp.scene, exp.limits, servo_time_constant)
     metrics["seconds_including_compile"] = time.perf_counter() - t0
     distance, self_distance = metrics.pop("_distance"), metrics.pop("_self_distance")
     fig = plot_run(exp, trace, distance, title=f"experiment {args.experiment}, mode {mode}",
                    self_distance=self_distance)
-    fig.savefig(os.path.join(args.out, f"experiment{args.experiment}_{mode}.png"), dpi=110)
+    fig.savefig(os.path.join(out_dir, f"experiment{args.experiment}_{mode}.png"), dpi=110)
     plt.close(fig)
-    np.savez(os.path.join(args.out, f"experiment{args.experiment}_{mode}.npz"),
+    np.savez(os.path.join(out_dir, f"experiment{args.experiment}_{mode}.npz"),
              q=np.asarray(trace.q), qdot=np.asarray(trace.qdot), distance=distance,
              self_distance=self_distance,
              asb_took_over=np.asarray(trace.info.asb_took_over),
@@ -96,9 +125,9 @@ def run(args) -> int:
   first = runs[modes[0]]
   results = {k: first[k] for k in keys}
   results.update(experiment=args.experiment, mode=modes[0], execution=args.execution,
-                 smooth_policy=args.smooth_policy,
+                 smooth_policy=smooth_policy,
                  paper=first["paper"], runs=runs)
   print(json.dumps({m: {k: r[k] for k in keys} for m, r in runs.items()}, indent=2))
-  with open(os.path.join(args.out, "results.json"), "w") as f:
+  with open(os.path.join(out_dir, "results.json"), "w") as f:
     json.dump(results, f, indent=2, default=float)
   return 0

@@ -7,9 +7,15 @@ import os
 import platform
 import time
 
-from jaxsafe.cli.common import InputError, check_option
+from jaxsafe.cli.common import (PLOT_BYTES_PER_CELL, HelpFormatter, InputError, check_memory,
+                                check_option, check_stop_options, default_max_memory_gib,
+                                interrupt_exit_code, output_directory, resumable_sweep)
 
-__all__ = ["add_parser"]
+__all__ = ["add_parser", "run"]
+
+# Host bytes per cell of the region borders (each set's indicator as floats,
+# contourpy's copy), counted in the memory estimate besides the plot's.
+CONTOUR_BYTES_PER_CELL = 24
 
 _SLICE_HELP = ("phase:J (q_J against qdot_J), pair:I,J (q_I against q_J at --qdot), or "
                "speed:J (q_J against a speed along --direction); joints by name or index")
@@ -17,13 +23,15 @@ _SLICE_HELP = ("phase:J (q_J against qdot_J), pair:I,J (q_I against q_J at --qdo
 
 def add_parser(sub):
   p = sub.add_parser(
-      "sweep",
+      "sweep", formatter_class=HelpFormatter,
       help="map the IVS regions of the arm in a scene over a 2-D e-state slice",
       description="Label every cell of a 2-D slice of the arm's e-state space by its "
       "certified maximum-deceleration stop (ASB1; ASB2 too with --alpha): violating now "
       "(which constraint), stop leaves the limits, stop collides, undecided, certified. "
       "With obstacles, 'not certified by the maximum-deceleration stop' is an inner "
-      "approximation of the IVS set, not the set itself.")
+      "approximation of the IVS set, not the set itself. Finished chunks are checkpointed to "
+      "OUT/sweep.partial.npz: after Ctrl-C (exit code 130) or SIGTERM (143) the same command "
+      "resumes.")
   p.add_argument("--scene", default="cutterhead",
                  help="bundled scene name (cutterhead, plane, empty) or MJCF path")
   p.add_argument("--slice", required=True, help=_SLICE_HELP)
@@ -43,9 +51,17 @@ def add_parser(sub):
   p.add_argument("--rows-per-chunk", type=int, default=None,
                  help="grid rows per chunk (default about 4096 cells per chunk)")
   p.add_argument("--float32", action="store_true", help="compute in float32 (default float64)")
-  p.add_argument("--out", required=True, help="output directory")
+  p.add_argument("--out", required=True, metavar="DIR",
+                 help="output directory (created): sweep.npz, sweep.png, summary.json")
+  p.add_argument("--max-memory", type=float, default=default_max_memory_gib(), metavar="GIB",
+                 help="refuse a grid whose estimated host memory exceeds this [GiB] "
+                 "(default: 80 %% of the memory available now, %(default)s)")
+  p.add_argument("--restart", action="store_true",
+                 help="start over even if DIR/sweep.partial.npz was left by a different "
+                 "map or cannot be read")
   p.add_argument("--resume", action="store_true",
-                 help="continue from DIR/sweep.partial.npz (refused if the map differs)")
+                 help="continue from DIR/sweep.partial.npz: the default now (a checkpoint of "
+                 "the same map is always resumed); kept for old command lines")
   p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
   p.add_argument("--render-cell", type=int, nargs=2, default=None, metavar=("I", "J"),
                  help="also render the arm in the scene at grid cell (I, J) to "
@@ -115,7 +131,27 @@ def _render_cell(scene, slice_, res, cell, out) -> dict:
           "label": label, "file": None if skipped else path, "skipped": skipped}
 
 
+def _check_options(args):
+  """Every option checked before JAX is imported, each error naming the option."""
+  if min(args.grid) < 2:
+    raise InputError(f"--grid needs at least 2 x 2 points, got {args.grid[0]} x {args.grid[1]}")
+  check_stop_options(args)
+  check_option("--max-memory", args.max_memory, low=0.0, low_open=True)
+  for option in ("q", "qdot", "direction"):
+    for value in getattr(args, option) or ():
+      check_option(f"--{option}", value)
+  if args.rows_per_chunk is not None and args.rows_per_chunk < 1:
+    raise InputError(f"--rows-per-chunk must be an integer >= 1, got {args.rows_per_chunk}")
+  if not (args.devices == "all" or (args.devices.isdigit() and int(args.devices) >= 1)):
+    raise InputError(f"--devices must be 'all' or a number >= 1, got {args.devices!r}")
+  if args.render_cell is not None and not all(
+      0 <= i < n for i, n in zip(args.render_cell, args.grid)):
+    raise InputError(f"--render-cell {args.render_cell} is outside the grid {args.grid}")
+
+
 def run(args) -> int:
+  _check_options(args)
+  out_dir = output_directory(args.out)
   import jax
   if not args.float32:
     jax.config.update("jax_enable_x64", True)
@@ -127,56 +163,43 @@ def run(args) -> int:
 
   from jaxsafe.scene import BUNDLED_SCENES, Scene, load_bundled_scene
   from jaxsafe.plotting_arm import INNER_APPROXIMATION_NOTE, plot_arm_map
-  from jaxsafe.sweep import CheckpointMismatch
-  from jaxsafe.sweep.arm import slice_axes, sweep_arm
+  from jaxsafe.sweep.arm import slice_axes, sweep_arm, sweep_arm_output_bytes
   from jaxsafe.sweep.arm_boundaries import region_contours
   from jaxsafe.sweep.arm_labels import ARM_LABEL_NAMES, ArmRegion
 
-  if min(args.grid) < 2:
-    raise ValueError(f"--grid needs at least 2 x 2 points, got {args.grid}")
-  if not (args.dt > 0 and np.isfinite(args.dt)):
-    raise ValueError(f"--dt must be a finite number > 0, got {args.dt}")
-  if args.clearance is not None:
-    check_option("--clearance", args.clearance, low=0.0)
-  if args.rows_per_chunk is not None and args.rows_per_chunk < 1:
-    raise InputError(f"--rows-per-chunk must be an integer >= 1, got {args.rows_per_chunk}")
-  if args.devices == "all":
-    devices = "all"
-  elif args.devices.isdigit() and int(args.devices) >= 1:
-    devices = int(args.devices)
-  else:
-    raise InputError(f"--devices must be 'all' or a number >= 1, got {args.devices!r}")
+  # memory estimate before the scene is loaded: the result arrays, the borders, the plot
+  dtype = jnp.float32 if args.float32 else jnp.float64
+  needed = (sweep_arm_output_bytes(args.grid, dtype)
+            + (PLOT_BYTES_PER_CELL + CONTOUR_BYTES_PER_CELL) * args.grid[0] * args.grid[1])
+  check_memory(args.grid, needed, args.max_memory)
+  devices = "all" if args.devices == "all" else int(args.devices)
   scene = (load_bundled_scene(args.scene) if args.scene in BUNDLED_SCENES
            else Scene.from_mjcf(args.scene))
   limits = scene.limits
   if args.float32:
     limits = limits.astype(jnp.float32)
   slice_ = build_slice(scene, args.slice, args.q, args.qdot, args.direction)
-  if args.render_cell is not None and not all(
-      0 <= i < n for i, n in zip(args.render_cell, args.grid)):
-    raise ValueError(f"--render-cell {args.render_cell} is outside the grid {args.grid}")
   axes = slice_axes(slice_, limits, args.grid)
-  os.makedirs(args.out, exist_ok=True)
-  checkpoint = os.path.join(args.out, "sweep.partial.npz")
+  checkpoint = os.path.join(out_dir, "sweep.partial.npz")
   rows = args.rows_per_chunk or max(1, 4096 // args.grid[1])
-  try:
-    res = sweep_arm(scene, slice_, axes, limits=limits, dt=args.dt, alpha=args.alpha,
-                    clearance=args.clearance, budget=args.budget, devices=devices,
-                    rows_per_chunk=rows, progress=not args.no_progress,
-                    checkpoint=checkpoint, resume=args.resume)
-  except CheckpointMismatch as e:
-    raise ValueError(f"{e} (on the command line: drop --resume to start over)") from e
+  res = resumable_sweep("sweep", args, checkpoint, lambda resume: sweep_arm(
+      scene, slice_, axes, limits=limits, dt=args.dt, alpha=args.alpha,
+      clearance=args.clearance, budget=args.budget, devices=devices, rows_per_chunk=rows,
+      progress=not args.no_progress, checkpoint=checkpoint, resume=resume))
+  if res is None:
+    return interrupt_exit_code()
 
   contours = region_contours(res.axes, res.label)
   np.savez_compressed(
-      os.path.join(args.out, "sweep.npz"), axis0=res.axes[0], axis1=res.axes[1],
+      os.path.join(out_dir, "sweep.npz"), axis0=res.axes[0], axis1=res.axes[1],
       label=res.label, asb1_reason=res.asb1_reason, asb2_reason=res.asb2_reason,
       min_distance=res.min_distance, stop_time=res.stop_time, evaluations=res.evaluations,
       slice_base=slice_.base, slice_directions=slice_.directions,
       label_names=np.array(ARM_LABEL_NAMES),
       **{f"boundary_{k}_{i}": line for k, lines in contours.items()
          for i, line in enumerate(lines)})
-  os.remove(checkpoint)
+  if os.path.exists(checkpoint):
+    os.remove(checkpoint)
 
   fig, ax = plt.subplots(figsize=(8.5, 7.5), constrained_layout=True)
   alpha = "" if args.alpha is None else f", ASB2 alpha = {args.alpha:g}"
@@ -184,12 +207,12 @@ def run(args) -> int:
       f"scene {args.scene}: {slice_.description}\n"
       f"dt = {args.dt * 1e3:g} ms, e_c = {scene.clearance if args.clearance is None else args.clearance:g} m"
       f"{alpha}, {res.label.size} cells"))
-  fig.savefig(os.path.join(args.out, "sweep.png"), dpi=130)
+  fig.savefig(os.path.join(out_dir, "sweep.png"), dpi=130)
   plt.close(fig)
 
   render = None
   if args.render_cell is not None:
-    render = _render_cell(scene, slice_, res, args.render_cell, args.out)
+    render = _render_cell(scene, slice_, res, args.render_cell, out_dir)
 
   summary = {
       "counts": res.counts(),
@@ -211,7 +234,7 @@ def run(args) -> int:
       "machine": {"platform": platform.platform(), "jax_backend": jax.default_backend()},
       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
   }
-  with open(os.path.join(args.out, "summary.json"), "w") as f:
+  with open(os.path.join(out_dir, "summary.json"), "w") as f:
     json.dump(summary, f, indent=2)
   print(json.dumps({"out": args.out, **summary["counts"], **summary["timing"]}))
   return 0

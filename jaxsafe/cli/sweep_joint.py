@@ -5,19 +5,16 @@ from __future__ import annotations
 import json
 import os
 import platform
-import sys
 import time
 
-from jaxsafe.cli.common import (GIB, HelpFormatter, InputError, check_option, command_line,
-                                default_max_memory_gib, output_directory)
+from jaxsafe.cli.common import (GIB, PLOT_BYTES_PER_CELL, HelpFormatter, InputError,
+                                check_memory, check_option, default_max_memory_gib,
+                                interrupt_exit_code, output_directory, resumable_sweep)
 
-__all__ = ["add_parser", "run", "CHECKPOINT_CELLS", "PLOT_BYTES_PER_CELL"]
+__all__ = ["add_parser", "run", "CHECKPOINT_CELLS"]
 
 # Grids of at least this many cells run in chunks with a checkpoint (resumable).
 CHECKPOINT_CELLS = 250_000
-# Host bytes per cell the plot needs besides the result (matplotlib's float copies
-# of the label grid and its RGBA image), counted in the memory estimate.
-PLOT_BYTES_PER_CELL = 40
 
 
 def add_parser(sub):
@@ -28,7 +25,8 @@ def add_parser(sub):
       "now), 1 = IVS (inevitable violation under the maximum deceleration "
       "(32)), 2 = viable. Defaults are Experiment 1 of Rubrecht et al. 2012. "
       f"Grids of {CHECKPOINT_CELLS} cells or more are checkpointed to "
-      "OUT/sweep.partial.npz: after Ctrl-C the same command resumes.")
+      "OUT/sweep.partial.npz: after Ctrl-C (exit code 130) or SIGTERM (143) the same "
+      "command resumes.")
   p.add_argument("--out", required=True, metavar="DIR",
                  help="output directory (created): sweep.npz, sweep.png, summary.json")
   p.add_argument("--q-min", type=float, default=-1.0, help="minimum position [rad]")
@@ -72,10 +70,9 @@ def run(args) -> int:
   if not args.float32:
     jax.config.update("jax_enable_x64", True)
   import jax.numpy as jnp
-  import numpy as np
 
+  from jaxsafe import sweep
   from jaxsafe.limits import JointLimits
-  from jaxsafe.sweep import CheckpointMismatch, sweep_joint, sweep_joint_output_bytes
 
   nq, nv = args.grid
   dtype = jnp.float32 if args.float32 else jnp.float64
@@ -83,33 +80,19 @@ def run(args) -> int:
                               v_min=args.v_min, a_min=args.a_min,
                               names=["joint"], dtype=dtype)
   # memory estimate before any work: the result arrays and the plot's copies
-  needed = sweep_joint_output_bytes(limits, nq, nv) + PLOT_BYTES_PER_CELL * nq * nv
-  if needed > args.max_memory * GIB:
-    raise InputError(
-        f"--grid {nq} {nv} needs about {needed / GIB:.1f} GiB of memory, more than "
-        f"--max-memory {args.max_memory:g} GiB; use a coarser grid (or raise --max-memory)")
-  checkpoint = os.path.join(out_dir, "sweep.partial.npz")
+  needed = sweep.sweep_joint_output_bytes(limits, nq, nv) + PLOT_BYTES_PER_CELL * nq * nv
+  check_memory(args.grid, needed, args.max_memory)
   big = nq * nv >= CHECKPOINT_CELLS
-  try:
-    result = sweep_joint(limits, args.dt, nq, nv,
-                         progress=big and not args.no_progress,
-                         checkpoint=checkpoint if big else None, resume=not args.restart)
-  except CheckpointMismatch as e:
-    raise InputError(f"{e} (on the command line: --restart)") from e
-  except KeyboardInterrupt:
-    resume = command_line(getattr(args, "argv", []), drop=("--restart",))
-    if big and os.path.exists(checkpoint):
-      with np.load(checkpoint) as saved:
-        done = saved["done"]
-      print(f"jaxsafe sweep-joint: interrupted (Ctrl-C): {int(done.sum())} of {done.size} "
-            f"chunks saved in {checkpoint}; resume with: {resume}", file=sys.stderr)
-    else:
-      print("jaxsafe sweep-joint: interrupted (Ctrl-C) before any chunk was saved; "
-            f"nothing to resume, run again: {resume}", file=sys.stderr)
-    return 130
+  partial = os.path.join(out_dir, "sweep.partial.npz")
+  checkpoint = partial if big else None
+  result = resumable_sweep("sweep-joint", args, checkpoint, lambda resume: sweep.sweep_joint(
+      limits, args.dt, nq, nv, progress=big and not args.no_progress, checkpoint=checkpoint,
+      resume=resume))
+  if result is None:
+    return interrupt_exit_code()
   _write_outputs(args, out_dir, limits, result, dtype, needed)
-  if os.path.exists(checkpoint):
-    os.remove(checkpoint)
+  if os.path.exists(partial):
+    os.remove(partial)
   return 0
 
 

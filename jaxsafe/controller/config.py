@@ -14,6 +14,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+import numpy as np
+
+from jaxsafe import validation
 from jaxsafe.asb.certified import MOTION_BOUNDS
 from jaxsafe.control_law import SMOOTH_POLICIES
 
@@ -98,22 +101,38 @@ class ControllerConfig:
   qp_max_iter: int | None = None
 
   def __post_init__(self):
-    if self.mode not in MODES:
-      raise ValueError(f"ControllerConfig.mode must be one of {MODES}, got {self.mode!r}")
-    if self.task not in ("site", "joint"):
-      raise ValueError(f"ControllerConfig.task must be 'site' or 'joint', got {self.task!r}")
-    if not self.dt > 0:
-      raise ValueError(f"ControllerConfig.dt must be > 0, got {self.dt}")
-    if not 0 < self.stop_alpha <= 1 or not 0 < self.alpha <= 1:
-      raise ValueError("ControllerConfig: stop_alpha and alpha must lie in (0, 1]")
+    # every field checked here, by name, before any tracing (issue 12)
+    who = "ControllerConfig"
+    for name, allowed in (("mode", MODES), ("task", ("site", "joint")),
+                          ("smooth_policy", SMOOTH_POLICIES),
+                          ("position", ("compatible", "naive", None)),
+                          ("past_limit", ("infeasible", "deny")),
+                          ("asb_mode", ("certified", "sampled")),
+                          ("motion_bound", MOTION_BOUNDS)):
+      validation.choice(name, getattr(self, name), allowed, who)
+    if not isinstance(self.site, str):
+      raise ValueError(f"{who}: site must be a site name (str), got {self.site!r}")
+    for name in ("obstacles", "smooth_avoidance", "smooth_retreat"):
+      validation.boolean(name, getattr(self, name), who)
+    validation.control_period(who, self.dt)
+    for name in ("damping", "influence_distance", "security_distance", "smooth_gain"):
+      validation.real_scalar(name, getattr(self, name), who, low=0.0)
+    if self.clearance is not None:
+      validation.real_scalar("clearance", self.clearance, who, low=0.0)
+    for name in ("stop_alpha", "alpha"):
+      validation.real_scalar(name, getattr(self, name), who, low=0.0, high=1.0, low_open=True)
+    validation.int32_option("asb_budget", self.asb_budget, who, low=1)
+    validation.int32_option("asb_num_steps", self.asb_num_steps, who, low=1, optional=True)
+    validation.int32_option("exact_per_group", self.exact_per_group, who, low=0)
+    validation.int32_option("qp_max_iter", self.qp_max_iter, who, low=0, optional=True)
+    if self.active_joints is not None and (
+        not isinstance(self.active_joints, tuple)
+        or not all(isinstance(i, (int, np.integer)) and not isinstance(i, (bool, np.bool_))
+                   for i in self.active_joints)):
+      raise ValueError(f"{who}: active_joints must be distinct joint indices (a tuple of "
+                       f"integers) or None, got {self.active_joints!r}")
     if self.smooth_avoidance and not self.influence_distance > self.security_distance:
       raise ValueError("ControllerConfig: influence_distance d_i must exceed security_distance d_s")
-    if self.smooth_policy not in SMOOTH_POLICIES:
-      raise ValueError(f"ControllerConfig.smooth_policy must be one of {SMOOTH_POLICIES}, "
-                       f"got {self.smooth_policy!r}")
-    if self.motion_bound not in MOTION_BOUNDS:
-      raise ValueError(f"ControllerConfig.motion_bound must be one of {MOTION_BOUNDS}, "
-                       f"got {self.motion_bound!r}")
     if self.asb_mode == "sampled" and self.asb_num_steps is None and self.uses_asb:
       raise ValueError("ControllerConfig: asb_mode='sampled' needs asb_num_steps")
 

@@ -176,6 +176,11 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     :class:`Controller`. ``step`` is for ONE robot: ``jax.vmap`` it (with its
     state) for a batch, see :func:`jaxsafe.controller.filter_batch`.
   """
+  if not isinstance(config, ControllerConfig):
+    raise ValueError(f"make_controller: config must be a ControllerConfig, got "
+                     f"{type(config).__name__}")
+  if not isinstance(limits, JointLimits):
+    raise ValueError(f"make_controller: limits must be a JointLimits, got {type(limits).__name__}")
   n = scene.n
   if limits.n != n:
     raise ValueError(f"make_controller: limits have {limits.n} joints, the scene has {n}")
@@ -218,8 +223,9 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     asb_options["motion_bound"] = config.motion_bound
 
   def init(q0, qdot0=None) -> ControllerState:
-    q0 = jnp.asarray(q0, dtype)
-    qdot0 = jnp.zeros_like(q0) if qdot0 is None else jnp.asarray(qdot0, dtype)
+    q0 = validation.joint_vector("q0", q0, n, dtype, who="Controller.init")
+    qdot0 = (jnp.zeros_like(q0) if qdot0 is None
+             else validation.joint_vector("qdot0", qdot0, n, dtype, who="Controller.init"))
     return ControllerState(q0, qdot0, jnp.asarray(0, jnp.int32), _empty_info(n, n_obstacle_rows, nbody, dtype))
 
   def step(state: ControllerState, q, qdot, desired):

@@ -292,6 +292,7 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, A_eq=None, b_eq=None, *,
   # --- argument checks (issue 12; jaxsafe.validation): dtypes and options before tracing ---
   validation.qp_arguments("solve_qp", dict(P=P, q=q, lb=lb, ub=ub, G=G, h=h, A_eq=A_eq, b_eq=b_eq),
                        max_iter=max_iter, tol=tol, kkt_tol=kkt_tol, max_outer=max_outer)
+  validation.boolean("throw", throw, "solve_qp")
   # --- end of argument checks ---
   P = jnp.asarray(P)
   q = jnp.asarray(q)
@@ -337,7 +338,11 @@ def solve_qp(P, q, lb=None, ub=None, G=None, h=None, A_eq=None, b_eq=None, *,
   sol = sol._replace(row_multipliers=sol.row_multipliers * row_scale[:m],
                      equality_multipliers=sol.equality_multipliers * row_scale[m:])
   if throw:
-    jax.debug.callback(_raise_on_failure, sol.status)
+    if validation.is_concrete(sol.status):
+      _raise_on_failure(sol.status)   # eager: a plain raise, no callback traceback
+    else:
+      # under jit only a host callback can raise (JAX logs its traceback first)
+      jax.debug.callback(_raise_on_failure, sol.status)
   return sol
 
 

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from jaxsafe import validation
 from jaxsafe.constraints import ControlConstraints
 from jaxsafe.distance._util import mat_t_vec
 from jaxsafe.geometry import (GeomDistance, geom_clearance, geom_distance, is_fast_clearance_pair,
@@ -119,13 +120,32 @@ class BodyClearances(NamedTuple):
     Returns:
       ``ControlConstraints`` with rows only: (nbody + S, n), the body rows then
       one per self pair; a body without pairs has ``h = +inf`` (no constraint).
+      Under ``jit``, an invalid traced ``dt`` (<= 0, non-finite) or envelope
+      (< 0, non-finite) makes EVERY ``h`` NaN: the QP reports
+      ``NONFINITE_INPUT`` and the controller sends its stop (fails closed).
+      NaN rather than ``-inf``: ``-inf`` would read as a certified
+      ``INFEASIBLE`` geometry, while the fault is the input.
+
+    Raises:
+      ValueError: naming the argument, for a concrete dt that is not a finite
+        number > 0 or an envelope that is not a finite number >= 0 (also after
+        the cast to the rows' dtype), or a non-scalar / non-real one.
     """
+    who = "BodyClearances.constraints"
+    dtype = self.distance.dtype
+    dt = validation.control_period(who, dt, dtype)   # traced: NaN where invalid
+    ok = jnp.asarray(True)
+    for name, e in (("clearance", clearance), ("self_clearance", self_clearance)):
+      validation.real_scalar(name, e, who, low=0.0, dtype=dtype)
+      if not validation.is_concrete(e):
+        ok = ok & jnp.isfinite(e) & (e >= 0)
     S = self.self_jacobian.shape[0]
     if S == 0:
-      return ControlConstraints.from_rows(self.jacobian, (self.distance - clearance) / dt)
-    G = jnp.concatenate([self.jacobian, self.self_jacobian])
-    h = jnp.concatenate([self.distance - clearance, self.pair_distance[-S:] - self_clearance])
-    return ControlConstraints.from_rows(G, h / dt)
+      G, h = self.jacobian, self.distance - clearance
+    else:
+      G = jnp.concatenate([self.jacobian, self.self_jacobian])
+      h = jnp.concatenate([self.distance - clearance, self.pair_distance[-S:] - self_clearance])
+    return ControlConstraints.from_rows(G, jnp.where(ok, h / dt, jnp.nan))
 
 
 def is_screened(type_a: int, type_b: int, clearance: bool) -> bool:

@@ -14,7 +14,13 @@ import numpy as np
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene.pairs import HINGE, SLIDE
 
-__all__ = ["custom_numeric", "self_collision_switch", "self_clearance", "limits_from_model"]
+__all__ = ["KNOWN_NUMERICS", "custom_numeric", "check_numeric_names", "self_collision_switch",
+           "self_clearance", "limits_from_model"]
+
+# The <numeric name="jaxsafe/..."> values read here; any other jaxsafe/ name is a
+# typo that would silently leave its default (a zero clearance: F_O at the surface).
+KNOWN_NUMERICS = ("jaxsafe/v_max", "jaxsafe/a_max", "jaxsafe/envelope", "jaxsafe/clearance",
+                  "jaxsafe/self_clearance", "jaxsafe/self_collision")
 
 
 def custom_numeric(m, key):
@@ -26,9 +32,21 @@ def custom_numeric(m, key):
   return np.asarray(m.numeric_data[adr:adr + size], float)
 
 
+def check_numeric_names(m) -> None:
+  """ValueError naming the tag of a ``<numeric name="jaxsafe/...">`` that jaxsafe does not read."""
+  for i in range(m.nnumeric):
+    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_NUMERIC, i) or ""
+    if name.startswith("jaxsafe/") and name not in KNOWN_NUMERICS:
+      raise ValueError(f"Scene.from_mjcf: unknown <numeric name={name!r}> (a typo would leave "
+                       f"its default silently); the jaxsafe numerics are {KNOWN_NUMERICS}")
+
+
 def self_collision_switch(m, self_collision):
   """The argument if given, else ``<numeric name="jaxsafe/self_collision">`` (0/1), else on."""
   if self_collision is not None:
+    if not isinstance(self_collision, (bool, np.bool_)):
+      raise ValueError(f"Scene.from_mjcf: self_collision must be True, False or None, got "
+                       f"{self_collision!r}")
     return bool(self_collision)
   value = custom_numeric(m, "jaxsafe/self_collision")
   if value is None:
@@ -69,13 +87,20 @@ def limits_from_model(m, joint_ids, names):
 
   v_max, a_max = numeric("jaxsafe/v_max"), numeric("jaxsafe/a_max")
   missing = [k for k, v in (("jaxsafe/v_max", v_max), ("jaxsafe/a_max", a_max)) if v is None]
-  unlimited = [names[k] for k, j in enumerate(joint_ids) if not m.jnt_limited[j]]
-  if missing or unlimited:
+  # MuJoCo leaves a joint with range min > max unlimited: say "inverted", not "no range"
+  inverted = [f"{names[k]} [{m.jnt_range[j, 0]:g}, {m.jnt_range[j, 1]:g}]"
+              for k, j in enumerate(joint_ids)
+              if not m.jnt_limited[j] and m.jnt_range[j, 0] > m.jnt_range[j, 1]]
+  unlimited = [names[k] for k, j in enumerate(joint_ids)
+               if not m.jnt_limited[j] and not m.jnt_range[j, 0] > m.jnt_range[j, 1]]
+  if missing or unlimited or inverted:
     why = []
     if missing:
       why.append("the model has no " + " and no ".join(f"<numeric name={k!r}>" for k in missing))
     if unlimited:
       why.append(f"joints {unlimited} have no range")
+    if inverted:
+      why.append(f"joints {inverted} have an inverted range (min > max)")
     return None, "scene.limits unavailable: " + "; ".join(why) + \
         " (build jaxsafe.limits.JointLimits.create(...) yourself)", clearance
   env = numeric("jaxsafe/envelope")

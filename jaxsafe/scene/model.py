@@ -32,7 +32,8 @@ import numpy as np
 from jaxsafe import validation
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import clearance as scene_clearance
-from jaxsafe.scene.custom import limits_from_model, self_clearance, self_collision_switch
+from jaxsafe.scene.custom import (check_numeric_names, limits_from_model, self_clearance,
+                                  self_collision_switch)
 from jaxsafe.scene import directional as scene_directional
 from jaxsafe.scene import kinematics as scene_kinematics
 from jaxsafe.scene import motion as scene_motion
@@ -146,15 +147,21 @@ class Scene:
       m = path_or_xml
     elif isinstance(path_or_xml, (str, os.PathLike)) and str(path_or_xml).lstrip().startswith("<"):
       m = mujoco.MjModel.from_xml_string(str(path_or_xml), assets or {})
-    else:
+    elif isinstance(path_or_xml, (str, os.PathLike)):
       source = os.fspath(path_or_xml)
       if not os.path.exists(source):
         raise ValueError(f"MJCF file {source!r} does not exist")
+      if os.path.isdir(source):
+        raise ValueError(f"Scene.from_mjcf: {source!r} is a directory, not an MJCF file")
       m = mujoco.MjModel.from_xml_path(source)
+    else:
+      raise ValueError(f"Scene.from_mjcf: path_or_xml must be a file path (str or os.PathLike), "
+                       f"an MJCF string or a mujoco.MjModel, got {type(path_or_xml).__name__}")
     return cls._from_model(m, joints, source, self_collision)
 
   @classmethod
   def _from_model(cls, m: mujoco.MjModel, joints, source=None, self_collision=None) -> "Scene":
+    check_numeric_names(m)
     joint_ids = robot_joint_ids(m, joints)
     names = tuple(object_name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joint_ids)
     ancestor = joint_moves_body(m, joint_ids)

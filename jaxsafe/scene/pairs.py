@@ -1,10 +1,10 @@
 """Which bodies are the robot, and which geom pairs to check (environment and self).
 
 Robot vs environment. The robot joints are the hinge/slide joints named in
-``joints`` (default: all of them). Robot bodies are the bodies in the kinematic
-subtree of a robot joint; everything else -- the world body, fixed bodies,
-bodies moved only by other joints -- is environment. Other joints are held at
-``qpos0``.
+``joints`` (default: all of them; a ball joint moving robot bodies is then
+refused, not held). Robot bodies are the bodies in the kinematic subtree of a
+robot joint; everything else -- the world body, fixed bodies, bodies moved only
+by other joints -- is environment. Other joints are held at ``qpos0``.
 
 Pairs follow MuJoCo's rules (``mj_collision``): a geom pair is checked if its
 ``contype``/``conaffinity`` bits match, its bodies are not in an ``<exclude>``,
@@ -41,6 +41,7 @@ __all__ = ["HINGE", "SLIDE", "object_name", "robot_joint_ids", "joint_moves_body
 
 HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
 SLIDE = int(mujoco.mjtJoint.mjJNT_SLIDE)
+BALL = int(mujoco.mjtJoint.mjJNT_BALL)
 _PLANE = int(mujoco.mjtGeom.mjGEOM_PLANE)
 _NO_DATA = {int(mujoco.mjtGeom.mjGEOM_MESH), int(mujoco.mjtGeom.mjGEOM_HFIELD),
             int(mujoco.mjtGeom.mjGEOM_SDF)}
@@ -63,6 +64,16 @@ def robot_joint_ids(m: mujoco.MjModel, joints) -> np.ndarray:
     joint_ids = [j for j in range(m.njnt) if m.jnt_type[j] in (HINGE, SLIDE)]
     if not joint_ids:
       raise ValueError("the model has no hinge or slide joint to use as robot joints")
+    # the default means "the whole robot": a ball joint that moves robot bodies
+    # would be held at qpos0 without a word (joints=[...] holds it on purpose)
+    moved = joint_moves_body(m, np.asarray(joint_ids, int)).any(axis=1)
+    held = [object_name(m, J, j) for j in range(m.njnt)
+            if m.jnt_type[j] == BALL and moved[m.jnt_bodyid[j]]]
+    if held:
+      raise ValueError(
+          f"ball joint(s) {held} move robot bodies, and robot joints must be hinge or slide: "
+          "replace each by hinges, weld its body, or name the robot joints with joints=[...] "
+          "to hold it at qpos0 on purpose")
     return np.asarray(joint_ids, int)
   if isinstance(joints, (str, bytes)) or not all(isinstance(name, str) for name in joints):
     raise ValueError(f"joints must be a list of joint names, got {joints!r}")

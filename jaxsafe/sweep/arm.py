@@ -37,6 +37,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import math
+import numbers
 import os
 from typing import NamedTuple
 
@@ -45,7 +47,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsafe import validation
+from jaxsafe._memory import GIB, available_memory_bytes
 from jaxsafe.asb import Reason, asb_check
+from jaxsafe.asb.check import _check_arguments as check_asb_arguments
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
 from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, ArmRegion, initial_collision_label,
@@ -55,7 +59,7 @@ from jaxsafe.sweep.grid import sweep_grid
 from jaxsafe.sweep.sharding import cell_mesh, resolve_devices, shard_cells
 
 __all__ = ["ArmCell", "ArmSweepResult", "classify_arm_states", "sweep_arm", "slice_axes",
-           "scene_digest", "rows_for_process"]
+           "scene_digest", "rows_for_process", "sweep_arm_output_bytes"]
 
 KERNEL_NAME = "jaxsafe.sweep.arm.classify_arm_states"
 
@@ -78,6 +82,23 @@ class ArmCell(NamedTuple):
   min_distance: jax.Array
   stop_time: jax.Array
   evaluations: jax.Array
+
+
+# The dtype of each ArmCell field (None: the limits' float dtype);
+# classify_arm_states casts to them, so sweep_arm_output_bytes is exact.
+_CELL_DTYPES = ArmCell(label=np.int8, asb1_reason=np.int8, asb2_reason=np.int8,
+                       min_distance=None, stop_time=None, evaluations=np.int32)
+
+
+def sweep_arm_output_bytes(grid, dtype) -> int:
+  """Host bytes of the arrays :func:`sweep_arm` returns for ``grid`` points per axis.
+
+  Args:
+    grid: points per axis, e.g. ``(256, 256)``.
+    dtype: the limits' float dtype.
+  """
+  cells = math.prod(int(g) for g in grid)
+  return cells * sum(np.dtype(dtype if d is None else d).itemsize for d in _CELL_DTYPES)
 
 
 def classify_arm_states(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=None,
@@ -122,9 +143,9 @@ def classify_arm_states(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=No
   if alpha is not None:
     reason2 = r2.reason
     label = with_asb2_verdict(label, r1.safe, r2.safe)
-  return ArmCell(label=label.astype(jnp.int8), asb1_reason=r1.reason.astype(jnp.int8),
-                 asb2_reason=reason2.astype(jnp.int8), min_distance=r1.min_distance,
-                 stop_time=r1.stop_time, evaluations=r1.evaluations)
+  cell = ArmCell(label=label, asb1_reason=r1.reason, asb2_reason=reason2,
+                 min_distance=r1.min_distance, stop_time=r1.stop_time, evaluations=r1.evaluations)
+  return ArmCell(*(x.astype(limits.dtype if d is None else d) for x, d in zip(cell, _CELL_DTYPES)))
 
 
 class ArmSweepResult(NamedTuple):
@@ -195,10 +216,15 @@ def slice_axes(slice_: EStateSlice, limits: JointLimits, grid, pad: float = 0.1)
     slice_: the slice.
     limits: joint limits (physical).
     grid: d ints, points per axis (>= 2).
+    pad: fraction (finite, >= 0) of each range added on both sides.
   """
-  grid = tuple(int(g) for g in np.atleast_1d(grid))
-  if len(grid) != slice_.ndim or min(grid) < 2:
-    raise ValueError(f"grid needs {slice_.ndim} sizes >= 2, got {grid}")
+  sizes = tuple(np.atleast_1d(grid).tolist())
+  if len(sizes) != slice_.ndim:
+    raise ValueError(f"slice_axes: grid needs {slice_.ndim} sizes >= 2, got {grid!r}")
+  for k, size in enumerate(sizes):
+    validation.integer(f"grid[{k}]", size, "slice_axes", low=2)
+  grid = tuple(int(g) for g in sizes)
+  validation.real_scalar("pad", pad, "slice_axes", low=0.0)
   lo_s = np.r_[np.asarray(limits.q_min), np.asarray(limits.v_min)]
   hi_s = np.r_[np.asarray(limits.q_max), np.asarray(limits.v_max)]
   axes = []
@@ -219,6 +245,47 @@ def rows_for_process(axis, process_index: int, process_count: int) -> np.ndarray
   """This process's contiguous block of ``axis`` (multi-host maps, ``jax.distributed``)."""
   blocks = np.array_split(np.asarray(axis), int(process_count))
   return blocks[int(process_index)]
+
+
+def _checked_axes(axes, ndim) -> tuple:
+  """The axes as float64 arrays; ValueError naming an axis that is not 1-D, real and finite."""
+  axes = tuple(axes)
+  if len(axes) != ndim:
+    raise ValueError(f"sweep_arm: the slice has {ndim} directions, got {len(axes)} axes")
+  for k, a in enumerate(axes):
+    validation.real_array(f"axes[{k}]", a, (None,), "sweep_arm")
+    if np.size(a) < 1 or not np.all(np.isfinite(a)):
+      bad = int(np.size(a) - np.isfinite(a).sum())
+      raise ValueError(f"sweep_arm: axes[{k}] must hold at least one point, all finite; got "
+                       f"{np.size(a)} points, {bad} not finite")
+  return tuple(np.asarray(a, np.float64) for a in axes)
+
+
+def _checked_devices(devices):
+  """``devices`` if it is one of the forms :func:`resolve_devices` takes."""
+  if devices is None or (isinstance(devices, numbers.Integral) and not isinstance(devices, bool)):
+    return devices
+  if isinstance(devices, str):
+    ok = devices == "all"
+  elif hasattr(devices, "__iter__"):
+    devices = list(devices)
+    ok = all(isinstance(d, jax.Device) for d in devices)
+  else:
+    ok = False
+  if not ok:
+    raise ValueError(f"sweep_arm: devices must be None, 'all', a number of local devices or a "
+                     f"list of jax devices, got {devices!r}")
+  return devices
+
+
+def _check_memory(shape, dtype) -> None:
+  """ValueError for a grid whose result arrays do not fit in the memory available now."""
+  needed, available = sweep_arm_output_bytes(shape, dtype), available_memory_bytes()
+  if available and needed > available:
+    raise ValueError(
+        f"sweep_arm: the {' x '.join(map(str, shape))} grid needs {needed} bytes "
+        f"({needed / GIB:.1f} GiB) for its result arrays, more than the {available} bytes "
+        f"({available / GIB:.1f} GiB) of memory available; use a coarser grid")
 
 
 @functools.lru_cache(maxsize=16)
@@ -274,23 +341,28 @@ def sweep_arm(scene: Scene, slice_: EStateSlice, axes, *, limits: JointLimits | 
 
   Returns:
     :class:`ArmSweepResult`.
+
+  Raises:
+    ValueError: before any compile, naming the argument: the checks of
+      :func:`jaxsafe.asb.asb_check`, an axis that is not finite, unknown
+      ``devices``, or a grid whose result arrays need more memory than is
+      available now (:func:`sweep_arm_output_bytes`).
   """
   limits = scene.limits if limits is None else limits
   if slice_.n != scene.n or limits.n != scene.n:
     raise ValueError(f"the scene has {scene.n} joints ({scene.joint_names}); the slice has "
                      f"{slice_.n}, the limits {limits.n}")
-  validation.joint_limits("sweep_arm", limits, scene)
-  axes = tuple(np.asarray(a, np.float64) for a in axes)
-  if len(axes) != slice_.ndim:
-    raise ValueError(f"the slice has {slice_.ndim} directions, got {len(axes)} axes")
+  # asb_check's own argument checks (the slice's base state as the candidate)
+  check_asb_arguments("sweep_arm", scene, limits, slice_.base[:scene.n], slice_.base[scene.n:],
+                      dt=dt, alpha=1.0 if alpha is None else alpha, clearance=clearance,
+                      mode="certified", budget=budget, num_steps=None, advance=1.0,
+                      tolerance=None, slots=None, exact_per_group=exact_per_group, batched=False)
+  axes = _checked_axes(axes, slice_.ndim)
   dt = float(dt)
-  if not (np.isfinite(dt) and dt > 0):
-    raise ValueError(f"dt must be a finite number > 0, got {dt}")
-  if alpha is not None and not 0 < float(alpha) <= 1:
-    raise ValueError(f"alpha must be in (0, 1], got {alpha}")
   clearance = float(scene.clearance if clearance is None else clearance)
-  devices = resolve_devices(devices)
+  devices = resolve_devices(_checked_devices(devices))
   dtype = limits.dtype
+  _check_memory(tuple(a.size for a in axes), dtype)
 
   kernel = _arm_kernel(scene, alpha is not None, int(budget), int(exact_per_group),
                        tuple(devices))

@@ -13,6 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from jaxsafe import validation
+
 __all__ = ["EStateSlice", "affine_slice", "joint_phase_slice", "joint_pair_slice",
            "direction_speed_slice"]
 
@@ -82,12 +84,30 @@ def affine_slice(base_q, base_qdot, directions, axis_labels=None, description=""
   return EStateSlice(np.concatenate([base_q, base_qdot]), directions, labels, description)
 
 
-def _unit(n, i, name):
-  if not 0 <= i < n:
-    raise ValueError(f"joint index {name} = {i} out of range for {n} joints")
+def _joint(who, n, i, name, names):
+  """The int index of joint ``i`` (an integer in [0, n), or a name in ``names``)."""
+  if names is not None and len(names) != n:
+    raise ValueError(f"{who}: names has {len(names)} entries for {n} joints")
+  if isinstance(i, (int, np.integer)) and not isinstance(i, (bool, np.bool_)) and i < 0:
+    raise ValueError(f"{who}: joint index {name} = {i} out of range for {n} joints")
+  return validation.index(f"joint {name}", i, n, who, names=names)
+
+
+def _unit(n, i):
   e = np.zeros(n)
   e[i] = 1.0
   return e
+
+
+def _joint_array(who, name, value, n):
+  """(n,) float64 copy of a per-joint array; ValueError naming it otherwise."""
+  validation.real_array(name, value, (n,), who, what=f"one entry per joint, {n} joints")
+  return np.asarray(value, float).reshape(-1)
+
+
+def _positions(who, q):
+  validation.real_array("q", q, (None,), who, what="joint positions")
+  return np.asarray(q, float)
 
 
 def _fmt(v, unit):
@@ -107,10 +127,12 @@ def joint_phase_slice(q, i, qdot=None, names=None) -> EStateSlice:
     qdot: (n,) velocities of the other joints [rad/s] (default 0; entry i ignored).
     names: joint names for the labels.
   """
-  q = np.asarray(q, float).reshape(-1)
+  who = "joint_phase_slice"
+  q = _positions(who, q)
   n = q.size
-  e = _unit(n, i, "i")
-  qdot = np.zeros(n) if qdot is None else np.asarray(qdot, float).reshape(-1)
+  i = _joint(who, n, i, "i", names)
+  e = _unit(n, i)
+  qdot = np.zeros(n) if qdot is None else _joint_array(who, "qdot", qdot, n)
   base_q, base_qdot = q * (1 - e), qdot * (1 - e)
   z = np.zeros(n)
   j = _joint_name(names, i)
@@ -121,12 +143,14 @@ def joint_phase_slice(q, i, qdot=None, names=None) -> EStateSlice:
 
 def joint_pair_slice(q, i, j, qdot=None, names=None) -> EStateSlice:
   """The (q_i, q_j) plane at the joint velocity ``qdot`` (other joints at ``q``)."""
-  q = np.asarray(q, float).reshape(-1)
+  who = "joint_pair_slice"
+  q = _positions(who, q)
   n = q.size
-  ei, ej = _unit(n, i, "i"), _unit(n, j, "j")
+  i, j = _joint(who, n, i, "i", names), _joint(who, n, j, "j", names)
+  ei, ej = _unit(n, i), _unit(n, j)
   if i == j:
     raise ValueError("joint_pair_slice needs two different joints")
-  qdot = np.zeros(n) if qdot is None else np.asarray(qdot, float).reshape(-1)
+  qdot = np.zeros(n) if qdot is None else _joint_array(who, "qdot", qdot, n)
   base_q = q * (1 - ei) * (1 - ej)
   z = np.zeros(n)
   a, b = _joint_name(names, i), _joint_name(names, j)
@@ -144,12 +168,17 @@ def direction_speed_slice(q, i, direction, names=None) -> EStateSlice:
     direction: (n,) joint-space direction w (normalised to |w| = 1); the
       speed axis is in rad/s along it.
   """
-  q = np.asarray(q, float).reshape(-1)
+  who = "direction_speed_slice"
+  q = _positions(who, q)
   n = q.size
-  e = _unit(n, i, "i")
-  w = np.asarray(direction, float).reshape(-1)
-  if w.size != n or not np.all(np.isfinite(w)) or not np.linalg.norm(w) > 0:
-    raise ValueError(f"direction must be a finite nonzero ({n},) vector, got {w}")
+  i = _joint(who, n, i, "i", names)
+  e = _unit(n, i)
+  w = _joint_array(who, "direction", direction, n)
+  # scaled by its largest entry first: the norm of 1e300-entries overflows
+  top = np.max(np.abs(w)) if np.all(np.isfinite(w)) else np.nan
+  if not top > 0:
+    raise ValueError(f"{who}: direction must be a finite nonzero ({n},) vector, got {w}")
+  w = w / top
   w = w / np.linalg.norm(w)
   base_q = q * (1 - e)
   z = np.zeros(n)

@@ -20,14 +20,20 @@ kernel's name, the axes, the dtype, the chunking, the output fields and every
 parameter the caller names (limits, dt, a scene file's hash, ...). A checkpoint
 whose fingerprint differs is refused with a ValueError naming what differs;
 ``resume=False`` starts over and overwrites it.
+
+:data:`stop_requested` stops every running sweep before its next chunk, as a
+KeyboardInterrupt there would (the command line sets it on SIGINT / SIGTERM:
+Python swallows a KeyboardInterrupt raised inside a garbage-collector callback).
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
 import os
+import threading
 import time
 import zipfile
 import zlib
@@ -41,7 +47,11 @@ import numpy as np
 from jaxsafe import validation
 
 __all__ = ["CheckpointMismatch", "GridResult", "sweep_grid", "grid_fingerprint",
-           "grid_output_bytes"]
+           "grid_output_bytes", "stop_requested"]
+
+# Once set, every sweep_grid raises KeyboardInterrupt before its compile and each chunk
+# (the finished chunks are in the checkpoint); whoever sets it clears it.
+stop_requested = threading.Event()
 
 # Keys of the checkpoint file besides the kernel's fields.
 _FINGERPRINT, _DONE = "fingerprint", "done"
@@ -153,9 +163,9 @@ def _cells(kernel, ndim, batched):
   return fn
 
 
-def _load_checkpoint(path, fingerprint, fields):
+def _load_checkpoint(path, fingerprint, fields, shape, num_chunks):
   try:
-    return _read_checkpoint(path, fingerprint, fields)
+    return _read_checkpoint(path, fingerprint, fields, shape, num_chunks)
   except CheckpointMismatch:
     raise
   except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
@@ -164,7 +174,7 @@ def _load_checkpoint(path, fingerprint, fields):
         f"({type(e).__name__}: {e}); delete it or pass resume=False to start over") from e
 
 
-def _read_checkpoint(path, fingerprint, fields):
+def _read_checkpoint(path, fingerprint, fields, shape, num_chunks):
   saved = np.load(path, allow_pickle=False)
   if not isinstance(saved, np.lib.npyio.NpzFile):
     raise CheckpointMismatch(f"sweep_grid: {path} is a single .npy array, not a sweep "
@@ -184,13 +194,34 @@ def _read_checkpoint(path, fingerprint, fields):
           f"sweep_grid: checkpoint {path} was written by a different sweep: "
           f"{', '.join(differ)} differ{'s' if len(differ) == 1 else ''}; delete it or pass "
           "resume=False to start over")
-    return {f: saved[f].copy() for f in fields}, saved[_DONE].copy()
+    out = {f: saved[f].copy() for f in fields}
+    done = saved[_DONE].copy()
+  # the fingerprint matches: arrays of another shape or dtype were edited in
+  expected = {f: (d, shape + s) for f, (d, s) in fields.items()}
+  expected[_DONE] = (np.dtype(bool), (num_chunks,))
+  for f, (d, s) in expected.items():
+    got = done if f == _DONE else out[f]
+    if got.shape != s or got.dtype != d:
+      raise CheckpointMismatch(
+          f"sweep_grid: checkpoint {path} is invalid: its {f} has shape {got.shape} and dtype "
+          f"{got.dtype}, this sweep's {s} and {d}; delete it or pass resume=False to start over")
+  return out, done
 
 
 def _save_checkpoint(path, fingerprint, out, done):
   tmp = str(path) + ".tmp.npz"
-  np.savez(tmp, **{_FINGERPRINT: json.dumps(fingerprint, sort_keys=True), _DONE: done}, **out)
-  os.replace(tmp, path)   # atomic: a reader sees the old or the new file, never half of one
+  try:
+    np.savez(tmp, **{_FINGERPRINT: json.dumps(fingerprint, sort_keys=True), _DONE: done}, **out)
+    os.replace(tmp, path)   # atomic: a reader sees the old or the new file, never half of one
+  except BaseException:     # Ctrl-C or a full disk mid-write: no half file left behind
+    with contextlib.suppress(OSError):
+      os.remove(tmp)
+    raise
+
+
+def _stop_if_requested():
+  if stop_requested.is_set():
+    raise KeyboardInterrupt("jaxsafe.sweep.grid.stop_requested is set")
 
 
 def _empty(dtype, shape):
@@ -281,7 +312,7 @@ def sweep_grid(
   out = {f: _empty(d, shape + s) for f, (d, s) in fields.items()}
   done = np.zeros(len(chunks), bool)
   if checkpoint is not None and resume and os.path.exists(checkpoint):
-    out, done = _load_checkpoint(checkpoint, fingerprint, fields)
+    out, done = _load_checkpoint(checkpoint, fingerprint, fields, shape, len(chunks))
 
   cells = _jitted_cells(kernel, len(axes), batched)
   rest = tuple(jnp.asarray(a, dtype) for a in axes[1:])
@@ -292,6 +323,7 @@ def sweep_grid(
       compiled[rows] = cells.lower(context, jax.ShapeDtypeStruct((rows,), dtype), *rest).compile()
     return compiled[rows]
 
+  _stop_if_requested()
   t0 = time.perf_counter()
   for s, e in chunks[:1] + chunks[-1:]:
     compiled_for(e - s)
@@ -304,6 +336,7 @@ def sweep_grid(
                 total=len(chunks))
   t1 = time.perf_counter()
   for c in todo:
+    _stop_if_requested()
     s, e = chunks[c]
     values = jax.device_get(compiled_for(e - s)(context, jnp.asarray(axes[0][s:e], dtype), *rest))
     for f in fields:
