@@ -258,7 +258,7 @@ def joint_command_bounds(
   dtype = limits.dtype
   # traced: NaN where invalid, so the bounds are NaN (incompatible)
   dt, deceleration = validation.stop_arguments("joint_command_bounds", dt, deceleration, dtype,
-                                               alpha_name="deceleration")
+                                               alpha_name="deceleration", n=limits.n)
   q = validation.joint_vector("q", q, limits.n, dtype, who="joint_command_bounds")
   qdot = validation.joint_vector("qdot", qdot, limits.n, dtype, who="joint_command_bounds")
   q_min, q_max, v_min, v_max, a_min, a_max = rounding_safe_limits(limits, dt)

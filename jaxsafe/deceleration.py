@@ -74,7 +74,8 @@ def max_deceleration_command(limits: JointLimits, qdot, dt, alpha=1.0):
     (n,) qdot_dec(k+1) [rad/s]: ``qdot + a_min dt`` if ``qdot >= -a_min dt``,
     ``qdot + a_max dt`` if ``qdot <= -a_max dt``, else 0.
   """
-  dt, alpha = validation.stop_arguments("max_deceleration_command", dt, alpha, limits.dtype)
+  dt, alpha = validation.stop_arguments("max_deceleration_command", dt, alpha, limits.dtype,
+                                        n=limits.n)
   qdot = jnp.asarray(qdot, limits.dtype)
   a_min = limits.a_min * alpha
   a_max = limits.a_max * alpha
@@ -136,7 +137,8 @@ def stop_steps(limits: JointLimits, qdot, dt, alpha=1.0):
   Non-finite velocities give the int32 maximum: they never stop (so do an
   invalid traced dt or alpha, NaN by :func:`jaxsafe.validation.stop_arguments`).
   """
-  dt, alpha = validation.stop_arguments("stop_steps", dt, alpha, limits.dtype)
+  dt, alpha = validation.stop_arguments("stop_steps", dt, alpha, limits.dtype,
+                                        n=limits.n)
   _, speed, decel = _braking(limits, qdot, alpha)
   steps = _stop_steps(speed, decel, dt)
   big = jnp.iinfo(jnp.int32).max
@@ -163,7 +165,8 @@ def stop_profile(limits: JointLimits, q, qdot, dt, alpha=1.0) -> StopProfile:
     ValueError: naming the argument, for q or qdot not real of shape (n,), a
       dt or alpha not a real scalar, and (concrete) dt <= 0, alpha outside (0, 1].
   """
-  dt, alpha = validation.stop_arguments("stop_profile", dt, alpha, limits.dtype)
+  dt, alpha = validation.stop_arguments("stop_profile", dt, alpha, limits.dtype,
+                                        n=limits.n)
   q = validation.joint_vector("q", q, limits.n, limits.dtype, who="stop_profile")
   qdot = validation.joint_vector("qdot", qdot, limits.n, limits.dtype, who="stop_profile")
   direction, speed, decel = _braking(limits, qdot, alpha)
@@ -207,7 +210,8 @@ def stop_state(limits: JointLimits, q, qdot, dt, k, alpha=1.0):
   Returns:
     (q_k, qdot_k), each (n,).
   """
-  dt, alpha = validation.stop_arguments("stop_state", dt, alpha, limits.dtype)
+  dt, alpha = validation.stop_arguments("stop_state", dt, alpha, limits.dtype,
+                                        n=limits.n)
   q = jnp.asarray(q, limits.dtype)
   qdot = jnp.asarray(qdot, limits.dtype)
   direction, speed, decel = _braking(limits, qdot, alpha)
@@ -242,7 +246,8 @@ def stop_trajectory(limits: JointLimits, q, qdot, dt, num_steps: int,
   """
   validation.integer("num_steps", num_steps, "stop_trajectory", low=0,
                      high=validation.INT32_MAX - 1)
-  dt, alpha = validation.stop_arguments("stop_trajectory", dt, alpha, limits.dtype)
+  dt, alpha = validation.stop_arguments("stop_trajectory", dt, alpha, limits.dtype,
+                                        n=limits.n)
   q = validation.joint_vector("q", q, limits.n, limits.dtype, who="stop_trajectory")
   qdot = validation.joint_vector("qdot", qdot, limits.n, limits.dtype, who="stop_trajectory")
   # (num_steps + 1) x n x 2 values: refuse what cannot be allocated before XLA tries

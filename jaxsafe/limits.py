@@ -50,8 +50,9 @@ def _field_array(who: str, field: str, value):
   return np.asarray(value, dtype=np.float64)
 
 
-def _check_names(who: str, names, n: int) -> tuple:
-  """The joint names as a tuple of n distinct strings; ValueError otherwise."""
+def _check_names(who: str, names, n: int, allow_empty: bool = False) -> tuple:
+  """The joint names as a tuple of n distinct strings (or ``()`` where
+  ``allow_empty``: no names, as the plain constructor gives); ValueError otherwise."""
   if isinstance(names, (str, bytes)):
     raise ValueError(f"{who}: names must be a sequence of joint names, got the single "
                      f"string {names!r}")
@@ -59,6 +60,8 @@ def _check_names(who: str, names, n: int) -> tuple:
     names = tuple(names)
   except TypeError:
     raise ValueError(f"{who}: names must be a sequence of joint names, got {names!r}") from None
+  if allow_empty and not names:
+    return ()
   bad = [x for x in names if not isinstance(x, str)]
   if bad:
     raise ValueError(f"{who}: names must be strings, got {bad[0]!r} in {names!r}")
@@ -215,7 +218,7 @@ class JointLimits:
     cast = {}
     for field, value in changes.items():
       if field == "names":
-        cast[field] = _check_names(who, value, self.n)
+        cast[field] = _check_names(who, value, self.n, allow_empty=True)
         continue
       old = getattr(self, field)
       if validation.is_concrete(value):

@@ -57,7 +57,10 @@ def _dtype_of(x):
 
 
 def _shape_text(shape):
-  return "(" + ", ".join("B" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+  """``(B, 6)`` for a batch of 6-vectors, ``(n,)`` for a vector of any length."""
+  open_axis = "B" if len(shape) > 1 else "n"
+  return ("(" + ", ".join(open_axis if s is None else str(s) for s in shape)
+          + ("," if len(shape) == 1 else "") + ")")
 
 
 def real_array(name: str, value, shape, who: str | None = None, what: str = "") -> None:
@@ -173,9 +176,16 @@ def index(name: str, value, size: int, who: str | None = None, names=None) -> in
 
 
 def boolean(name: str, value, who: str | None = None) -> None:
-  """Raises ValueError unless ``value`` is a Python or NumPy bool (``"no"`` is truthy)."""
-  if not isinstance(value, (bool, np.bool_)):
-    raise ValueError(f"{_prefix(who)}{name} must be True or False, got {value!r}")
+  """Raises ValueError unless ``value`` is a flag: a Python or NumPy bool, a concrete 0-d
+  bool array, or the integer 0 or 1 (a string such as ``"no"`` is truthy: refused)."""
+  if isinstance(value, (bool, np.bool_)):
+    return
+  if isinstance(value, numbers.Integral) and value in (0, 1):
+    return
+  if (not isinstance(value, (str, bytes)) and is_concrete(value) and np.ndim(value) == 0
+      and _dtype_of(value).kind == "b"):
+    return
+  raise ValueError(f"{_prefix(who)}{name} must be True or False, got {value!r}")
 
 
 def choice(name: str, value, allowed, who: str | None = None) -> None:
@@ -318,22 +328,30 @@ def limits_within_travel_range(who: str, scene, limits) -> None:
         "widen the joint's range in the model or narrow the limits")
 
 
-def stop_arguments(who: str, dt, alpha=1.0, dtype=None, alpha_name: str = "alpha"):
+def stop_arguments(who: str, dt, alpha=1.0, dtype=None, alpha_name: str = "alpha",
+                   n: int | None = None):
   """``dt`` (finite, > 0) and ``alpha`` (in (0, 1]) of the closed-form stop (32).
 
-  Both must be real scalars (not bools). Concrete values are checked here (also
-  after the cast to ``dtype``); traced ones come back with NaN where invalid,
-  the rule of :func:`joint_command_bounds`, so an invalid traced value gives
-  NaN stops, never a shorter one. Returns ``(dt, alpha)``.
+  ``dt`` must be a real scalar, ``alpha`` a real scalar or, given ``n``, one
+  value per joint, shape (n,) (not bools). Concrete values are checked here
+  (also after the cast to ``dtype``); traced ones come back with NaN where
+  invalid, the rule of :func:`joint_command_bounds`, so an invalid traced value
+  gives NaN stops, never a shorter one. Returns ``(dt, alpha)``.
   """
   dt = control_period(who, dt, dtype)
-  scalar_type(alpha_name, alpha, who)   # traced or not
+  if n is not None and np.ndim(alpha) == 1:
+    real_array(alpha_name, alpha, (n,), who, what="one per joint")
+    if _dtype_of(alpha).kind == "b":
+      raise ValueError(f"{_prefix(who)}{alpha_name} must be real numbers, got bools")
+  else:
+    scalar_type(alpha_name, alpha, who)   # traced or not
   if is_concrete(alpha):
-    a = float(np.asarray(alpha))
-    cast = a if dtype is None else float(np.asarray(a, np.dtype(dtype)))
-    if not (0 < a <= 1 and 0 < cast <= 1):
+    a = np.asarray(alpha, np.float64)
+    cast = a if dtype is None else np.asarray(a, np.dtype(dtype)).astype(np.float64)
+    if not np.all((0 < a) & (a <= 1) & (0 < cast) & (cast <= 1)):
+      changed = f" ({cast.tolist()!r} in {np.dtype(dtype)})" if np.any(cast != a) else ""
       raise ValueError(f"{who}: {alpha_name} (the deceleration scale of (32)) must be in (0, 1], "
-                       f"got {alpha!r}" + (f" ({cast!r} in {np.dtype(dtype)})" if cast != a else ""))
+                       f"got {alpha!r}{changed}")
     return dt, alpha
   alpha = jnp.asarray(alpha)
   return dt, jnp.where((alpha > 0) & (alpha <= 1), alpha, jnp.nan)

@@ -237,3 +237,12 @@ def test_make_controller_and_init_check_their_arguments():
   with pytest.raises(ValueError, match="Controller.init: q0 must be a real"):
     ctrl.init(np.zeros(scene.n) + 0j)
   assert ctrl.init(np.zeros(scene.n, np.float32)).stop_q.shape == (scene.n,)
+  # valid forms stay valid (red-team review 5): limits from the plain constructor
+  # (names=()), active_joints as a list / range / numpy array (stored as a tuple)
+  plain = JointLimits(*(getattr(limits, f) for f in
+                        ("q_min", "q_max", "v_min", "v_max", "a_min", "a_max", "envelope")))
+  assert plain.names == ()
+  for active in ([0, np.int64(1)], range(2), np.array([0, 1])):
+    config = ControllerConfig(mode="compatible", dt=DT, active_joints=active)
+    assert config.active_joints == (0, 1) and hash(config)
+    assert make_controller(scene, plain, config).init(np.zeros(scene.n)).stop_q.shape == (scene.n,)

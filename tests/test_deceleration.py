@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxsafe
 from jaxsafe.deceleration import (continuous_stop_distance, discrete_stop_distance,
                                   max_deceleration_command, stop_profile,
                                   stop_state, stop_steps, stop_trajectory)
@@ -150,6 +151,30 @@ def test_stop_profile_and_trajectory_check_shapes_dtypes_and_scalars():
   for call, words in cases:
     with pytest.raises(ValueError, match=words):
       call()
+
+
+def test_per_joint_alpha_is_each_joints_own_scalar_stop():
+  """alpha (and joint_command_bounds' deceleration) may be one value per joint, (n,)
+  (refused as a non-scalar for a while: red-team review 5); each joint stops as with
+  its own scalar."""
+  limits = JointLimits.create([-1.0, -1.0], [1.0, 1.0], 1.5, 2.0)
+  q, v, alpha = jnp.array([0.5, 0.5]), jnp.array([1.0, 1.0]), np.array([0.5, 1.0])
+  both = stop_profile(limits, q, v, 0.002, alpha).stop_position
+  one_by_one = [stop_profile(limits, q, v, 0.002, float(a)).stop_position[k]
+                for k, a in enumerate(alpha)]
+  np.testing.assert_allclose(both, one_by_one, rtol=0, atol=1e-15)
+  lb, ub = jaxsafe.joint_command_bounds(limits, q, v, 0.002, deceleration=alpha)
+  for k, a in enumerate(alpha):
+    lb_k, ub_k = jaxsafe.joint_command_bounds(limits, q, v, 0.002, deceleration=float(a))
+    assert (lb[k], ub[k]) == (lb_k[k], ub_k[k])
+  for bad, words in ((np.array([0.5, 1.5]), r"must be in \(0, 1\]"),
+                     (np.array([0.5, 0.5, 0.5]), r"alpha must have shape \(2,\)"),
+                     (np.array([True, True]), "must be real numbers")):
+    with pytest.raises(ValueError, match=words):
+      stop_profile(limits, q, v, 0.002, bad)
+  traced = jax.jit(lambda a: stop_profile(limits, q, v, 0.002, a).stop_position)
+  out = traced(jnp.array([0.5, 2.0]))
+  assert out[0] == both[0] and np.isnan(out[1])
 
 
 def test_invalid_traced_dt_or_alpha_give_nan_stops_not_shorter_ones():

@@ -203,6 +203,9 @@ def test_joint_function_scalars_and_options_are_named():
     jaxsafe.joint_command_bounds(limits, q, v, True)
   with pytest.raises(ValueError, match="estate_check: use_envelope must be True or False"):
     jaxsafe.estate_check(limits, q, v, use_envelope="no")
+  flags = [jaxsafe.estate_check(limits, q, v, use_envelope=f).instant_safe
+           for f in (False, 0, np.bool_(False), jnp.array(False))]   # flags, not strings
+  assert len({bool(x[...]) for x in flags}) == 1
   with pytest.raises(ValueError, match=r"estate_check: the batch axes of q, qdot do not broadcast"):
     jaxsafe.estate_check(limits, jnp.zeros((4, 1)), jnp.zeros((3, 1)))
   assert jaxsafe.estate_check(limits, jnp.zeros((4, 1)), jnp.zeros((1, 1))).instant_safe.shape == (4,)

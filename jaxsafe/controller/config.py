@@ -125,12 +125,16 @@ class ControllerConfig:
     validation.int32_option("asb_num_steps", self.asb_num_steps, who, low=1, optional=True)
     validation.int32_option("exact_per_group", self.exact_per_group, who, low=0)
     validation.int32_option("qp_max_iter", self.qp_max_iter, who, low=0, optional=True)
-    if self.active_joints is not None and (
-        not isinstance(self.active_joints, tuple)
-        or not all(isinstance(i, (int, np.integer)) and not isinstance(i, (bool, np.bool_))
-                   for i in self.active_joints)):
-      raise ValueError(f"{who}: active_joints must be distinct joint indices (a tuple of "
-                       f"integers) or None, got {self.active_joints!r}")
+    if self.active_joints is not None:
+      idx = self.active_joints
+      ok = not isinstance(idx, (str, bytes)) and np.ndim(idx) == 1
+      idx = tuple(idx) if ok else ()
+      if not ok or not all(isinstance(i, (int, np.integer)) and not isinstance(i, (bool, np.bool_))
+                           for i in idx):
+        raise ValueError(f"{who}: active_joints must be distinct joint indices (a sequence of "
+                         f"integers) or None, got {self.active_joints!r}")
+      # a tuple of ints, whatever sequence was given: the config stays hashable
+      object.__setattr__(self, "active_joints", tuple(int(i) for i in idx))
     if self.smooth_avoidance and not self.influence_distance > self.security_distance:
       raise ValueError("ControllerConfig: influence_distance d_i must exceed security_distance d_s")
     if self.asb_mode == "sampled" and self.asb_num_steps is None and self.uses_asb:
