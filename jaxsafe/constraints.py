@@ -262,8 +262,12 @@ def joint_command_bounds(
   q = validation.joint_vector("q", q, limits.n, dtype, who="joint_command_bounds")
   qdot = validation.joint_vector("qdot", qdot, limits.n, dtype, who="joint_command_bounds")
   q_min, q_max, v_min, v_max, a_min, a_max = rounding_safe_limits(limits, dt)
-  past_max = q > q_max
-  past_min = q < q_min
+  # "past" against the limits themselves: q(k) is a measured input, and a joint
+  # resting ON a limit (a slide at the end of its range, a home pose) may stay or
+  # come back; only the constraints are built on the nudged limits
+  on_min, on_max = limits.controller_position_limits()
+  past_max = q > on_max
+  past_min = q < on_min
   if past_limit == "deny":
     q_max = jnp.maximum(q, q_max)
     q_min = jnp.minimum(q, q_min)
@@ -274,10 +278,14 @@ def joint_command_bounds(
     # (float32 resolves ~1e-7 rad, a_m dt^2 / 8 is ~5e-7 rad at 2 ms): there
     # (26) would demand moving back at a speed (32) may not reach from rest.
     # Standing still stays admissible, which keeps F_P' ∩ F_A non-empty.
-    ub_p = jnp.where(q <= q_max, jnp.maximum(ub_p, 0.0), ub_p)
-    lb_p = jnp.where(q >= q_min, jnp.minimum(lb_p, 0.0), lb_p)
+    ub_p = jnp.where(q <= on_max, jnp.maximum(ub_p, 0.0), ub_p)
+    lb_p = jnp.where(q >= on_min, jnp.minimum(lb_p, 0.0), lb_p)
   else:
     lb_p, ub_p = naive_position_bounds(q, q_min, q_max, dt)
+  # between a nudged limit and the limit itself (a few ulps; (26) is NaN there):
+  # stand still or come back
+  ub_p = jnp.where((q > q_max) & (q <= on_max), 0.0, ub_p)
+  lb_p = jnp.where((q < q_min) & (q >= on_min), 0.0, lb_p)
   # F_A is not shrunk: the maximum-deceleration command (32) lies on it.
   lb_a, ub_a = acceleration_bounds(limits, qdot, dt)
   # jnp.maximum propagates NaN, so non-finite input keeps NaN bounds.

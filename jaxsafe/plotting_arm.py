@@ -17,7 +17,7 @@ from matplotlib.patches import Patch
 
 from jaxsafe.sweep.arm import ArmSweepResult
 from jaxsafe.sweep.arm_boundaries import region_contours
-from jaxsafe.sweep.arm_labels import ARM_LABEL_TEXT, ArmRegion
+from jaxsafe.sweep.arm_labels import ArmRegion, arm_label_text
 
 __all__ = ["plot_arm_map", "render_arm_state", "ARM_REGION_COLORS", "INNER_APPROXIMATION_NOTE"]
 
@@ -67,8 +67,10 @@ def plot_arm_map(result: ArmSweepResult, ax=None, title: str | None = None,
             cmap=ListedColormap(ARM_REGION_COLORS), vmin=-0.5, vmax=len(ArmRegion) - 0.5,
             interpolation="nearest")
   total = result.label.size
+  with_asb2 = bool(np.any(result.asb2_reason >= 0))
   handles = [Patch(color=ARM_REGION_COLORS[r],
-                   label=f"{ARM_LABEL_TEXT[r]}: {100 * np.sum(result.label == r) / total:.1f} %")
+                   label=f"{arm_label_text(r, with_asb2)}: "
+                         f"{100 * np.sum(result.label == r) / total:.1f} %")
              for r in ArmRegion if np.any(result.label == r)]
   if boundaries:
     styles = {"certified": dict(color="k", lw=1.6, ls="-"),

@@ -13,6 +13,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxsafe.distance._util import small_sum
+
 __all__ = [
     "sum_rounding_bound",
     "distance_rounding_bound",
@@ -45,7 +47,7 @@ def distance_rounding_bound(size_a, pos_a, size_b, pos_b, a_is_plane: bool = Fal
   dt = pos_a.dtype
 
   def nrm(x):
-    return jnp.sqrt(jnp.sum(x * x))
+    return jnp.sqrt(small_sum(jnp.reshape(x * x, (-1,))))
 
   scale = 1.0 + nrm(pos_a) + nrm(pos_b)
   if not a_is_plane:

@@ -266,6 +266,26 @@ def test_invalid_and_violating_inputs_are_not_safe(sweep_cases):
     asb.asb_check(scene, lim, jnp.zeros((2, 1)), jnp.zeros((2, 1)), DT, mode="bogus")
 
 
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+def test_at_rest_on_a_limit_is_inside(sweep_cases, dtype):
+  """Red-team review 6: a joint resting exactly ON its controller limit is inside the
+  closed limits (its stop is no motion at all); one ulp past it is not; moving on
+  from it is a POSITION_LIMIT, at t = 0."""
+  scene, cert, samp = sweep_cases["clear"]
+  lim = JointLimits.create(q_min=[-1.0], q_max=[1.0], v_max=[2.0], a_max=[1.0],
+                           envelope=0.05, names=["swing"], dtype=dtype)
+  lo, hi = (float(np.asarray(x)[0]) for x in lim.controller_position_limits())
+  past = float(np.nextafter(np.asarray(hi, np.dtype(dtype)), np.dtype(dtype).type(2.0)))
+  q = [[hi], [lo], [past], [hi]]
+  qdot = [[0.0], [0.0], [0.0], [0.01]]
+  want = [Reason.SAFE, Reason.SAFE, Reason.INITIAL_POSITION_LIMIT, Reason.POSITION_LIMIT]
+  for checker in (cert, samp):
+    r = _run(checker, lim, q, qdot)
+    assert [int(x) for x in r.reason] == [int(w) for w in want], [
+        asb.describe_result(scene, r, i) for i in range(4)]
+    assert float(r.violation_time[3]) == 0.0
+
+
 def test_tiny_budget_is_undecided_never_safe(sweep_cases):
   scene, _, _ = sweep_cases["between"]
   lim = _sweep_limits()

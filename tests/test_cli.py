@@ -225,6 +225,8 @@ def test_simulate_writes_results_figures_and_refuses_bad_input(tmp_path, capsys)
               "infeasible_steps", "asb_takeovers", "chatter", "paper"):
     assert key in results, key
   assert results["mode"] == "compatible" and results["experiment"] == 1
+  assert results["modes"] == ["compatible"]
+  assert results["summary"]["compatible"]["collisions"] == results["collisions"]
   assert results["max_joint_limit_overshoot_rad"] == 0.0 and results["collisions"] == 0
   assert set(results["chatter"]) == {"acceleration_total_variation_per_s",
                                      "asb_takeovers_per_s", "task_stop_switches_per_s"}

@@ -137,6 +137,30 @@ def test_past_limit_rules_are_explicit():
   assert float(lb[0]) < 0.0                       # may come back
 
 
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+@pytest.mark.parametrize("envelope", [0.0, 0.1])
+@pytest.mark.parametrize("position", ["compatible", "naive"])
+def test_at_rest_on_a_limit_may_stay_or_come_back(dtype, envelope, position):
+  """Red-team review 6: a joint resting exactly ON a controller limit (a slide at
+  the end of its range, a home pose) is inside the closed limits: its box holds 0
+  and the way back, whatever the rounding nudge of the constraints; one ulp past
+  the limit is past it."""
+  limits = JointLimits.create(**EXP1, envelope=envelope).astype(dtype)
+  lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
+  dt = 0.002
+  for q, back in ((hi, -1.0), (lo, 1.0)):
+    lb, ub = velocity_bounds(limits, jnp.asarray(q, dtype), jnp.zeros(1, dtype), dt,
+                             position=position)
+    lb, ub = float(lb[0]), float(ub[0])
+    assert lb <= 0.0 <= ub, (q, lb, ub)
+    assert (lb if back < 0 else ub) * back > 0, (q, lb, ub)       # may come back
+    assert (ub if back < 0 else lb) * back >= 0, (q, lb, ub)     # not further
+    past = np.nextafter(q, q - back * 10.0).astype(np.dtype(dtype))
+    lb, ub = velocity_bounds(limits, jnp.asarray(past, dtype), jnp.zeros(1, dtype), dt,
+                             position=position)
+    assert bool(is_incompatible(lb, ub)[0]), (past, lb, ub)
+
+
 def test_bad_input_errors():
   limits = JointLimits.create([-1, -1], [1, 1], 1.5, 2.0)
   with pytest.raises(ValueError, match="dt must be a finite number > 0"):

@@ -68,14 +68,18 @@ def test_interrupted_and_resumed_equals_uninterrupted_bitwise(tmp_path):
   with pytest.raises(KeyboardInterrupt):
     run(tmp_path, rows_per_chunk=2, on_chunk=stop_after_two)
   computed = []
-  resumed = run(tmp_path, rows_per_chunk=2, on_chunk=lambda c, n: computed.append(c)).values
+  result = run(tmp_path, rows_per_chunk=2, on_chunk=lambda c, n: computed.append(c))
+  resumed = result.values
   assert computed == [2, 3, 4, 5]          # chunks 0 and 1 came from the checkpoint
+  # the cells this call computed (its speed), not those of the checkpoint
+  assert result.cells_computed == (len(X) - 4) * len(Y) * len(Z)   # rows 4..10
   for f in Toy._fields:
     np.testing.assert_array_equal(getattr(resumed, f), getattr(whole, f), err_msg=f)
   # a finished checkpoint is reused whole
   computed.clear()
-  again = run(tmp_path, rows_per_chunk=2, on_chunk=lambda c, n: computed.append(c)).values
-  assert computed == []
+  again_result = run(tmp_path, rows_per_chunk=2, on_chunk=lambda c, n: computed.append(c))
+  again = again_result.values
+  assert computed == [] and again_result.cells_computed == 0
   np.testing.assert_array_equal(again.value, whole.value)
 
 

@@ -217,7 +217,9 @@ def _joint_limit_violation(limits, q0, qdot0, dt, alpha, k_end, lo, hi):
   bound = jnp.where(qb > hi, hi, lo)
   step = qb - qa
   frac = jnp.clip((bound - qa) / jnp.where(step == 0, 1.0, step), 0.0, 1.0)
-  crossing = (hi_k - 1) + frac
+  # a moving joint that starts ON its limit (in the few-ulp band outside the
+  # nudged one) crosses at t = 0: the search then ends below step 1
+  crossing = jnp.maximum((hi_k - 1) + frac, 0.0)
   first = jnp.where(bad_end, crossing, jnp.inf)
   joint = jnp.argmin(first)
   return bad_end.any(), first[joint], joint.astype(jnp.int32)
@@ -236,7 +238,8 @@ def _initial_checks(scene, limits, q, qdot, dt, alpha, clearance):
   finite = (jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qdot)) & jnp.isfinite(dt)
             & (dt > 0) & jnp.isfinite(alpha) & (alpha > 0) & (alpha <= 1)
             & jnp.isfinite(clearance) & (clearance >= 0) & limits_ok)
-  lo, hi = checked_position_limits(limits)
+  # q(0) is an input, not a rounded sum: the limits themselves (a joint may rest ON one)
+  lo, hi = limits.controller_position_limits()
   pos_bad = jnp.any((q < lo) | (q > hi))
   vel_bad = jnp.any((qdot < limits.v_min) | (qdot > limits.v_max))
   reason = jnp.where(~finite, Reason.NON_FINITE_INPUT,
@@ -269,8 +272,9 @@ def prepare_candidate(scene: Scene, limits: JointLimits, q, qdot, dt, alpha, cle
 
   Args:
     scene: the scene (its ``clearance`` when ``clearance`` is None).
-    limits: joint limits; the checked position limits are the controller
-      limits (10)-(11) nudged inward by ``jaxsafe.rounding.checked_position_limits``.
+    limits: joint limits; the start is checked against the controller limits
+      (10)-(11) themselves (a joint may rest on one), the stop of each moving
+      joint against them nudged inward by ``jaxsafe.rounding.checked_position_limits``.
     q: (n,) start position [rad].
     qdot: (n,) start velocity [rad/s].
     dt: control period [s].
@@ -300,7 +304,12 @@ def prepare_candidate(scene: Scene, limits: JointLimits, q, qdot, dt, alpha, cle
   alpha_s = jnp.where(ok0, alpha, 1.0)
   steps = deceleration.stop_steps(limits, qdot_s, dt_s, alpha_s)
   k_end = jnp.max(steps).astype(dtype)
-  lo, hi = checked_position_limits(limits)
+  # nudged for the joints that move (their stop positions are rounded sums);
+  # a joint at rest stays exactly at q(0), checked above against the limits
+  lo_c, hi_c = checked_position_limits(limits)
+  lo_t, hi_t = limits.controller_position_limits()
+  still = qdot_s == 0
+  lo, hi = jnp.where(still, lo_t, lo_c), jnp.where(still, hi_t, hi_c)
   jl_bad, jl_step, jl_joint = _joint_limit_violation(limits, q_s, qdot_s, dt_s, alpha_s,
                                                      k_end, lo, hi)
   jl_step = jl_step.astype(dtype)

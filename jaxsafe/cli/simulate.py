@@ -122,12 +122,13 @@ def run(args) -> int:
     runs[mode] = metrics
   keys = ("max_joint_limit_overshoot_rad", "min_distance_m", "collisions", "infeasible_steps",
           "asb_takeovers", "chatter")
-  first = runs[modes[0]]
-  results = {k: first[k] for k in keys}
-  results.update(experiment=args.experiment, mode=modes[0], execution=args.execution,
-                 smooth_policy=smooth_policy,
-                 paper=first["paper"], runs=runs)
-  print(json.dumps({m: {k: r[k] for k in keys} for m, r in runs.items()}, indent=2))
+  summary = {m: {k: r[k] for k in keys} for m, r in runs.items()}
+  results = dict(experiment=args.experiment, execution=args.execution,
+                 smooth_policy=smooth_policy, paper=runs[modes[0]]["paper"], modes=list(modes),
+                 summary=summary, runs=runs)
+  if len(modes) == 1:   # one run: its numbers at the top as well (several: only per mode)
+    results.update(summary[modes[0]], mode=modes[0])
+  print(json.dumps(summary, indent=2))
   with open(os.path.join(out_dir, "results.json"), "w") as f:
     json.dump(results, f, indent=2, default=float)
   return 0

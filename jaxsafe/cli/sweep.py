@@ -36,9 +36,11 @@ def add_parser(sub):
                  help="bundled scene name (cutterhead, plane, empty) or MJCF path")
   p.add_argument("--slice", required=True, help=_SLICE_HELP)
   p.add_argument("--q", type=float, nargs="*", default=None,
-                 help="positions of the joints not swept [rad] (default 0)")
+                 help="the slice's base position, one value per joint, swept joints "
+                      "included (their value shifts the slice) [rad] (default 0)")
   p.add_argument("--qdot", type=float, nargs="*", default=None,
-                 help="velocities of the joints not swept [rad/s] (default 0)")
+                 help="the slice's base velocity, one value per joint (see --q) "
+                      "[rad/s] (default 0)")
   p.add_argument("--direction", type=float, nargs="*", default=None,
                  help="speed:J slices: the joint-space direction of the velocity")
   p.add_argument("--grid", type=int, nargs=2, default=(128, 128), metavar=("N0", "N1"))
@@ -228,7 +230,10 @@ def run(args) -> int:
           "axis1_range": [float(res.axes[1][0]), float(res.axes[1][-1])],
       },
       "timing": {"compile_s": res.compile_seconds, "run_s": res.seconds,
-                 "cells_per_s": res.label.size / res.seconds if res.seconds > 0 else None},
+                 # this run's cells only: a resumed map did the rest before
+                 "cells_computed": res.cells_computed,
+                 "cells_resumed": int(res.label.size - res.cells_computed),
+                 "cells_per_s": res.cells_computed / res.seconds if res.seconds > 0 else None},
       "devices": list(res.devices),
       "render": render,
       "machine": {"platform": platform.platform(), "jax_backend": jax.default_backend()},

@@ -17,9 +17,37 @@ def tiny(dtype) -> float:
   return float(jnp.finfo(dtype).tiny) * 1e4
 
 
+def small_sum(x: Array, axis: int = -1) -> Array:
+  """``jnp.sum(x, axis)``, written out term by term when that axis is short (<= 4).
+
+  Vmapped, a reduction over a minor axis of 3 is a reduce of its own that XLA
+  CPU runs several times slower than the same adds written out (the capsule-box
+  bisection at 512 x 35 pairs, float32: 6x); written out they fuse with their
+  neighbours.
+  """
+  n = x.shape[axis]
+  if n > 4 or n == 0:
+    return jnp.sum(x, axis=axis)
+  return _fold_add([jnp.take(x, i, axis=axis) for i in range(n)])
+
+
+def dot(u: Array, v: Array) -> Array:
+  """``u . v`` over the last axis (3-vectors: written out, see :func:`small_sum`)."""
+  return small_sum(u * v)
+
+
+def small_argmin(values) -> tuple[Array, Array]:
+  """``(min, index)`` of a short sequence of scalars (first index on ties), written out."""
+  best, index = values[0], jnp.zeros((), jnp.int32)
+  for i, v in enumerate(values[1:], start=1):
+    better = v < best
+    best, index = jnp.where(better, v, best), jnp.where(better, i, index)
+  return best, index
+
+
 def safe_norm(v: Array) -> Array:
   """Euclidean norm with a finite gradient at ``v == 0`` (gradient 0 there)."""
-  sq = jnp.sum(v * v, axis=-1)
+  sq = small_sum(v * v)
   ok = sq > tiny(v.dtype)
   return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
 
@@ -50,25 +78,43 @@ def any_perpendicular(u: Array) -> Array:
   return normalize(jnp.cross(u, e), jnp.array([1.0, 0.0, 0.0], u.dtype))
 
 
-def mat_vec(a: Array, v: Array) -> Array:
+def mat_vec(a: Array, v: Array, written_out: bool = False) -> Array:
   """``a @ v`` for (..., m, k) and (..., k) (broadcast), as a product-sum.
 
   XLA CPU compiles each small dot (vmapped: a batched dot) to a kernel of its
   own; the product-sum fuses with its neighbours and compiles faster (the
-  robot FK of the cutter head 0.71 -> 0.31 s; summing the three terms by hand
-  is slower still: 0.88 s). The same values up to rounding.
+  robot FK of the cutter head 0.71 -> 0.31 s). ``written_out`` (k <= 4):
+  ``sum_k a[..., :, k] v[..., k]`` instead, with no (m, k) product formed:
+  for the distance kernels' frame changes, where a fused kernel would
+  otherwise loop over that product and redo the lanes' scalar work (the
+  search before it) for each of its 9 entries (seen in the certifier's
+  profile: 2 ms of a 512-slot step). Not the default: the forward kinematics
+  written out compiles ~3x slower. Same values up to rounding.
   """
-  return jnp.sum(a * v[..., None, :], axis=-1)
+  k = a.shape[-1]
+  if not written_out or k > 4:
+    return jnp.sum(a * v[..., None, :], axis=-1)
+  return _fold_add([a[..., :, i] * v[..., i, None] for i in range(k)])
 
 
-def mat_t_vec(a: Array, v: Array) -> Array:
+def mat_t_vec(a: Array, v: Array, written_out: bool = False) -> Array:
   """``a.T @ v`` for (..., m, k) and (..., m) (as :func:`mat_vec`)."""
-  return jnp.sum(a * v[..., :, None], axis=-2)
+  m = a.shape[-2]
+  if not written_out or m > 4:
+    return jnp.sum(a * v[..., :, None], axis=-2)
+  return _fold_add([a[..., i, :] * v[..., i, None] for i in range(m)])
 
 
 def mat_mat(a: Array, b: Array) -> Array:
   """``a @ b`` for (..., m, k) and (..., k, l) (as :func:`mat_vec`)."""
   return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
+def _fold_add(terms):
+  out = terms[0]
+  for t in terms[1:]:
+    out = out + t
+  return out
 
 
 def safe_div(a: Array, b: Array, default: float = 0.0,

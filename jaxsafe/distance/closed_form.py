@@ -23,8 +23,8 @@ import jax.numpy as jnp
 from jax import lax
 
 from jaxsafe.distance._types import GeomDistance
-from jaxsafe.distance._util import (any_perpendicular, mat_t_vec, mat_vec, normalize, safe_div,
-                                    safe_norm, tiny)
+from jaxsafe.distance._util import (any_perpendicular, dot, mat_t_vec, mat_vec, normalize,
+                                    safe_div, safe_norm, small_argmin, small_sum, tiny)
 
 Array = jax.Array
 _sg = lax.stop_gradient
@@ -76,11 +76,11 @@ def closest_segment_params(p1: Array, d1: Array, p2: Array, d2: Array):
   """
   dt = p1.dtype
   r = p1 - p2
-  a = d1 @ d1
-  e = d2 @ d2
-  b = d1 @ d2
-  c = d1 @ r
-  f = d2 @ r
+  a = dot(d1, d1)
+  e = dot(d2, d2)
+  b = dot(d1, d2)
+  c = dot(d1, r)
+  f = dot(d2, r)
   s_int, t_int, ok_int = interior_segment_params(a, b, c, e, f)
   s_c = jnp.stack([
       s_int,
@@ -97,9 +97,8 @@ def closest_segment_params(p1: Array, d1: Array, p2: Array, d2: Array):
       jnp.ones((), dt),
   ])
   diff = r[None, :] + s_c[:, None] * d1[None, :] - t_c[:, None] * d2[None, :]
-  sq = jnp.sum(diff * diff, axis=-1)
-  sq = sq.at[0].set(jnp.where(ok_int, sq[0], jnp.inf))
-  k = jnp.argmin(sq)
+  sq = small_sum(diff * diff)
+  _, k = small_argmin([jnp.where(ok_int, sq[0], jnp.inf)] + [sq[i] for i in range(1, 5)])
   return _sg(s_c[k]), _sg(t_c[k])
 
 
@@ -128,7 +127,7 @@ def point_point(xa: Array, xb: Array):
 
 def segment_point(p: Array, d: Array, x: Array):
   """Core result between segment ``p + s d`` (a) and point ``x`` (b)."""
-  s = _sg(jnp.clip(safe_div((x - p) @ d, d @ d), 0.0, 1.0))
+  s = _sg(jnp.clip(safe_div(dot(x - p, d), dot(d, d)), 0.0, 1.0))
   ca = p + s * d
   delta = x - ca
   n = normalize(delta, any_perpendicular(d))
@@ -152,12 +151,12 @@ def _box_point_local(h: Array, p: Array):
   delta = p - q_out
   dist_out = safe_norm(delta)
   depth = h - jnp.abs(p)  # per-axis distance to the faces, > 0 inside
-  k = jnp.argmin(depth)
+  _, k = small_argmin([depth[0], depth[1], depth[2]])
   sgn = jnp.where(p[k] >= 0, 1.0, -1.0).astype(dt)
   eye = jnp.eye(3, dtype=dt)
   n_in = sgn * eye[k]
   q_in = jnp.where(eye[k] > 0, sgn * h, p)
-  outside = jnp.any(jnp.abs(p) > h)
+  outside = (depth[0] < 0) | (depth[1] < 0) | (depth[2] < 0)
   n_out = normalize(delta, n_in)
   sd = jnp.where(outside, dist_out, -depth[k])
   q = jnp.where(outside, q_out, q_in)
@@ -167,9 +166,9 @@ def _box_point_local(h: Array, p: Array):
 
 def box_point(pos: Array, mat: Array, h: Array, x: Array):
   """Core result between a box (a) and a point ``x`` (b), world frame."""
-  p = mat_t_vec(mat, x - pos)
+  p = mat_t_vec(mat, x - pos, written_out=True)
   sd, q, n = _box_point_local(h, p)
-  return sd, pos + mat_vec(mat, q), x, mat_vec(mat, n)
+  return sd, pos + mat_vec(mat, q, True), x, mat_vec(mat, n, True)
 
 
 def _box_sq_outside(h: Array, p: Array) -> Array:
@@ -286,15 +285,15 @@ def box_segment(pos: Array, mat: Array, h: Array, p0w: Array, uw: Array):
 def plane_point(pos: Array, mat: Array, x: Array):
   """Core result between a plane (a; normal = local z) and a point (b)."""
   n = mat[:, 2]
-  sd = n @ (x - pos)
+  sd = dot(n, x - pos)
   return sd, x - sd * n, x, n
 
 
 def plane_segment(pos: Array, mat: Array, p0: Array, u: Array):
   """Core result between a plane (a) and a segment ``p0 + t u`` (b)."""
   n = mat[:, 2]
-  s0 = n @ (p0 - pos)
-  s1 = n @ (p0 + u - pos)
+  s0 = dot(n, p0 - pos)
+  s1 = dot(n, p0 + u - pos)
   x = jnp.where(s0 <= s1, p0, p0 + u)
   sd = jnp.minimum(s0, s1)
   return sd, x - sd * n, x, n
@@ -308,7 +307,7 @@ def plane_support(pos: Array, mat: Array, lowest_point: Array):
     lowest_point: (3,) world support point of geom b in direction ``-n``.
   """
   n = mat[:, 2]
-  sd = n @ (lowest_point - pos)
+  sd = dot(n, lowest_point - pos)
   return sd, lowest_point - sd * n, lowest_point, n
 
 
@@ -321,7 +320,7 @@ def cylinder_point(pos: Array, mat: Array, radius: Array, half_height: Array,
                    x: Array):
   """Core result between a solid cylinder (a) and a point ``x`` (b), exact."""
   dt = x.dtype
-  p = mat_t_vec(mat, x - pos)
+  p = mat_t_vec(mat, x - pos, written_out=True)
   rho = safe_norm(p[:2])
   radial = normalize(jnp.concatenate([p[:2], jnp.zeros(1, dt)]),
                      jnp.array([1.0, 0.0, 0.0], dt))
@@ -343,4 +342,4 @@ def cylinder_point(pos: Array, mat: Array, radius: Array, half_height: Array,
   sd = jnp.where(outside, safe_norm(delta), jnp.maximum(dr, dz))
   q = jnp.where(outside, q_out, q_in)
   n = jnp.where(outside, n_out, n_in)
-  return sd, pos + mat_vec(mat, q), x, mat_vec(mat, n)
+  return sd, pos + mat_vec(mat, q, True), x, mat_vec(mat, n, True)

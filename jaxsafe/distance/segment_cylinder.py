@@ -112,8 +112,8 @@ def segment_cylinder(pos: Array, mat: Array, radius: Array, half_height: Array,
     above) when separated, an upper bound of the (negative) true signed
     distance when they intersect.
   """
-  c_l = mat_t_vec(mat, center - pos)
-  a_l = mat_t_vec(mat, axis)
+  c_l = mat_t_vec(mat, center - pos, written_out=True)
+  a_l = mat_t_vec(mat, axis, written_out=True)
   t, half_width = _bisect(lambda x: _slope(x, a_l, radius, half_height), c_l, a_l,
                           half_length, iterations)
   x = center + t * axis
@@ -147,13 +147,19 @@ def _box_slope(p: Array, a: Array, h: Array) -> Array:
   ``sd_box(p) = |max(|p| - h, 0)|`` outside and ``max_i(|p_i| - h_i)`` inside
   (exact signed distance of a box, convex, 1-Lipschitz). Outside the gradient
   is ``max(|p| - h, 0) sign(p) / sd`` (scaled here by ``sd > 0``); inside and on
-  the surface the normal of the nearest face.
+  the surface the normal of the nearest face (the first of the largest ``e``).
+
+  Written per coordinate, as :func:`_slope`: vmapped, a sum, ``any`` or
+  ``argmax`` over the 3 coordinates is a reduce kernel of its own on XLA CPU,
+  run at every bisection step (the search 6x slower, measured at 512 x 35 pairs).
   """
-  e = jnp.abs(p) - h
-  sa = jnp.where(p >= 0, a, -a)
-  out = jnp.sum(jnp.maximum(e, 0.0) * sa)
-  inside = sa[jnp.argmax(e)]
-  return jnp.where(jnp.any(e > 0), out, inside)
+  e = [jnp.abs(p[i]) - h[i] for i in range(3)]
+  sa = [jnp.where(p[i] >= 0, a[i], -a[i]) for i in range(3)]
+  out = (jnp.maximum(e[0], 0.0) * sa[0] + jnp.maximum(e[1], 0.0) * sa[1]
+         + jnp.maximum(e[2], 0.0) * sa[2])
+  inside = jnp.where((e[0] >= e[1]) & (e[0] >= e[2]), sa[0],
+                     jnp.where(e[1] >= e[2], sa[1], sa[2]))
+  return jnp.where((e[0] > 0) | (e[1] > 0) | (e[2] > 0), out, inside)
 
 
 def segment_box(pos: Array, mat: Array, h: Array, center: Array, axis: Array,
@@ -164,8 +170,8 @@ def segment_box(pos: Array, mat: Array, h: Array, center: Array, axis: Array,
   distance: exact (never above) unless the segment enters the box, where it is
   an upper bound of the negative signed distance.
   """
-  c_l = mat_t_vec(mat, center - pos)
-  a_l = mat_t_vec(mat, axis)
+  c_l = mat_t_vec(mat, center - pos, written_out=True)
+  a_l = mat_t_vec(mat, axis, written_out=True)
   t, half_width = _bisect(lambda x: _box_slope(x, a_l, h), c_l, a_l, half_length,
                           iterations)
   x = center + t * axis

@@ -54,7 +54,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxsafe.distance._util import mat_t_vec, normalize
+from jaxsafe.distance._util import mat_t_vec, normalize, small_sum
 from jaxsafe.scene.motion import rows_times
 
 __all__ = ["PAIRS_PER_GEOM", "DirectionalPlan", "directional_plan", "support_params",
@@ -139,9 +139,9 @@ def support_value(params, d):
   """``max_{x in geom} d . x`` in the geom's frame, for :func:`support_params` ``params``
   (..., 8) and local directions ``d`` (..., 3)."""
   def norm(v):
-    return jnp.sqrt(jnp.sum(v * v, axis=-1))
+    return jnp.sqrt(small_sum(v * v, axis=-1))
   return (params[..., 0] * norm(d) + params[..., 1] * norm(d[..., :2])
-          + jnp.sum(params[..., 2:5] * jnp.abs(d), axis=-1) + norm(params[..., 5:8] * d))
+          + small_sum(params[..., 2:5] * jnp.abs(d), axis=-1) + norm(params[..., 5:8] * d))
 
 
 def directional_plan(m: mujoco.MjModel, pairs, is_self, robot_geoms, pair_geom, geom_ancestor,
@@ -212,7 +212,7 @@ def directional_terms(plan: DirectionalPlan, gpos, gmat, anchors, axes, normal, 
   sel = jnp.concatenate(picks)
   take = lambda table: jnp.asarray(table, dtype)[sel]
   raw = normal[sel]
-  usable = jnp.sum(raw * raw, axis=1) > 1e6 * jnp.finfo(dtype).tiny
+  usable = small_sum(raw * raw, axis=1) > 1e6 * jnp.finfo(dtype).tiny
   z = jnp.array([0.0, 0.0, 1.0], dtype)
   nvec = jax.vmap(lambda v: normalize(v, z))(raw)
   is_plane = jnp.asarray(plan.is_plane)[sel]
@@ -228,21 +228,21 @@ def directional_terms(plan: DirectionalPlan, gpos, gmat, anchors, axes, normal, 
   w_loc = mat_t_vec(ma[:, None], axes[None])                      # (K, n, 3)
   u_loc = sgn[None, :, None] * jnp.cross(n_loc[:, None, :], w_loc)   # R^T (s_k n x w_k)
   u = sgn[None, :, None] * jnp.cross(nvec[:, None, :], axes[None, :, :])
-  h_n = jnp.sum(nvec * pa, axis=-1) + support_value(params_a, n_loc)
-  h_u = jnp.sum(u * pa[:, None], axis=-1) + support_value(params_a[:, None, :], u_loc)
+  h_n = small_sum(nvec * pa, axis=-1) + support_value(params_a, n_loc)
+  h_u = small_sum(u * pa[:, None], axis=-1) + support_value(params_a[:, None, :], u_loc)
   # environment: min_b n.b = n . pos_b - support_value_B(-R_b^T n); planes n . pos_b
   mb = take(plan.env_mat)
   pb = take(plan.env_pos)
-  low = (jnp.sum(nvec * pb, axis=-1)
+  low = (small_sum(nvec * pb, axis=-1)
          - support_value(take(plan.env_params), mat_t_vec(mb, nvec)))
-  magnitude = take(plan.magnitude) + jnp.sqrt(jnp.sum(pa * pa, axis=1))
+  magnitude = take(plan.magnitude) + jnp.sqrt(small_sum(pa * pa, axis=1))
   g = low - h_n - 64 * eps * magnitude
   g = jnp.where(usable & jnp.isfinite(g), g, -jnp.inf)
   # first order: hinge c_k = h_A(u_k) - u_k . o_k, slide c_k = s_k n . w_k
-  c_hinge = h_u - jnp.sum(u * anchors[None], axis=-1)
-  c_slide = sgn[None, :] * jnp.sum(nvec[:, None] * axes[None], axis=-1)
+  c_hinge = h_u - small_sum(u * anchors[None], axis=-1)
+  c_slide = sgn[None, :] * small_sum(nvec[:, None] * axes[None], axis=-1)
   c = jnp.where(jnp.asarray(plan.hinge)[None, :], c_hinge, c_slide)
-  pad = 64 * eps * (magnitude[:, None] + jnp.sqrt(jnp.sum(anchors * anchors, axis=1))[None, :])
+  pad = 64 * eps * (magnitude[:, None] + jnp.sqrt(small_sum(anchors * anchors, axis=1))[None, :])
   c = jnp.maximum(c, 0.0) + pad
   return sel.astype(jnp.int32), g, jnp.where(jnp.asarray(plan.moves)[pg], c, 0.0)
 

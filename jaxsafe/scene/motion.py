@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxsafe.distance._util import mat_vec
+from jaxsafe.distance._util import mat_vec, small_sum
 from jaxsafe.scene.pairs import HINGE, SLIDE
 
 __all__ = ["motion_bound", "pair_motion_bound", "plane_pair_factors", "LocalMotion",
@@ -321,10 +321,11 @@ def local_levers(plan: LocalMotion, gpos, gmat, anchors, axes):
   dtype = gpos.dtype
   pts = gpos[:, None, :] + mat_vec(gmat[:, None], jnp.asarray(plan.offsets, dtype))
   rel = pts[:, :, None, :] - anchors[None, None, :, :]          # (G, 2, n, 3)
-  to_axis = jnp.linalg.norm(jnp.cross(axes[None, None], rel), axis=-1)  # (G, 2, n)
+  hinge = jnp.cross(axes[None, None], rel)
+  to_axis = jnp.sqrt(small_sum(hinge * hinge))  # (G, 2, n)
   # |rel| <= L[g, j] (the global bound is a distance from the anchor): a static pad
   pad = 64 * np.finfo(dtype).eps * (plan.L + plan.radius[:, None] + 1.0)
-  lever = to_axis.max(axis=1) + jnp.asarray(plan.radius[:, None] + pad, dtype)
+  lever = jnp.maximum(to_axis[:, 0], to_axis[:, 1]) + jnp.asarray(plan.radius[:, None] + pad, dtype)
   lever = jnp.where(jnp.asarray(plan.hinge)[None, :], lever, 1.0)
   return jnp.where(jnp.asarray(plan.moves), lever, 0.0)
 
@@ -388,7 +389,9 @@ def local_rows(plan: LocalMotion, lever, reach):
   valid for every monotone motion with ``|dq| <= reach`` (componentwise): the
   bound of such a motion is ``rows @ |dq|`` (the growth is evaluated at ``reach``)."""
   dtype = lever.dtype
-  # growth @ reach as a product-sum (a small dot compiles to a kernel of its own)
+  # growth @ reach as a product-sum (a small dot compiles to a kernel of its own).
+  # A reduce, not written-out adds: fused into the gathers of the pair bounds,
+  # XLA CPU would redo these rows for every pair (measured 2.3x slower steps)
   per_geom = lever + jnp.sum(jnp.asarray(plan.growth, dtype) * reach, axis=-1)   # (G, n)
   rows_geom = jnp.minimum(jnp.asarray(plan.L, dtype), per_geom)
   if plan.own.size == 0:

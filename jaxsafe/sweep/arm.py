@@ -159,6 +159,8 @@ class ArmSweepResult(NamedTuple):
     seconds: wall time of the chunks computed by this call, compilation excluded [s].
     compile_seconds: compilation time [s].
     devices: the devices used (their ``str``).
+    cells_computed: cells computed by this call (the others were resumed from
+      the checkpoint).
   """
 
   axes: tuple
@@ -172,6 +174,7 @@ class ArmSweepResult(NamedTuple):
   seconds: float
   compile_seconds: float
   devices: tuple
+  cells_computed: int = 0
 
   def counts(self) -> dict[str, int]:
     """Cells per label, every :class:`ArmRegion` named."""
@@ -382,4 +385,5 @@ def sweep_arm(scene: Scene, slice_: EStateSlice, axes, *, limits: JointLimits | 
                     batched=True)
   return ArmSweepResult(axes=axes, slice=slice_, seconds=grid.seconds,
                         compile_seconds=grid.compile_seconds,
-                        devices=tuple(str(d) for d in devices), **grid.values._asdict())
+                        devices=tuple(str(d) for d in devices),
+                        cells_computed=grid.cells_computed, **grid.values._asdict())

@@ -23,7 +23,7 @@ import numpy as np
 
 from jaxsafe.asb import Reason
 
-__all__ = ["ArmRegion", "ARM_LABEL_NAMES", "ARM_LABEL_TEXT", "reason_label_table",
+__all__ = ["ArmRegion", "ARM_LABEL_NAMES", "ARM_LABEL_TEXT", "arm_label_text", "reason_label_table",
            "initial_collision_label", "with_asb2_verdict", "CERTIFIED_LABELS", "VIOLATING_LABELS"]
 
 
@@ -79,6 +79,15 @@ ARM_LABEL_TEXT = (
     "certified by ASB1 only",
     "certified by ASB2 only",
 )
+
+
+def arm_label_text(region: int, with_asb2: bool = False) -> str:
+  """Legend text of a region; ``with_asb2`` (the map was made with alpha):
+  CERTIFIED then means both stops are certified."""
+  if with_asb2 and region == ArmRegion.CERTIFIED:
+    return "certified safe (ASB1 and ASB2)"
+  return ARM_LABEL_TEXT[region]
+
 
 CERTIFIED_LABELS = (ArmRegion.CERTIFIED, ArmRegion.ASB1_ONLY, ArmRegion.ASB2_ONLY)
 VIOLATING_LABELS = tuple(ArmRegion(i) for i in range(5))

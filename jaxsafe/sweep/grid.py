@@ -73,12 +73,15 @@ class GridResult(NamedTuple):
     seconds: wall time of the chunks computed by this call, compilation
       excluded [s].
     compile_seconds: time spent compiling [s].
+    cells_computed: cells computed by this call (the others came from the
+      checkpoint of an interrupted run).
   """
 
   values: Any
   axes: tuple
   seconds: float
   compile_seconds: float
+  cells_computed: int = 0
 
 
 def _digest(value) -> str:
@@ -329,6 +332,7 @@ def sweep_grid(
     compiled_for(e - s)
   compile_seconds = time.perf_counter() - t0
 
+  resumed_done = done.copy()
   todo = [c for c in range(len(chunks)) if not done[c]]
   if progress:
     from tqdm.auto import tqdm
@@ -347,5 +351,7 @@ def sweep_grid(
     if on_chunk is not None:
       on_chunk(c, len(chunks))
   seconds = time.perf_counter() - t1
+  per_row = int(np.prod([len(a) for a in axes[1:]], dtype=np.int64))
+  computed = sum(e - s for (s, e), was_done in zip(chunks, resumed_done) if not was_done)
   return GridResult(values=type(one)(**out), axes=axes, seconds=seconds,
-                    compile_seconds=compile_seconds)
+                    compile_seconds=compile_seconds, cells_computed=computed * per_row)
