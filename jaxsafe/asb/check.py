@@ -31,6 +31,7 @@ __all__ = [
     "stop_horizon_steps",
     "mixable_asb_check",
     "make_asb_checker",
+    "check_arguments",
 ]
 
 _MODES = ("certified", "sampled")
@@ -41,9 +42,11 @@ def _check_mode(mode):
     raise ValueError(f"mode must be 'certified' or 'sampled', got {mode!r}")
 
 
-def _check_arguments(who, scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
+def check_arguments(who, scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
                      num_steps, advance, tolerance, slots, exact_per_group, batched):
-  """Issue 12: every argument checked before tracing; each error names it."""
+  """Checks every argument of an ASB check before tracing; each error names it
+  (``who`` names the caller in the messages). Used by :func:`asb_check`,
+  :func:`asb_check_one` and the arm maps (``jaxsafe.sweep.arm``)."""
   if not isinstance(scene, Scene):
     raise ValueError(f"{who}: scene must be a jaxsafe Scene, got {type(scene).__name__}")
   if not isinstance(limits, JointLimits):
@@ -126,7 +129,7 @@ def asb_check_one(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   computed at ``q`` (:func:`~jaxsafe.asb.certified.certify_one`), to skip the
   first evaluation.
   """
-  _check_arguments("asb_check_one", scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
+  check_arguments("asb_check_one", scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
                    num_steps, advance, tolerance, None, exact_per_group, batched=False)
   _check_motion_bound("asb_check_one", motion_bound)
   if start is not None:
@@ -218,7 +221,7 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
       non-finite scalar. Traced scalars are checked in the graph instead
       (reason NON_FINITE_INPUT).
   """
-  _check_arguments("asb_check", scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
+  check_arguments("asb_check", scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
                    num_steps, advance, tolerance, slots, exact_per_group, batched=True)
   validation.integer("phases", phases, "asb_check", low=1, high=2, optional=True)
   _check_motion_bound("asb_check", motion_bound)

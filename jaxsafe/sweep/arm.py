@@ -49,7 +49,7 @@ import numpy as np
 from jaxsafe import validation
 from jaxsafe._memory import GIB, available_memory_bytes
 from jaxsafe.asb import Reason, asb_check
-from jaxsafe.asb.check import _check_arguments as check_asb_arguments
+from jaxsafe.asb.check import check_arguments as check_asb_arguments
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
 from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, ArmRegion, initial_collision_label,
