@@ -31,6 +31,7 @@ import tempfile  # noqa: E402
 import uuid  # noqa: E402
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -91,3 +92,24 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
   n = getattr(config, "_jaxsafe_slow_deselected", 0)
   if n:
     terminalreporter.write_line(f"{n} slow tests left out; run them with: python -m pytest -m slow")
+
+
+@pytest.fixture
+def interrupt_after_saves(monkeypatch):
+  """``install(chunks, interrupt) -> saves``: wraps the sweep checkpoint writer so that
+  ``interrupt()`` is called once the checkpoint holds ``chunks`` chunks; ``saves`` gets
+  one entry per write (writes go on after the interrupt, for the resumed run)."""
+  from jaxsafe.sweep import grid
+  save = grid._save_checkpoint
+
+  def install(chunks, interrupt):
+    saves = []
+
+    def save_then_interrupt(*args, **kwargs):
+      save(*args, **kwargs)
+      saves.append(1)
+      if len(saves) == chunks:
+        interrupt()
+    monkeypatch.setattr(grid, "_save_checkpoint", save_then_interrupt)
+    return saves
+  return install

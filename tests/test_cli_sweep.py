@@ -81,17 +81,12 @@ def test_out_pointing_at_a_file_is_refused(tmp_path, capsys):
 
 
 def test_ctrl_c_saves_the_checkpoint_prints_the_resume_command_and_resumes(
-    tmp_path, capsys, monkeypatch):
+    tmp_path, capsys, interrupt_after_saves):
   args = ["sweep-joint", "--grid", "500", "500", "--no-progress"]
-  save = grid_module._save_checkpoint
-  saved = []
 
-  def save_then_interrupt(*a, **k):
-    save(*a, **k)
-    saved.append(1)
-    if len(saved) == 3:
-      raise KeyboardInterrupt     # Ctrl-C inside the sweep loop, after chunk 3 is saved
-  monkeypatch.setattr(grid_module, "_save_checkpoint", save_then_interrupt)
+  def ctrl_c():
+    raise KeyboardInterrupt     # Ctrl-C inside the sweep loop, after chunk 3 is saved
+  interrupt_after_saves(3, ctrl_c)
   out = tmp_path / "resumed"
   rc = cli.main(args + ["--out", str(out)])
   err = capsys.readouterr().err
@@ -100,7 +95,6 @@ def test_ctrl_c_saves_the_checkpoint_prints_the_resume_command_and_resumes(
   assert str(out) in err
   with np.load(out / "sweep.partial.npz") as partial:
     assert int(partial["done"].sum()) == 3
-  monkeypatch.setattr(grid_module, "_save_checkpoint", save)
   assert cli.main(args + ["--out", str(out)]) == 0
   assert cli.main(args + ["--out", str(tmp_path / "whole")]) == 0
   resumed, whole = np.load(out / "sweep.npz"), np.load(tmp_path / "whole" / "sweep.npz")
@@ -108,21 +102,7 @@ def test_ctrl_c_saves_the_checkpoint_prints_the_resume_command_and_resumes(
     np.testing.assert_array_equal(resumed[f], whole[f])
 
 
-def _interrupt_after(monkeypatch, chunks, interrupt):
-  """Calls ``interrupt()`` once the checkpoint holds ``chunks`` chunks."""
-  save = grid_module._save_checkpoint
-  saved = []
-
-  def save_then_interrupt(*a, **k):
-    save(*a, **k)
-    saved.append(1)
-    if len(saved) == chunks:
-      interrupt()
-  monkeypatch.setattr(grid_module, "_save_checkpoint", save_then_interrupt)
-  return saved
-
-
-def test_a_swallowed_ctrl_c_stops_before_the_next_chunk(tmp_path, capsys, monkeypatch):
+def test_a_swallowed_ctrl_c_stops_before_the_next_chunk(tmp_path, capsys, interrupt_after_saves):
   # Python swallows a KeyboardInterrupt raised inside a gc callback (JAX's): the
   # handler's flag still stops the loop, as a normal Ctrl-C does
   def swallowed():
@@ -130,7 +110,7 @@ def test_a_swallowed_ctrl_c_stops_before_the_next_chunk(tmp_path, capsys, monkey
       signal.raise_signal(signal.SIGINT)
     except KeyboardInterrupt:
       pass
-  saved = _interrupt_after(monkeypatch, 3, swallowed)
+  saved = interrupt_after_saves(3, swallowed)
   out = tmp_path / "sweep"
   rc = cli.main(["sweep-joint", "--grid", "500", "500", "--no-progress", "--out", str(out)])
   err = capsys.readouterr().err
@@ -185,11 +165,11 @@ def test_an_interrupted_checkpoint_write_leaves_no_temporary_file(tmp_path, caps
   assert sorted(os.listdir(out)) == []
 
 
-def test_a_tampered_checkpoint_is_called_invalid(tmp_path, capsys, monkeypatch):
+def test_a_tampered_checkpoint_is_called_invalid(tmp_path, capsys, interrupt_after_saves):
   args = ["sweep-joint", "--grid", "500", "500", "--no-progress", "--out", str(tmp_path)]
   def interrupt():
     raise KeyboardInterrupt
-  _interrupt_after(monkeypatch, 2, interrupt)
+  interrupt_after_saves(2, interrupt)
   assert cli.main(args) == 130
   partial = tmp_path / "sweep.partial.npz"
   with np.load(partial) as saved:

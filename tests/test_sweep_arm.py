@@ -22,7 +22,6 @@ from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene, load_bundled_scene, models_dir
 from jaxsafe.sweep import CheckpointMismatch, Region, ivs_boundaries, sweep_joint
 from jaxsafe.sweep import arm as arm_module
-from jaxsafe.sweep import grid as grid_module
 from jaxsafe.sweep.arm import rows_for_process, slice_axes, sweep_arm, sweep_arm_output_bytes
 from jaxsafe.sweep.arm_boundaries import region_contours
 from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, CERTIFIED_LABELS, VIOLATING_LABELS,
@@ -282,8 +281,8 @@ def test_bad_arguments_and_grids_beyond_memory_are_refused_before_any_compile(em
       slice_axes(sl, scene.limits, grid, pad)
 
 
-def test_cli_resumes_after_sigterm_and_refuses_another_maps_checkpoint(empty_map, tmp_path,
-                                                                       monkeypatch, capsys):
+def test_cli_resumes_after_sigterm_and_refuses_another_maps_checkpoint(
+    empty_map, tmp_path, monkeypatch, capsys, interrupt_after_saves):
   """`jaxsafe sweep` follows sweep-joint's policy: SIGTERM saves and prints the command
   that resumes; that same command (no --resume needed) resumes; another map's
   checkpoint is refused and kept."""
@@ -294,15 +293,7 @@ def test_cli_resumes_after_sigterm_and_refuses_another_maps_checkpoint(empty_map
   out = tmp_path / "map"
   argv = ["sweep", "--scene", "empty", "--slice", "phase:j1_azimuth", "--grid", *map(str, GRID),
           "--rows-per-chunk", str(ROWS), "--devices", "1", "--no-progress", "--out", str(out)]
-  save = grid_module._save_checkpoint
-  saves = []
-
-  def save_then_terminate(*a, **k):
-    save(*a, **k)
-    saves.append(1)
-    if len(saves) == 1:
-      signal.raise_signal(signal.SIGTERM)
-  monkeypatch.setattr(grid_module, "_save_checkpoint", save_then_terminate)
+  saves = interrupt_after_saves(1, lambda: signal.raise_signal(signal.SIGTERM))
   assert cli.main(argv + ["--alpha", str(ALPHA)]) == 143
   err = capsys.readouterr().err
   assert "interrupted (SIGTERM): 1 of 3 chunks saved" in err, err

@@ -36,13 +36,14 @@ def dot(u: Array, v: Array) -> Array:
   return small_sum(u * v)
 
 
-def small_argmin(values) -> tuple[Array, Array]:
-  """``(min, index)`` of a short sequence of scalars (first index on ties), written out."""
+def small_argmin(values) -> Array:
+  """Index (int32) of the smallest of a short sequence of scalars (the first on ties),
+  written out (:func:`small_sum`)."""
   best, index = values[0], jnp.zeros((), jnp.int32)
   for i, v in enumerate(values[1:], start=1):
     better = v < best
     best, index = jnp.where(better, v, best), jnp.where(better, i, index)
-  return best, index
+  return index
 
 
 def safe_norm(v: Array) -> Array:

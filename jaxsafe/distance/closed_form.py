@@ -98,7 +98,7 @@ def closest_segment_params(p1: Array, d1: Array, p2: Array, d2: Array):
   ])
   diff = r[None, :] + s_c[:, None] * d1[None, :] - t_c[:, None] * d2[None, :]
   sq = small_sum(diff * diff)
-  _, k = small_argmin([jnp.where(ok_int, sq[0], jnp.inf)] + [sq[i] for i in range(1, 5)])
+  k = small_argmin([jnp.where(ok_int, sq[0], jnp.inf)] + [sq[i] for i in range(1, 5)])
   return _sg(s_c[k]), _sg(t_c[k])
 
 
@@ -151,7 +151,7 @@ def _box_point_local(h: Array, p: Array):
   delta = p - q_out
   dist_out = safe_norm(delta)
   depth = h - jnp.abs(p)  # per-axis distance to the faces, > 0 inside
-  _, k = small_argmin([depth[0], depth[1], depth[2]])
+  k = small_argmin([depth[0], depth[1], depth[2]])
   sgn = jnp.where(p[k] >= 0, 1.0, -1.0).astype(dt)
   eye = jnp.eye(3, dtype=dt)
   n_in = sgn * eye[k]

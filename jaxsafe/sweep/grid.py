@@ -332,8 +332,8 @@ def sweep_grid(
     compiled_for(e - s)
   compile_seconds = time.perf_counter() - t0
 
-  resumed_done = done.copy()
   todo = [c for c in range(len(chunks)) if not done[c]]
+  computed_rows = sum(chunks[c][1] - chunks[c][0] for c in todo)
   if progress:
     from tqdm.auto import tqdm
     todo = tqdm(todo, desc=desc, unit="chunk", initial=len(chunks) - len(todo),
@@ -352,6 +352,5 @@ def sweep_grid(
       on_chunk(c, len(chunks))
   seconds = time.perf_counter() - t1
   per_row = int(np.prod([len(a) for a in axes[1:]], dtype=np.int64))
-  computed = sum(e - s for (s, e), was_done in zip(chunks, resumed_done) if not was_done)
   return GridResult(values=type(one)(**out), axes=axes, seconds=seconds,
-                    compile_seconds=compile_seconds, cells_computed=computed * per_row)
+                    compile_seconds=compile_seconds, cells_computed=computed_rows * per_row)
