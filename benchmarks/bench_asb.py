@@ -37,6 +37,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 
 def _median_time(fn, repeats):
@@ -181,6 +182,10 @@ def main(argv=None):
   p.add_argument("--peak-tflops", type=float, default=0.0,
                  help="device's fp32 peak for the fraction-of-peak column "
                       "(default: known value for H100 / H200, else none)")
+  p.add_argument("--trace", action="store_true",
+                 help="per batch: kernels, copies and device busy time of one call "
+                      "(jax.profiler trace, benchmarks/gpu_trace.py) and the compiled "
+                      "program's while loops and fusions")
   p.add_argument("--out", default=None, help="JSON output path")
   args = p.parse_args(argv)
   if args.full:
@@ -244,6 +249,11 @@ def main(argv=None):
     if report["flops_per_evaluation"] and peak:
       achieved = ev * report["flops_per_evaluation"] / run_s / 1e12
       report["results"][-1].update(achieved_tflops=achieved, fraction_of_peak=achieved / peak)
+    if args.trace:
+      from gpu_trace import count_device_activity, hlo_counts
+      report["results"][-1]["trace"] = count_device_activity(
+          lambda: compiled(limits, qj, vj, args.dt, args.alpha, clearance), repeats=2)
+      report["results"][-1]["hlo"] = hlo_counts(compiled)
     print(json.dumps(report["results"][-1]), flush=True)
 
   if not args.skip_baselines:
