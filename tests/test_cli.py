@@ -84,6 +84,22 @@ def test_unknown_scene_lists_the_bundled_ones(tmp_path, capsys):
   assert asb_check_cli.BUNDLED == BUNDLED_SCENES
 
 
+def test_a_refused_run_leaves_no_empty_out_directory(tmp_path, capsys):
+  """Refused after the scene loads: the --out directory it made is gone; one that
+  existed before, or holds files, stays."""
+  new = tmp_path / "new"
+  assert cli.main(["sweep", "--scene", "plane", "--slice", "phase:no_such_joint",
+                   "--out", str(new)]) == 2
+  assert "no_such_joint" in capsys.readouterr().err
+  assert not new.exists()
+  kept = tmp_path / "kept"
+  kept.mkdir()
+  (kept / "notes.txt").write_text("mine")
+  assert cli.main(["sweep", "--scene", "plane", "--slice", "phase:no_such_joint",
+                   "--out", str(kept)]) == 2
+  assert (kept / "notes.txt").read_text() == "mine"
+
+
 def test_out_pointing_at_a_file_is_refused(tmp_path, capsys):
   f = tmp_path / "taken"
   f.write_text("x")

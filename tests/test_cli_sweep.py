@@ -151,6 +151,34 @@ def test_ctrl_c_while_jax_is_imported_is_one_line_and_exit_130(tmp_path):
   assert len(lines) == 1 and lines[0].startswith("jaxsafe sweep-joint: interrupted (Ctrl-C)"), err
 
 
+@pytest.mark.parametrize("surfaced_as", [ImportError, RuntimeError])
+def test_ctrl_c_surfacing_as_another_error_is_still_one_line_and_exit_130(
+    surfaced_as, monkeypatch, capsys):
+  """A SIGINT whose KeyboardInterrupt a C extension turns into another error (numpy's
+  import raises ImportError): at any moment of the run, the same one line and 130."""
+  from jaxsafe.cli import sweep_joint
+
+  def run(args):
+    try:
+      signal.raise_signal(signal.SIGINT)   # through main's real handler
+    except KeyboardInterrupt as e:
+      raise surfaced_as("during import of numpy._core") from e
+  monkeypatch.setattr(sweep_joint, "run", run)
+  assert cli.main(["sweep-joint", "--no-progress", "--out", "unused"]) == 130
+  err = capsys.readouterr().err.strip().splitlines()
+  assert err == ["jaxsafe sweep-joint: interrupted (Ctrl-C)"]
+
+
+def test_an_error_without_a_signal_is_not_called_an_interrupt(monkeypatch):
+  from jaxsafe.cli import sweep_joint
+
+  def run(args):
+    raise RuntimeError("a real bug")
+  monkeypatch.setattr(sweep_joint, "run", run)
+  with pytest.raises(RuntimeError, match="a real bug"):
+    cli.main(["sweep-joint", "--no-progress", "--out", "unused"])
+
+
 def test_an_interrupted_checkpoint_write_leaves_no_temporary_file(tmp_path, capsys, monkeypatch):
   replace = os.replace
 

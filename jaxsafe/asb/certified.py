@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsafe import deceleration, lanes
+from jaxsafe._loops import fixed_loop
 from jaxsafe.asb.verdict import (CandidateContext, PairOutcome, Reason, evaluate_pairs,
                                  judge_pairs)
 from jaxsafe.limits import JointLimits
@@ -195,7 +196,7 @@ class Certifier:
       mid = 0.5 * (lo + hi)
       f = fits(mid)
       return jnp.where(f, mid, lo), jnp.where(f, hi, mid)
-    return jax.lax.fori_loop(0, steps, body, (a, b))
+    return fixed_loop(steps, body, (a, b))
 
   def init(self, ctx):
     """State before any evaluation (the first ``step`` evaluates t = 0)."""

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxsafe import deceleration
+from jaxsafe._loops import fixed_loop
 from jaxsafe.limits import JointLimits
 from jaxsafe.rounding import checked_position_limits
 from jaxsafe.scene import Scene
@@ -211,7 +212,7 @@ def _joint_limit_violation(limits, q0, qdot0, dt, alpha, k_end, lo, hi):
     mid = jnp.floor((a + b) / 2)
     o = out(mid)
     return jnp.where(o, a, mid), jnp.where(o, mid, b)
-  lo_k, hi_k = jax.lax.fori_loop(0, 32, body, (lo_k, hi_k))
+  lo_k, hi_k = fixed_loop(32, body, (lo_k, hi_k))
   qa, _ = deceleration.stop_state(limits, q0, qdot0, dt, hi_k - 1, alpha)
   qb, _ = deceleration.stop_state(limits, q0, qdot0, dt, hi_k, alpha)
   bound = jnp.where(qb > hi, hi, lo)

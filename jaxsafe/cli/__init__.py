@@ -25,6 +25,7 @@ setting is left alone).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import zipfile
 
@@ -62,24 +63,52 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     args.argv = argv
     common.prefer_fast_cpu_compile()
+    out = getattr(args, "out", None)
+    new_out = isinstance(out, str) and not os.path.exists(out)
     try:
-      code = args.func(args)
-    except KeyboardInterrupt:
-      print(f"jaxsafe {args.command}: interrupted ({common.interrupt_name()})", file=sys.stderr)
+      code = _run(args, received)
+    finally:
+      if new_out:
+        _remove_if_empty(out)
+    return code
+
+
+def _remove_if_empty(path: str) -> None:
+  """A run refused or stopped before it wrote anything leaves no empty --out directory."""
+  try:
+    os.rmdir(path)       # only ever removes an empty directory
+  except OSError:
+    pass
+
+
+def _run(args, received) -> int:
+  """The command, with bad input, memory and signals turned into exit codes."""
+  try:
+    code = args.func(args)
+  except Exception as e:   # KeyboardInterrupt is not an Exception: see below
+    # a signal's KeyboardInterrupt raised inside a C extension's import (numpy's,
+    # while JAX loads) surfaces as an ImportError or another error: still Ctrl-C
+    if received:
+      print(f"jaxsafe {args.command}: interrupted ({common.interrupt_name()})",
+            file=sys.stderr)
       return common.interrupt_exit_code()
-    except MemoryError as e:
-      print(f"jaxsafe {args.command}: error: out of memory ({_one_line(e)}); use a coarser grid "
-            "or a smaller batch", file=sys.stderr)
+    if isinstance(e, MemoryError):
+      print(f"jaxsafe {args.command}: error: out of memory ({_one_line(e)}); use a coarser "
+            "grid or a smaller batch", file=sys.stderr)
       return 2
-    except _INPUT_ERRORS as e:
+    if isinstance(e, _INPUT_ERRORS):
       print(f"jaxsafe {args.command}: error: {_one_line(e)}", file=sys.stderr)
       return 2
-    # a signal whose KeyboardInterrupt was swallowed never ends with exit code 0
-    if received and code == 0:
-      print(f"jaxsafe {args.command}: interrupted ({common.interrupt_name()}); the outputs may "
-            "be incomplete, run the command again", file=sys.stderr)
-      return common.interrupt_exit_code()
-    return code
+    raise
+  except KeyboardInterrupt:
+    print(f"jaxsafe {args.command}: interrupted ({common.interrupt_name()})", file=sys.stderr)
+    return common.interrupt_exit_code()
+  # a signal whose KeyboardInterrupt was swallowed never ends with exit code 0
+  if received and code == 0:
+    print(f"jaxsafe {args.command}: interrupted ({common.interrupt_name()}); the outputs may "
+          "be incomplete, run the command again", file=sys.stderr)
+    return common.interrupt_exit_code()
+  return code
 
 
 if __name__ == "__main__":

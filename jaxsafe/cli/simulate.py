@@ -36,8 +36,12 @@ def add_parser(sub):
                  help="experiment 3 with Algorithm 2 only: when the maximum deceleration "
                  "violates the SAT rows F_C, loosen them just enough (relax, the default) or "
                  "drop them as Algorithm 2 prints (drop)")
-  p.add_argument("--dt", type=float, default=None, help="control period [s]")
-  p.add_argument("--duration", type=float, default=None, help="length of the run [s]")
+  p.add_argument("--dt", type=float, default=None,
+                 help="control period [s] (default: the experiment's, 0.002 for 1, 0.004 for "
+                      "2 and 3)")
+  p.add_argument("--duration", type=float, default=None,
+                 help="length of the run [s] (default: the experiment's, 7.5 for 1, 20 for 2, "
+                      "8 for 3)")
   p.add_argument("--out", required=True, metavar="DIR",
                  help="output directory (created): results.json, a figure and a trace per mode")
   p.set_defaults(func=run)

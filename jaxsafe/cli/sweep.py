@@ -37,13 +37,15 @@ def add_parser(sub):
   p.add_argument("--slice", required=True, help=_SLICE_HELP)
   p.add_argument("--q", type=float, nargs="*", default=None,
                  help="the slice's base position, one value per joint, swept joints "
-                      "included (their value shifts the slice) [rad] (default 0)")
+                      "included (a swept joint's value is ignored: its axis spans the grid) "
+                      "[rad] (default 0)")
   p.add_argument("--qdot", type=float, nargs="*", default=None,
                  help="the slice's base velocity, one value per joint (see --q) "
                       "[rad/s] (default 0)")
   p.add_argument("--direction", type=float, nargs="*", default=None,
                  help="speed:J slices: the joint-space direction of the velocity")
-  p.add_argument("--grid", type=int, nargs=2, default=(128, 128), metavar=("N0", "N1"))
+  p.add_argument("--grid", type=int, nargs=2, default=(128, 128), metavar=("N0", "N1"),
+                 help="cells along the slice's two axes")
   p.add_argument("--dt", type=float, default=0.002, help="control period [s]")
   p.add_argument("--alpha", type=float, default=None,
                  help="also check the ASB2 stop with accelerations scaled by alpha in (0, 1]")

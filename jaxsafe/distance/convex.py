@@ -44,6 +44,7 @@ import jax.numpy as jnp
 import mujoco
 from jax import lax
 
+from jaxsafe._loops import fixed_loop
 from jaxsafe.distance._types import GeomDistance
 from jaxsafe.distance._util import normalize
 from jaxsafe.distance.simplex import closest_simplex_point
@@ -95,7 +96,7 @@ def gjk(sup_a, sup_b, v0: Array, iterations: int = GJK_ITERATIONS):
     lam = closest_simplex_point(B - A)
     return A, B, lam
 
-  A, B, lam = lax.fori_loop(0, iterations, body, (A, B, lam))
+  A, B, lam = fixed_loop(iterations, body, (A, B, lam))
   A, B, lam = _sg(A), _sg(B), _sg(lam)
   return lam @ A, lam @ B, lam @ (B - A)
 
@@ -183,7 +184,7 @@ def ascend(gfun, sup_a, sup_b, n0: Array, iterations: int = ASCENT_ITERATIONS,
     return (jnp.where(better, cands[k], n), jnp.where(better, gs[k], gval),
             jnp.maximum(new_rad, 1e-12))
 
-  n, _, _ = lax.fori_loop(0, iterations, body,
+  n, _, _ = fixed_loop(iterations, body,
                           (n0, gfun(n0), jnp.asarray(radius0, dt)))
   return n
 
@@ -228,7 +229,7 @@ def circle_search(gfun, axis: Array, samples: int = CIRCLE_SAMPLES,
       nf2 = jnp.where(left, f1, fnew)
       return nlo, nhi, nx1, nx2, nf1, nf2
 
-    lo, hi, x1, x2, f1, f2 = lax.fori_loop(0, iterations, body,
+    lo, hi, x1, x2, f1, f2 = fixed_loop(iterations, body,
                                            (lo, hi, x1, x2, f1, f2))
     return jnp.where(f1 >= f2, x1, x2), jnp.maximum(f1, f2)
 

@@ -51,6 +51,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from jaxsafe._loops import fixed_loop
 from jaxsafe.distance import closed_form as cf
 from jaxsafe.distance._util import mat_t_vec
 
@@ -137,7 +138,7 @@ def _bisect(slope_fn, c_l, a_l, half_length, iterations):
     # slope > 0: minimisers at or left of mid; slope <= 0: at or right of it
     return jnp.where(slope > 0, lo, mid), jnp.where(slope > 0, mid, hi)
 
-  lo, hi = lax.fori_loop(0, k, body, (_sg(-L), _sg(L)))
+  lo, hi = fixed_loop(k, body, (_sg(-L), _sg(L)))
   return _sg(0.5 * (lo + hi)), _sg(0.5 * (hi - lo))
 
 

@@ -21,6 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxsafe._loops import fixed_loop
 from jaxsafe.qp import linalg
 
 __all__ = ["KKTResiduals", "ReducedKKTFactor", "reduced_kkt_factor", "reduced_kkt_apply",
@@ -134,7 +135,7 @@ def refined_kkt_solve(P, G, free, rows, r1, r2, delta, steps: int, x_start=None)
     return x + dx, mu + dmu
 
   x0 = jnp.zeros_like(r1) if x_start is None else jnp.where(free, x_start, 0)
-  x, mu = jax.lax.fori_loop(0, steps, refine, (x0, jnp.zeros_like(r2)))
+  x, mu = fixed_loop(steps, refine, (x0, jnp.zeros_like(r2)))
   return x, mu, f.ok
 
 

@@ -7,7 +7,9 @@ as ``p`` column operations, the same code vectorizes across the batch under
 ``jax.vmap`` on CPU and GPU. Each function is one ``fori_loop`` over the
 columns at every size, so that the compile time does not grow with the size
 (unrolled, a Cholesky of 7 columns is 28 column operations, of 40 columns
-800, and the layer factors several times per solve).
+800, and the layer factors several times per solve); on accelerators
+a few columns per loop trip (``jaxsafe._loops``: a rolled loop there is a
+host round trip per column).
 
 Functions take ONE matrix; ``jax.vmap`` the caller. No pivoting: they are for
 symmetric positive definite matrices. A masked matrix (identity on the rows
@@ -18,6 +20,8 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+
+from jaxsafe._loops import fixed_loop
 
 __all__ = ["masked_matrix", "spd_inverse", "psd_floor", "is_positive_semidefinite"]
 
@@ -73,7 +77,7 @@ def spd_inverse(M, pivot_floor):
     col = jnp.where(ek, -1, A[:, k])
     return jnp.where(ek[:, None] | ek[None, :], 0, A) - jnp.outer(col, row), ok & good
 
-  return jax.lax.fori_loop(0, p, pivot_step, (M, jnp.asarray(True)))
+  return fixed_loop(p, pivot_step, (M, jnp.asarray(True)))
 
 
 def psd_floor(M):
