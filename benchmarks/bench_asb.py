@@ -255,6 +255,7 @@ def main(argv=None):
           lambda: compiled(limits, qj, vj, args.dt, args.alpha, clearance), repeats=2)
       report["results"][-1]["hlo"] = hlo_counts(compiled)
     print(json.dumps(report["results"][-1]), flush=True)
+    _write(args.out, report)       # after every batch: a run cut short keeps what it measured
 
   if not args.skip_baselines:
     q, qdot = asb.random_candidates(scene, limits, max(args.c_candidates, args.mjx_candidates),
@@ -282,11 +283,15 @@ def main(argv=None):
                                     args.budget, args.exact_per_group)
     print("validation:", json.dumps(report["validation"]), flush=True)
 
-  if args.out:
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as f:
-      json.dump(report, f, indent=2)
+  _write(args.out, report)
   return report
+
+
+def _write(path, report):
+  if path:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+      json.dump(report, f, indent=2)
 
 
 def validate(scene, limits, count, dt, seed, budget, exact_per_group, chunk=1000):
