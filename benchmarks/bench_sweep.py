@@ -27,7 +27,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxsafe.limits import JointLimits  # noqa: E402
-from jaxsafe.sweep import IVS, VIABLE, VS, sweep_joint  # noqa: E402
+from jaxsafe.sweep import Region, sweep_joint  # noqa: E402
+
+VS, IVS, VIABLE = Region.VS, Region.IVS, Region.VIABLE
 
 LIMITS = dict(q_min=-1.0, q_max=1.0, v_max=1.5, a_max=2.0)   # Experiment 1
 

@@ -14,73 +14,50 @@ import importlib
 
 import jaxsafe._quiet  # noqa: F401  (first: silences mujoco-mjx's "Failed to import warp" lines)
 
-# Public names by submodule, imported on first use (PEP 562): `import jaxsafe`
+# The public names, each once, by the submodule that defines it (the one list:
+# ``__all__`` is made from it). Imported on first use (PEP 562): `import jaxsafe`
 # (and so `jaxsafe --help`, and the command line's Ctrl-C handler) does not wait
 # seconds for JAX and MuJoCo.
 _SUBMODULE_NAMES = {
     "jaxsafe.limits": ("JointLimits",),
+    # e-state (10)-(15) and control constraints (18)-(29)
     "jaxsafe.constraints": (
-        "ESTATE_CONSTRAINTS", "ControlConstraints", "EStateCheck", "acceleration_bounds",
-        "compatible_position_bounds", "describe_violations", "estate_check", "is_incompatible",
-        "joint_command_bounds", "joint_constraints", "naive_position_bounds",
-        "reduced_position_limits", "velocity_bounds", "velocity_limit_bounds"),
+        "ESTATE_CONSTRAINTS", "EStateCheck", "estate_check", "describe_violations",
+        "ControlConstraints", "joint_constraints", "joint_command_bounds",
+        "naive_position_bounds", "compatible_position_bounds", "velocity_limit_bounds",
+        "acceleration_bounds", "is_incompatible", "reduced_position_limits"),
+    # the maximum-deceleration stop (32) and the fallback rule
     "jaxsafe.deceleration": (
-        "StopProfile", "continuous_stop_distance", "discrete_stop_distance",
-        "max_deceleration_command", "stop_profile", "stop_state", "stop_steps",
-        "stop_trajectory"),
+        "StopProfile", "max_deceleration_command", "stop_profile", "stop_steps", "stop_state",
+        "stop_trajectory", "continuous_stop_distance", "discrete_stop_distance"),
     "jaxsafe.fallback": ("command_or_stop",),
     "jaxsafe.joint_loop": ("JointLoopTrace", "joint_closed_loop", "push_toward_limit"),
+    # geometry and scenes
     "jaxsafe.geometry": ("SUPPORTED_GEOM_TYPES", "GeomDistance", "check_supported",
                          "geom_distance"),
-    "jaxsafe.scene": ("BUNDLED_SCENES", "BodyClearances", "Scene", "SceneDistances",
+    "jaxsafe.scene": ("BUNDLED_SCENES", "Scene", "SceneDistances", "BodyClearances",
                       "load_bundled_scene"),
+    # ASB checks (Sect. 4.5)
     "jaxsafe.asb": (
-        "REASON_NAMES", "AsbResult", "BothStopsResult", "Reason", "asb1_and_asb2_check",
-        "asb_check", "asb_check_one", "describe", "describe_result", "make_asb_checker",
-        "mixable_asb_check", "reason_counts", "stop_horizon_steps", "summarize",
+        "REASON_NAMES", "AsbResult", "BothStopsResult", "Reason", "asb_check", "asb_check_one",
+        "asb1_and_asb2_check", "stop_horizon_steps", "describe_result", "reason_counts",
         "summarize_results"),
-    "jaxsafe.qp": ("QPSolution", "QPStatus", "solve_least_squares", "solve_qp"),
+    # the QP layer and the control law (2)-(3)
+    "jaxsafe.qp": ("QPSolution", "QPStatus", "solve_qp", "solve_least_squares"),
     "jaxsafe.control_law": ("CommandResult", "CommandStatus", "project_command"),
+    # the safe controller (Algorithms 1 and 2)
+    "jaxsafe.controller": ("ControllerConfig", "Controller", "StepReason", "make_controller",
+                           "filter_batch", "closed_loop", "closed_loop_batch"),
+    # sweeps (IVS maps)
     "jaxsafe.sweep": (
-        "IVS", "LABEL_NAMES", "VIABLE", "VS", "Boundaries", "CellVerdict",
-        "CheckpointMismatch", "GridResult", "Region", "SweepResult", "classify_joint_state",
-        "classify_state", "ivs_boundaries", "sweep_grid", "sweep_joint"),
+        "Region", "CellVerdict", "SweepResult", "Boundaries", "GridResult", "CheckpointMismatch",
+        "classify_joint_state", "sweep_joint", "sweep_grid", "ivs_boundaries"),
 }
 _LOCATION = {name: module for module, names in _SUBMODULE_NAMES.items() for name in names}
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "JointLimits",
-    # e-state and control constraints
-    "ESTATE_CONSTRAINTS", "EStateCheck", "estate_check", "describe_violations",
-    "ControlConstraints", "joint_constraints", "joint_command_bounds",
-    "naive_position_bounds", "compatible_position_bounds",
-    "velocity_limit_bounds", "acceleration_bounds",
-    "is_incompatible", "reduced_position_limits",
-    # deceleration (32) and the fallback rule
-    "StopProfile", "max_deceleration_command", "stop_profile", "stop_steps",
-    "stop_state", "stop_trajectory", "continuous_stop_distance",
-    "discrete_stop_distance", "command_or_stop",
-    # joint loop
-    "JointLoopTrace", "joint_closed_loop", "push_toward_limit",
-    # geometry and scenes
-    "SUPPORTED_GEOM_TYPES", "GeomDistance", "check_supported", "geom_distance",
-    "BUNDLED_SCENES", "Scene", "SceneDistances", "BodyClearances", "load_bundled_scene",
-    # ASB checks
-    "REASON_NAMES", "AsbResult", "BothStopsResult", "Reason", "asb_check", "asb_check_one",
-    "asb1_and_asb2_check", "stop_horizon_steps", "describe_result", "reason_counts",
-    "summarize_results",
-    # QP layer and the control law (2)-(3)
-    "QPSolution", "QPStatus", "solve_qp", "solve_least_squares",
-    "CommandResult", "CommandStatus", "project_command",
-    # sweeps
-    "Region", "CellVerdict", "SweepResult", "Boundaries", "GridResult", "CheckpointMismatch",
-    "classify_joint_state", "sweep_joint", "sweep_grid", "ivs_boundaries",
-    # old names, kept for one release
-    "velocity_bounds", "describe", "summarize", "mixable_asb_check", "make_asb_checker",
-    "classify_state", "VS", "IVS", "VIABLE", "LABEL_NAMES",
-]
+__all__ = [name for names in _SUBMODULE_NAMES.values() for name in names]
 
 
 def __getattr__(name):

@@ -37,9 +37,6 @@ from jaxsafe import validation
 from jaxsafe.limits import JointLimits
 from jaxsafe.rounding import rounding_safe_limits, sum_rounding_bound
 
-# Kept for callers of the old name; the bound lives in jaxsafe.rounding.
-rounding_margin = sum_rounding_bound
-
 __all__ = [
     "ESTATE_CONSTRAINTS",
     "EStateCheck",
@@ -51,11 +48,9 @@ __all__ = [
     "acceleration_bounds",
     "joint_command_bounds",
     "joint_constraints",
-    "velocity_bounds",
     "is_incompatible",
     "ControlConstraints",
     "reduced_position_limits",
-    "rounding_margin",
 ]
 
 PositionRule = Literal["compatible", "naive"]
@@ -299,7 +294,6 @@ def joint_command_bounds(
 
 
 # The name README has always used; F_P' ∩ F_V ∩ F_A, not F_V alone.
-velocity_bounds = joint_command_bounds
 
 
 def is_incompatible(lb, ub):

@@ -558,10 +558,13 @@ def test_default_slots():
     assert 1 <= s <= b and (s == b or s & (s - 1) == 0)
 
 
-def test_old_names_are_aliases():
-  assert asb.describe is asb.describe_result
-  assert asb.summarize is asb.summarize_results
-  assert asb.mixable_asb_check is asb.asb1_and_asb2_check
+def test_old_names_are_gone():
+  """Removed in 0.2.0 (CHANGELOG.md): one name per function."""
+  import jaxsafe
+  for name in ("describe", "summarize", "mixable_asb_check", "make_asb_checker"):
+    assert not hasattr(asb, name), name
+  for name in ("velocity_bounds", "classify_state", "VS", "IVS", "VIABLE"):
+    assert name not in jaxsafe.__all__, name
 
 
 # Two certifiers in one program (~20 s to compile on 2 cores): in the slow set (CI: -m slow).

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import optax
 import quadprog
 
-from jaxsafe.constraints import joint_command_bounds, velocity_bounds
+from jaxsafe.constraints import joint_command_bounds
 from jaxsafe.control_law import (CommandStatus, command_solved, project_command,
                                  smooth_rows_for_step)
 from jaxsafe.deceleration import max_deceleration_command

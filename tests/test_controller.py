@@ -136,6 +136,34 @@ def test_position_deceleration_is_the_gentlest_checked_stop():
   assert config.replace(mode="compatible", stop_alpha=1.0).position_deceleration == 1.0
 
 
+def test_algorithm2_has_the_sat_rows_by_default_with_distances_from_the_clearance():
+  """Algorithm 2 as printed (35)-(36): F_C on unless switched off; d_s and d_i above e_c
+  by the paper's experiment 3 offsets (e_c 0.05, d_s 0.07, d_i 0.15 m)."""
+  from jaxsafe.controller.config import SAT_INFLUENCE_OFFSET, SAT_SECURITY_OFFSET
+  paper = ControllerConfig(mode="alg2").resolved(0.05)
+  assert paper.uses_smooth_rows and paper.smooth_avoidance is True
+  assert paper.security_distance == pytest.approx(0.07) and paper.influence_distance == pytest.approx(0.15)
+  other = ControllerConfig(mode="alg2").resolved(0.2)
+  assert other.security_distance == pytest.approx(0.2 + SAT_SECURITY_OFFSET)
+  assert other.influence_distance == pytest.approx(0.2 + SAT_INFLUENCE_OFFSET)
+  given = ControllerConfig(mode="alg2", security_distance=0.3).resolved(0.1)
+  assert given.security_distance == 0.3
+  assert given.influence_distance == pytest.approx(0.3 + SAT_INFLUENCE_OFFSET - SAT_SECURITY_OFFSET)
+  for config in (ControllerConfig(mode="alg1"), ControllerConfig(mode="alg2", obstacles=False),
+                 ControllerConfig(mode="alg2", smooth_avoidance=False)):
+    assert not config.uses_smooth_rows and config.resolved(0.05).smooth_avoidance is False
+  with pytest.raises(ValueError, match="influence_distance d_i must exceed"):
+    ControllerConfig(mode="alg2", influence_distance=0.1, security_distance=0.2)
+  with pytest.raises(ValueError, match="smooth_avoidance must be True or False"):
+    ControllerConfig(mode="alg2", smooth_avoidance="yes")
+  # make_controller fills them in from the clearance it uses
+  scene, limits = _scene()
+  ctrl = make_controller(scene, limits, ControllerConfig(mode="alg2", dt=DT, task="joint",
+                                                         clearance=0.08))
+  assert ctrl.config.smooth_avoidance is True
+  assert ctrl.config.security_distance == pytest.approx(0.08 + SAT_SECURITY_OFFSET)
+
+
 def test_sat_security_distance_must_exceed_the_clearance():
   scene, limits = _scene()
   config = ControllerConfig(mode="alg2", dt=DT, task="joint", clearance=0.1,

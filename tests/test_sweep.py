@@ -9,7 +9,9 @@ import pytest
 
 from jaxsafe import cli
 from jaxsafe.limits import JointLimits
-from jaxsafe.sweep import IVS, VIABLE, VS, classify_state, ivs_boundaries, sweep_joint
+from jaxsafe.sweep import Region, classify_joint_state, ivs_boundaries, sweep_joint
+
+VS, IVS, VIABLE = Region.VS, Region.IVS, Region.VIABLE
 
 DT = 0.002
 EXP1 = dict(q_min=-1.0, q_max=1.0, v_max=1.5, a_max=2.0)
@@ -68,11 +70,11 @@ def test_discrete_and_continuous_boundaries_differ_in_an_O_dt_band(exp1_sweep):
 def test_nan_and_past_limit_states_are_never_viable():
   limits = JointLimits.create(**EXP1)
   for q, v in [(np.nan, 0.0), (0.0, np.nan), (np.inf, 0.0), (1.0001, -1.0), (0.0, 1.6)]:
-    c = classify_state(limits, q, v, DT)
+    c = classify_joint_state(limits, q, v, DT)
     assert int(c.label) == VS, (q, v)
-  assert int(classify_state(limits, 0.0, 0.0, DT).label) == VIABLE
+  assert int(classify_joint_state(limits, 0.0, 0.0, DT).label) == VIABLE
   # a traced non-positive dt gives "not viable" too
-  label = jax.jit(lambda dt: classify_state(limits, 0.0, 0.5, dt).label)(-1.0)
+  label = jax.jit(lambda dt: classify_joint_state(limits, 0.0, 0.5, dt).label)(-1.0)
   assert int(label) != VIABLE
 
 

@@ -40,10 +40,8 @@ checks), ``report`` (reading results), ``candidates`` (random e-states).
 from jaxsafe.asb.candidates import random_candidates
 from jaxsafe.asb.certified import default_slots
 from jaxsafe.asb.check import (BothStopsResult, asb1_and_asb2_check, asb_check,
-                               asb_check_one, make_asb_checker, mixable_asb_check,
-                               stop_horizon_steps)
-from jaxsafe.asb.report import (describe, describe_result, reason_counts, summarize,
-                                summarize_results)
+                               asb_check_one, stop_horizon_steps)
+from jaxsafe.asb.report import describe_result, reason_counts, summarize_results
 from jaxsafe.asb.verdict import REASON_NAMES, AsbResult, Reason
 
 __all__ = [
@@ -60,9 +58,4 @@ __all__ = [
     "reason_counts",
     "summarize_results",
     "random_candidates",
-    # old names, kept for one release
-    "mixable_asb_check",
-    "make_asb_checker",
-    "describe",
-    "summarize",
 ]

@@ -9,7 +9,6 @@ them does not recompile).
 from __future__ import annotations
 
 import functools
-import warnings
 from typing import NamedTuple
 
 import jax
@@ -29,8 +28,6 @@ __all__ = [
     "asb1_and_asb2_check",
     "BothStopsResult",
     "stop_horizon_steps",
-    "mixable_asb_check",
-    "make_asb_checker",
     "check_arguments",
 ]
 
@@ -267,21 +264,3 @@ def asb1_and_asb2_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha,
   r1 = asb_check(scene, limits, q, qdot, dt, 1.0, clearance, **kwargs)
   r2 = asb_check(scene, limits, q, qdot, dt, alpha, clearance, **kwargs)
   return BothStopsResult(r1, r2, r1.safe & r2.safe)
-
-
-# Old names, kept for one release.
-mixable_asb_check = asb1_and_asb2_check
-
-
-def make_asb_checker(scene: Scene, **options):
-  """Deprecated: ``asb_check`` with the scene and static options bound, NOT jitted.
-
-  ``make_asb_checker(scene, **options)(limits, q, qdot, dt, alpha, clearance)``
-  is ``asb_check(scene, limits, q, qdot, dt, alpha, clearance, **options)``.
-  It used to return a jitted function; jit at the call site instead:
-  ``jax.jit(functools.partial(asb_check, scene, **options))``.
-  """
-  warnings.warn("make_asb_checker is deprecated: use "
-                "jax.jit(functools.partial(jaxsafe.asb_check, scene, **options))",
-                DeprecationWarning, stacklevel=2)
-  return functools.partial(asb_check, scene, **options)

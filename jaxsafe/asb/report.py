@@ -8,7 +8,7 @@ from jaxsafe.asb.check import BothStopsResult
 from jaxsafe.asb.verdict import REASON_NAMES, AsbResult, Reason
 from jaxsafe.scene import Scene
 
-__all__ = ["describe_result", "reason_counts", "summarize_results", "describe", "summarize"]
+__all__ = ["describe_result", "reason_counts", "summarize_results"]
 
 
 _PAIR_FIELDS = ("violation_pair", "min_distance_pair", "min_margin_pair", "undecided_pair")
@@ -109,8 +109,3 @@ def summarize_results(result: AsbResult) -> dict:
       "evaluations_mean": float(ev.mean()) if ev.size else 0.0,
       "evaluations_max": int(ev.max()) if ev.size else 0,
   }
-
-
-# Old names, kept for one release.
-describe = describe_result
-summarize = summarize_results

@@ -5,8 +5,9 @@ The four modes are configurations of one step (:mod:`jaxsafe.controller.step`):
 * ``naive``      -- F_P (18)-(19) ∩ F_V ∩ F_A (∩ F_O), no ASB;
 * ``compatible`` -- F_P' (26)-(29) ∩ F_V ∩ F_A (∩ F_O), no ASB (Sect. 5.2);
 * ``alg1``       -- compatible constraints and the ASB1 check (Algorithm 1);
-* ``alg2``       -- compatible constraints, optional SAT rows F_C (35)-(36)
-  and the ASB1 and ASB2 checks (Algorithm 2).
+* ``alg2``       -- compatible constraints, the SAT rows F_C (35)-(36) (on by
+  default, d_s and d_i from e_c: :data:`SAT_SECURITY_OFFSET`,
+  :data:`SAT_INFLUENCE_OFFSET`) and the ASB1 and ASB2 checks (Algorithm 2).
 """
 
 from __future__ import annotations
@@ -20,10 +21,14 @@ from jaxsafe import validation
 from jaxsafe.asb.certified import MOTION_BOUNDS
 from jaxsafe.control_law import SMOOTH_POLICIES
 
-__all__ = ["MODES", "ControllerConfig"]
+__all__ = ["MODES", "ControllerConfig", "SAT_SECURITY_OFFSET", "SAT_INFLUENCE_OFFSET"]
 
 MODES = ("naive", "compatible", "alg1", "alg2")
 Mode = Literal["naive", "compatible", "alg1", "alg2"]
+# Default SAT distances (35) above the clearance e_c: the paper's experiment 3
+# (Sect. 5.4: e_c = 0.05 m, d_s = 0.07 m, d_i = 0.15 m).
+SAT_SECURITY_OFFSET = 0.02   # d_s - e_c [m]
+SAT_INFLUENCE_OFFSET = 0.10  # d_i - e_c [m]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,9 +52,11 @@ class ControllerConfig:
     stop_alpha: deceleration scale of the stop phi_ASB1 (prediction and the
       command sent by the fallback); experiment 2 uses 0.9 (Sect. 5.3).
     alpha: ASB2 deceleration scale (Algorithm 2), ``alpha <~ 1``.
-    smooth_avoidance: Algorithm 2 only: add the SAT rows F_C (36).
-    influence_distance: d_i of (35) [m].
-    security_distance: d_s of (35) [m].
+    smooth_avoidance: Algorithm 2 only: add the SAT rows F_C (36). None
+      (default): on in ``alg2`` with ``obstacles`` (Algorithm 2 as printed).
+    influence_distance: d_i of (35) [m]; None: e_c + :data:`SAT_INFLUENCE_OFFSET`.
+    security_distance: d_s of (35) [m], above e_c; None: e_c +
+      :data:`SAT_SECURITY_OFFSET`.
     smooth_gain: ``a`` of (35) [m/s].
     smooth_retreat: keep (35) below d_s as printed (a demanded retreat);
       default False: the bound is clipped at 0 there (see
@@ -85,9 +92,9 @@ class ControllerConfig:
   clearance: float | None = None
   stop_alpha: float = 1.0
   alpha: float = 0.9
-  smooth_avoidance: bool = False
-  influence_distance: float = 0.15
-  security_distance: float = 0.07
+  smooth_avoidance: bool | None = None
+  influence_distance: float | None = None
+  security_distance: float | None = None
   smooth_gain: float = 0.3
   smooth_retreat: bool = False
   smooth_policy: Literal["drop", "relax"] = "drop"
@@ -113,10 +120,12 @@ class ControllerConfig:
     if not isinstance(self.site, str):
       raise ValueError(f"{who}: site must be a site name (str), got {self.site!r}")
     for name in ("obstacles", "smooth_avoidance", "smooth_retreat"):
-      validation.boolean(name, getattr(self, name), who)
+      if name != "smooth_avoidance" or self.smooth_avoidance is not None:
+        validation.boolean(name, getattr(self, name), who)
     validation.control_period(who, self.dt)
     for name in ("damping", "influence_distance", "security_distance", "smooth_gain"):
-      validation.real_scalar(name, getattr(self, name), who, low=0.0)
+      if getattr(self, name) is not None:
+        validation.real_scalar(name, getattr(self, name), who, low=0.0)
     if self.clearance is not None:
       validation.real_scalar("clearance", self.clearance, who, low=0.0)
     for name in ("stop_alpha", "alpha"):
@@ -135,7 +144,8 @@ class ControllerConfig:
                          f"integers) or None, got {self.active_joints!r}")
       # a tuple of ints, whatever sequence was given: the config stays hashable
       object.__setattr__(self, "active_joints", tuple(int(i) for i in idx))
-    if self.smooth_avoidance and not self.influence_distance > self.security_distance:
+    if (self.influence_distance is not None and self.security_distance is not None
+        and not self.influence_distance > self.security_distance):
       raise ValueError("ControllerConfig: influence_distance d_i must exceed security_distance d_s")
     if self.asb_mode == "sampled" and self.asb_num_steps is None and self.uses_asb:
       raise ValueError("ControllerConfig: asb_mode='sampled' needs asb_num_steps")
@@ -143,6 +153,28 @@ class ControllerConfig:
   @property
   def uses_asb(self) -> bool:
     return self.mode in ("alg1", "alg2")
+
+  @property
+  def uses_smooth_rows(self) -> bool:
+    """The step adds the SAT rows F_C (36): Algorithm 2 with obstacles, unless switched off."""
+    if self.smooth_avoidance is None:
+      return self.mode == "alg2" and self.obstacles
+    return self.mode == "alg2" and self.smooth_avoidance
+
+  def resolved(self, clearance: float) -> "ControllerConfig":
+    """This configuration with its defaults filled in for the clearance e_c [m]:
+    ``smooth_avoidance`` by mode, d_s and d_i above e_c (the module's offsets).
+
+    Raises:
+      ValueError: d_i <= d_s after filling in.
+    """
+    d_s = (clearance + SAT_SECURITY_OFFSET if self.security_distance is None
+           else self.security_distance)
+    # area I keeps the paper's depth above d_s when d_s is given alone
+    d_i = (d_s + SAT_INFLUENCE_OFFSET - SAT_SECURITY_OFFSET if self.influence_distance is None
+           else self.influence_distance)
+    return self.replace(smooth_avoidance=self.uses_smooth_rows, security_distance=float(d_s),
+                        influence_distance=float(d_i))
 
   @property
   def position_deceleration(self) -> float:

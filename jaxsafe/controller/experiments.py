@@ -116,8 +116,9 @@ def experiment(number: int, mode: str | None = None, dt: float | None = None,
   if number == 2:
     scene = load_bundled_scene("cutterhead")
     limits = JointLimits.create([-1.0] * scene.n, 1.0, 1.5, 1.0, envelope=0.1, names=scene.joint_names)
+    # the paper's experiment 2 has no SAT, whichever algorithm runs it
     config = ControllerConfig(mode=mode or "alg1", dt=dt or 0.004, clearance=0.1,
-                              stop_alpha=0.9, damping=1e-2)
+                              stop_alpha=0.9, damping=1e-2, smooth_avoidance=False)
     # Each target lies inside or behind a cutter-head feature (unreachable).
     # Behind the centre cone, cutters 1, 2 and 5 (unreachable), then back out.
     targets = np.array([[2.3, 0.0, 1.3], [2.2, 0.8, 0.6], [2.2, -0.9, 1.9], [2.3, 0.3, 2.6],

@@ -59,9 +59,10 @@ def plot_run(exp, trace, distance, title: str = "", self_distance=None):
     shown.append(self_distance)
     ax[3].plot(t, self_distance, color="0.5", lw=0.8, label="distance between robot bodies")
     ax[3].axhline(exp.scene.self_clearance, color="0.5", ls="--", lw=0.8, label="self clearance")
-  if exp.config.smooth_avoidance:
-    ax[3].axhline(exp.config.influence_distance, color="b", ls=":", label="d_i")
-    ax[3].axhline(exp.config.security_distance, color="g", ls=":", label="d_s")
+  sat = exp.config.resolved(e_c)
+  if sat.uses_smooth_rows:
+    ax[3].axhline(sat.influence_distance, color="b", ls=":", label="d_i")
+    ax[3].axhline(sat.security_distance, color="g", ls=":", label="d_s")
   if took.any():
     ts = t[1:][took]
     for a in ax[1:3]:

@@ -173,8 +173,9 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     config: :class:`ControllerConfig`.
 
   Returns:
-    :class:`Controller`. ``step`` is for ONE robot: ``jax.vmap`` it (with its
-    state) for a batch, see :func:`jaxsafe.controller.filter_batch`.
+    :class:`Controller`, its ``config`` with the defaults filled in
+    (:meth:`ControllerConfig.resolved`). ``step`` is for ONE robot: ``jax.vmap``
+    it (with its state) for a batch, see :func:`jaxsafe.controller.filter_batch`.
   """
   if not isinstance(config, ControllerConfig):
     raise ValueError(f"make_controller: config must be a ControllerConfig, got "
@@ -202,7 +203,8 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
   sub_limits = jax.tree.map(lambda x: x[active], limits).replace(
       names=tuple(limits.names[i] for i in active) if limits.names else ())
   clearance = scene.clearance if config.clearance is None else config.clearance
-  if config.mode == "alg2" and config.smooth_avoidance and not config.security_distance > clearance:
+  config = config.resolved(clearance)     # the SAT's defaults from e_c
+  if config.uses_smooth_rows and not config.security_distance > clearance:
     # (35) holds the robot at d_s; at or below e_c F_O (22) binds first, and the
     # robot grazes the envelope where no stop can be certified (take-overs)
     raise ValueError(f"ControllerConfig.security_distance d_s = {config.security_distance} m "
@@ -250,7 +252,7 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
       G_o, h_o = rows.G, rows.h
     else:
       G_o, h_o = jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)
-    if config.mode == "alg2" and config.smooth_avoidance:
+    if config.uses_smooth_rows:
       G_c, h_c = smooth_avoidance_rows(clear.jacobian, clear.distance, config)
     else:
       G_c, h_c = jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)

@@ -12,13 +12,13 @@ from jaxsafe.sweep.boundaries import Boundaries, ivs_boundaries
 from jaxsafe.sweep.grid import (CheckpointMismatch, GridResult, grid_fingerprint,
                                 grid_output_bytes, sweep_grid)
 from jaxsafe.sweep.joint import (CellVerdict, SweepResult, classify_joint_state,
-                                 classify_state, sweep_joint,
+                                 sweep_joint,
                                  sweep_joint_output_bytes)
-from jaxsafe.sweep.labels import IVS, LABEL_NAMES, VIABLE, VS, Region
+from jaxsafe.sweep.labels import LABEL_NAMES, Region
 
 __all__ = [
-    "Region", "VS", "IVS", "VIABLE", "LABEL_NAMES",
-    "CellVerdict", "SweepResult", "classify_joint_state", "classify_state", "sweep_joint",
+    "Region", "LABEL_NAMES",
+    "CellVerdict", "SweepResult", "classify_joint_state", "sweep_joint",
     "sweep_joint_output_bytes",
     "Boundaries", "ivs_boundaries",
     "CheckpointMismatch", "GridResult", "grid_fingerprint", "grid_output_bytes",

@@ -88,7 +88,6 @@ def classify_joint_state(limits: JointLimits, q, qdot, dt) -> CellVerdict:
   )
 
 
-classify_state = classify_joint_state   # the old name
 
 
 def _joint_cell(context, q, qdot):

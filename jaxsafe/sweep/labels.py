@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import enum
 
-__all__ = ["Region", "VS", "IVS", "VIABLE", "LABEL_NAMES"]
+__all__ = ["Region", "LABEL_NAMES"]
 
 
 class Region(enum.IntEnum):
@@ -20,5 +20,4 @@ class Region(enum.IntEnum):
 
 
 # The names the sweeps have always exported.
-VS, IVS, VIABLE = Region.VS, Region.IVS, Region.VIABLE
 LABEL_NAMES = ("VS", "IVS", "viable")   # indexed by Region

@@ -129,7 +129,7 @@ def joint_entries(out):
   out["bounds/q"], out["bounds/qdot"] = qs, vs
   for pos in ("compatible", "naive"):
     for past in ("infeasible", "deny"):
-      lb, ub = jax.vmap(lambda q_, v_: jaxsafe.velocity_bounds(
+      lb, ub = jax.vmap(lambda q_, v_: jaxsafe.joint_command_bounds(
           limits, q_, v_, 0.002, position=pos, past_limit=past))(jnp.asarray(qs), jnp.asarray(vs))
       out[f"bounds/{pos}/{past}/lb"], out[f"bounds/{pos}/{past}/ub"] = np.asarray(lb), np.asarray(ub)
   prof = jax.vmap(lambda q_, v_: jaxsafe.stop_profile(limits, q_, v_, 0.002))(
