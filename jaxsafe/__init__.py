@@ -46,7 +46,8 @@ _SUBMODULE_NAMES = {
     "jaxsafe.qp": ("QPSolution", "QPStatus", "solve_qp", "solve_least_squares"),
     "jaxsafe.control_law": ("CommandResult", "CommandStatus", "project_command"),
     # the safe controller (Algorithms 1 and 2)
-    "jaxsafe.controller": ("ControllerConfig", "Controller", "StepReason", "make_controller",
+    "jaxsafe.controller": ("ControllerConfig", "ControllerParams", "Controller", "StepReason",
+                           "make_controller",
                            "filter_batch", "closed_loop", "closed_loop_batch"),
     # sweeps (IVS maps)
     "jaxsafe.sweep": (

@@ -164,6 +164,74 @@ def test_algorithm2_has_the_sat_rows_by_default_with_distances_from_the_clearanc
   assert ctrl.config.security_distance == pytest.approx(0.08 + SAT_SECURITY_OFFSET)
 
 
+@pytest.fixture(scope="module")
+def alg2_controller():
+  scene, limits = _scene()
+  config = ControllerConfig(mode="alg2", dt=DT, task="joint", clearance=E_C, damping=1e-6,
+                            alpha=0.9, asb_budget=8)
+  ctrl = make_controller(scene, limits, config)
+  q0 = jnp.asarray(viable_starts(scene, limits, E_C, 1)[0])
+  desired = 0.8 * limits.v_max * jnp.sign(jnp.arange(scene.n) - 2.5)
+  return scene, limits, config, ctrl, jax.jit(ctrl.step), q0, desired
+
+
+def _params(ctrl, change):
+  return ctrl.params.replace(**change)
+
+
+def test_changed_parameters_do_not_recompile(alg2_controller):
+  """ControllerParams are array leaves: one compiled Algorithm 2 step serves every dt, alpha,
+  damping, clearance, SAT distance and limits; out-of-range traced values send the stop."""
+  scene, limits, config, ctrl, step, q0, desired = alg2_controller
+  state = ctrl.init(q0)
+  slower = limits.replace(v_max=limits.v_max * 0.5, v_min=limits.v_min * 0.5)
+  commands = []
+  for change in (dict(), dict(dt=0.5 * DT), dict(alpha=0.7, stop_alpha=0.95),
+                 dict(clearance=E_C + 0.01, security_distance=0.09), dict(limits=slower)):
+    cmd, new_state = step(state, q0, jnp.zeros_like(q0), desired, _params(ctrl, change))
+    assert int(new_state.info.reason) == StepReason.OK, change
+    commands.append(np.asarray(cmd))
+  assert step._cache_size() == 1
+  # the parameters act: from rest the step is bounded by a_max dt, so half dt, half the command
+  np.testing.assert_allclose(commands[1], 0.5 * commands[0], rtol=1e-9)
+  assert np.max(np.abs(commands[0])) > 1e-3
+  for bad in (dict(dt=-1.0), dict(alpha=1.5), dict(clearance=jnp.nan),
+              dict(security_distance=E_C - 0.01)):
+    cmd, new_state = step(state, q0, jnp.zeros_like(q0), desired, _params(ctrl, bad))
+    assert int(new_state.info.reason) == StepReason.INVALID_PARAMETERS, bad
+    assert np.all(np.asarray(cmd) == 0.0)     # the stop from rest
+  assert step._cache_size() == 1
+  with pytest.raises(ValueError, match="params must be a ControllerParams"):
+    ctrl.step(state, q0, jnp.zeros_like(q0), desired, {"dt": 0.1})
+
+
+@pytest.mark.parametrize("change, inside", [(dict(dt=0.5 * DT), False),
+                                            (dict(damping=0.5, clearance=E_C + 0.01), True),
+                                            (dict(limits="slower", stop_alpha=0.9), False)],
+                         ids=str)
+def test_changed_parameters_act_like_a_controller_made_with_them(change, inside):
+  """The step with changed parameters gives the command of a controller made with them
+  (compatible mode: the QP path; the ASB takes the same dt, alpha and e_c)."""
+  scene, limits = _scene()
+  config = ControllerConfig(mode="compatible", dt=DT, task="joint", clearance=E_C, damping=1e-6)
+  ctrl = make_controller(scene, limits, config)
+  q0 = jnp.asarray(viable_starts(scene, limits, E_C, 1)[0])
+  qdot0 = 0.3 * limits.v_max * jnp.cos(jnp.arange(scene.n))
+  # inside the box (the damping acts) or far outside (the box, i.e. dt and the limits, acts)
+  desired = qdot0 + (0.002 if inside else 2.0) * jnp.sign(jnp.arange(scene.n) - 2.5)
+  change = dict(change)
+  if change.get("limits") == "slower":
+    change["limits"] = limits.replace(a_max=limits.a_max * 0.5, a_min=limits.a_min * 0.5)
+  cmd, _ = ctrl.step(ctrl.init(q0, qdot0), q0, qdot0, desired, _params(ctrl, change))
+  made = dict(change)
+  made_limits = made.pop("limits", limits)
+  reference = make_controller(scene, made_limits, config.replace(**made))
+  ref_cmd, _ = reference.step(reference.init(q0, qdot0), q0, qdot0, desired)
+  np.testing.assert_allclose(np.asarray(cmd), np.asarray(ref_cmd), rtol=1e-12, atol=1e-14)
+  base, _ = ctrl.step(ctrl.init(q0, qdot0), q0, qdot0, desired)
+  assert np.max(np.abs(np.asarray(base) - np.asarray(cmd))) > 1e-6   # it changed something
+
+
 def test_sat_security_distance_must_exceed_the_clearance():
   scene, limits = _scene()
   config = ControllerConfig(mode="alg2", dt=DT, task="joint", clearance=0.1,

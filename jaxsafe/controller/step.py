@@ -45,8 +45,8 @@ from jaxsafe.deceleration import max_deceleration_command, stop_motion_signs
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import directional, kinematics, motion
 
-__all__ = ["StepReason", "STEP_REASON_NAMES", "StepInfo", "ControllerState", "Controller",
-           "make_controller", "site_jacobian", "smooth_avoidance_rows"]
+__all__ = ["StepReason", "STEP_REASON_NAMES", "StepInfo", "ControllerState", "ControllerParams",
+           "Controller", "make_controller", "site_jacobian", "smooth_avoidance_rows"]
 
 
 class StepReason(enum.IntEnum):
@@ -58,6 +58,7 @@ class StepReason(enum.IntEnum):
   INCOMPATIBLE_BOX = 3   # some joint has no admissible command (e.g. (25), naive F_P)
   NON_FINITE = 4         # NaN / inf in the state, the desired command or the candidate
   LOCKED_JOINT = 5       # a locked joint's box does not contain 0
+  INVALID_PARAMETERS = 6  # traced ControllerParams out of range (dt <= 0, alpha outside (0, 1], ...)
 
 
 STEP_REASON_NAMES = tuple(r.name.lower() for r in StepReason)
@@ -117,15 +118,78 @@ class ControllerState(NamedTuple):
   info: StepInfo
 
 
+class ControllerParams(NamedTuple):
+  """The controller's numbers, as array leaves: a jitted ``step`` that takes them as an
+  argument is compiled once for all their values (sweep dt, alpha, the limits...).
+
+  Attributes:
+    limits: :class:`~jaxsafe.limits.JointLimits` of the robot joints.
+    dt: control period [s].
+    stop_alpha: deceleration scale of phi_ASB1 and of the stop sent, in (0, 1].
+    alpha: ASB2's scale (Algorithm 2), in (0, 1].
+    damping: lambda of (2) (>= 0).
+    clearance: e_c [m] (>= 0), F_O (22) and the ASB.
+    influence_distance, security_distance: d_i > d_s > e_c of (35) [m].
+    smooth_gain: ``a`` of (35) [m/s] (>= 0).
+
+  Traced values out of range make the step send its stop (``INVALID_PARAMETERS``),
+  computed with the parameters the controller was made with.
+  """
+
+  limits: JointLimits
+  dt: jax.Array
+  stop_alpha: jax.Array
+  alpha: jax.Array
+  damping: jax.Array
+  clearance: jax.Array
+  influence_distance: jax.Array
+  security_distance: jax.Array
+  smooth_gain: jax.Array
+
+  def replace(self, **changes) -> "ControllerParams":
+    """These parameters with ``changes``, each cast to the dtype of the value it replaces
+    (so a jitted ``step`` sees the same argument types and does not recompile)."""
+    unknown = set(changes) - set(self._fields)
+    if unknown:
+      raise ValueError(f"ControllerParams.replace: unknown fields {sorted(unknown)}; fields are "
+                       f"{self._fields}")
+    out = {}
+    for name, value in changes.items():
+      old = getattr(self, name)
+      if name == "limits":
+        if not isinstance(value, JointLimits):
+          raise ValueError(f"ControllerParams.replace: limits must be a JointLimits, got "
+                           f"{type(value).__name__}")
+        out[name] = value.astype(old.dtype)
+      else:
+        out[name] = jnp.asarray(value, old.dtype)
+    return self._replace(**out)
+
+  def valid(self, uses_smooth_rows: bool) -> jax.Array:
+    """bool scalar: every parameter finite and in its range."""
+    ok = self.limits.valid() & jnp.isfinite(self.dt) & (self.dt > 0)
+    for a in (self.stop_alpha, self.alpha):
+      ok = ok & (a > 0) & (a <= 1)
+    for x in (self.damping, self.clearance, self.smooth_gain):
+      ok = ok & jnp.isfinite(x) & (x >= 0)
+    if uses_smooth_rows:
+      ok = ok & (self.security_distance > self.clearance) & (
+          self.influence_distance > self.security_distance) & jnp.isfinite(self.influence_distance)
+    return ok
+
+
 class Controller(NamedTuple):
   """An optax-style pair of pure functions (jit and vmap them freely).
 
-  ``init(q0, qdot0) -> state``; ``step(state, q, qdot, desired) -> (command, state)``.
+  ``init(q0, qdot0) -> state``; ``step(state, q, qdot, desired, params=None) ->
+  (command, state)``; ``params``: the :class:`ControllerParams` the controller was
+  made with (pass changed ones, ``controller.params.replace(dt=...)``, to ``step``).
   """
 
   init: Callable
   step: Callable
   config: ControllerConfig
+  params: ControllerParams
 
 
 def site_jacobian(scene, site_id: int, q):
@@ -138,7 +202,7 @@ def site_jacobian(scene, site_id: int, q):
   return scene.site_kinematics(site_id, q)[1].astype(q.dtype)
 
 
-def smooth_avoidance_rows(jacobian, distance, config: ControllerConfig):
+def smooth_avoidance_rows(jacobian, distance, config: ControllerConfig, params=None):
   """SAT rows F_C (35)-(36): ``J_AB qdot <= a (d - d_s) / (d_i - d_s)`` where ``d <= d_i``.
 
   ``J_AB = -d distance / d q`` (the F_O row Jacobian), so the row bounds the
@@ -147,10 +211,12 @@ def smooth_avoidance_rows(jacobian, distance, config: ControllerConfig):
   no forced retreat): as printed, (35) demands moving away below d_s, which
   the maximum deceleration from rest (0) never satisfies, so Algorithm 2's
   compatibility test would drop F_C at every step once the arrival overshoots
-  into area II, handing the robot back to the ASB's chatter.
+  into area II, handing the robot back to the ASB's chatter. ``params``
+  (:class:`ControllerParams`): d_i, d_s and ``a`` from there instead of ``config``.
   """
-  d_i, d_s = config.influence_distance, config.security_distance
-  h = config.smooth_gain * (distance - d_s) / (d_i - d_s)
+  src = config if params is None else params
+  d_i, d_s = src.influence_distance, src.security_distance
+  h = src.smooth_gain * (distance - d_s) / (d_i - d_s)
   if not config.smooth_retreat:
     h = jnp.maximum(h, 0.0)
   return jacobian, jnp.where(distance <= d_i, h, jnp.inf)
@@ -217,6 +283,10 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     if site_id not in scene.kinematics_plan.sites:
       raise ValueError(f"ControllerConfig.site {config.site!r} is not on a body that the "
                        "robot joints move")
+  made_with = ControllerParams(
+      limits, *(jnp.asarray(x, dtype) for x in (
+          dt, config.stop_alpha, config.alpha, config.damping, clearance,
+          config.influence_distance, config.security_distance, config.smooth_gain)))
   asb_options = dict(mode=config.asb_mode, budget=config.asb_budget,
                      exact_per_group=config.exact_per_group)
   if config.asb_mode == "sampled":
@@ -230,7 +300,17 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
              else validation.joint_vector("qdot0", qdot0, n, dtype, who="Controller.init"))
     return ControllerState(q0, qdot0, jnp.asarray(0, jnp.int32), _empty_info(n, n_obstacle_rows, nbody, dtype))
 
-  def step(state: ControllerState, q, qdot, desired):
+  def step(state: ControllerState, q, qdot, desired, params: ControllerParams | None = None):
+    if params is None:
+      params = made_with
+    elif not isinstance(params, ControllerParams):
+      raise ValueError(f"Controller.step: params must be a ControllerParams (controller.params"
+                       f"._replace(...)), got {type(params).__name__}")
+    if jax.tree.structure(params.limits) != jax.tree.structure(limits) or params.limits.n != n:
+      raise ValueError(f"Controller.step: params.limits must be JointLimits of the {n} joints "
+                       f"{scene.joint_names}")
+    params = ControllerParams(*jax.tree.map(lambda x: jnp.asarray(x, dtype), tuple(params)))
+    params_ok = params.valid(config.uses_smooth_rows)
     for name, x in (("q", q), ("qdot", qdot)):
       if jnp.shape(x) != (n,):  # shapes are static: checked while tracing
         raise ValueError(f"Controller.step: {name} must have shape ({n},) (one entry per "
@@ -240,6 +320,13 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     desired = jnp.asarray(desired, dtype)
     finite_in = (jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qdot))
                  & jnp.all(jnp.isfinite(desired)))
+    # out-of-range parameters: evaluate with those the controller was made with and
+    # send the stop (the verdict below never trusts these values)
+    lim = jax.tree.map(lambda a, b: jnp.where(params_ok, a, b), params.limits, limits)
+    p = jax.tree.map(lambda a, b: jnp.where(params_ok, a, b), params, made_with)._replace(
+        limits=lim)
+    dt_p, clearance_p = p.dt, p.clearance
+    sub_lim = jax.tree.map(lambda x: x[active], lim).replace(names=sub_limits.names)
     # NaN in the state would poison every kernel: evaluate at a harmless
     # state and send the stop (the verdict below never trusts these values).
     q_eval = jnp.where(finite_in, q, state.stop_q)
@@ -248,12 +335,12 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
 
     clear = scene.body_clearances(q_eval, config.exact_per_group)  # one FK (22)
     if config.obstacles:
-      rows = clear.constraints(dt, clearance, scene.self_clearance)
+      rows = clear.constraints(dt_p, clearance_p, scene.self_clearance)
       G_o, h_o = rows.G, rows.h
     else:
       G_o, h_o = jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)
     if config.uses_smooth_rows:
-      G_c, h_c = smooth_avoidance_rows(clear.jacobian, clear.distance, config)
+      G_c, h_c = smooth_avoidance_rows(clear.jacobian, clear.distance, config, p)
     else:
       G_c, h_c = jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)
     if config.task == "site":
@@ -261,24 +348,26 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     else:
       J = jnp.eye(n, dtype=dtype)
 
-    res = project_command(sub_limits, q_eval[active], qdot_eval[active], dt, J[:, active],
-                          desired_eval, config.damping, (G_o[:, active], h_o),
+    position_deceleration = (jnp.minimum(p.stop_alpha, p.alpha) if config.mode == "alg2"
+                             else p.stop_alpha)   # ControllerConfig.position_deceleration
+    res = project_command(sub_lim, q_eval[active], qdot_eval[active], dt_p, J[:, active],
+                          desired_eval, p.damping, (G_o[:, active], h_o),
                           (G_c[:, active], h_c), position=config.position_rule,
-                          past_limit=config.past_limit, alpha=config.stop_alpha,
+                          past_limit=config.past_limit, alpha=p.stop_alpha,
                           max_iter=config.qp_max_iter, smooth_policy=config.smooth_policy,
-                          position_deceleration=config.position_deceleration)
+                          position_deceleration=position_deceleration)
     candidate = jnp.zeros((n,), dtype).at[active].set(res.command)
     solved = command_solved(res.status)
     box_ok = res.status != CommandStatus.INCOMPATIBLE_BOX
     if len(locked):
-      lb, ub = joint_command_bounds(limits, q_eval, qdot_eval, dt, position=config.position_rule,
+      lb, ub = joint_command_bounds(lim, q_eval, qdot_eval, dt_p, position=config.position_rule,
                                     past_limit=config.past_limit,
-                                    deceleration=config.position_deceleration)
+                                    deceleration=position_deceleration)
       locked_ok = jnp.all((lb[locked] <= 0) & (ub[locked] >= 0))
     else:
       locked_ok = jnp.asarray(True)
     finite = finite_in & jnp.all(jnp.isfinite(candidate))
-    proposed = solved & box_ok & locked_ok & finite
+    proposed = solved & box_ok & locked_ok & finite & params_ok
 
     evaluations = jnp.asarray(0, jnp.int32)
     if config.uses_asb:
@@ -292,7 +381,7 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
         if config.motion_bound == "directional":
           # the signs of the checked stops' start velocity (both alphas: the
           # candidate's own signs, segment.py)
-          w = virtual_predecessor_velocity(limits, candidate, dt, config.stop_alpha)
+          w = virtual_predecessor_velocity(lim, candidate, dt_p, p.stop_alpha)
           start = start + (directional.directional_terms(
               scene.directional, *fk, clear.pair_normal, clear.pair_distance,
               stop_motion_signs(w)),)
@@ -300,10 +389,10 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
       # Algorithm 1: ASB1; Algorithm 2: ASB1 and ASB2, as one check vmapped
       # over the two decelerations (one loop: on CPU the loop overhead is most
       # of a single candidate's cost)
-      alphas = (config.stop_alpha, config.alpha) if config.mode == "alg2" else (config.stop_alpha,)
-      check = lambda a: segment_and_stop_check(scene, limits, q_eval, candidate, dt, a, clearance,
-                                               **options)
-      safe_each, results = jax.vmap(check)(jnp.asarray(alphas, dtype))
+      alphas = jnp.stack([p.stop_alpha, p.alpha] if config.mode == "alg2" else [p.stop_alpha])
+      check = lambda a: segment_and_stop_check(scene, lim, q_eval, candidate, dt_p, a,
+                                               clearance_p, **options)
+      safe_each, results = jax.vmap(check)(alphas)
       safe = jnp.all(safe_each)
       evaluations = evaluations + jnp.sum(results.evaluations, dtype=jnp.int32)
     else:
@@ -311,16 +400,17 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     accept = proposed & safe
 
     # (4.2): the first element of the previous validated stop.
-    stop = max_deceleration_command(limits, state.stop_qdot, dt, config.stop_alpha)
+    stop = max_deceleration_command(lim, state.stop_qdot, dt_p, p.stop_alpha)
     command = jnp.where(accept, candidate, stop)
     reason = jnp.where(
-        ~finite_in, StepReason.NON_FINITE,
+        ~params_ok, StepReason.INVALID_PARAMETERS,
+        jnp.where(~finite_in, StepReason.NON_FINITE,
         jnp.where(~box_ok, StepReason.INCOMPATIBLE_BOX,
                   jnp.where(~solved, StepReason.QP_NOT_SOLVED,
                             jnp.where(~locked_ok, StepReason.LOCKED_JOINT,
                                       jnp.where(~finite, StepReason.NON_FINITE,
                                                 jnp.where(~safe, StepReason.ASB_REJECTED,
-                                                          StepReason.OK))))))
+                                                          StepReason.OK)))))))
     n_o = G_o.shape[0]
     active_rows = res.qp.active_rows
     active_bounds = jnp.zeros((n,), jnp.int32).at[active].set(res.qp.active_bounds)
@@ -337,7 +427,7 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
         min_distance=jnp.min(clear.distance, initial=jnp.inf),
         asb_evaluations=evaluations)
     # The validated stop now starts at sigma(k+1) = (q(k) + dt qdot(k+1), qdot(k+1)).
-    new_state = ControllerState(q + dt * command, command, state.step + 1, info)
+    new_state = ControllerState(q + dt_p * command, command, state.step + 1, info)
     return command, new_state
 
-  return Controller(init, step, config)
+  return Controller(init, step, config, made_with)
