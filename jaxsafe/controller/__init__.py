@@ -16,9 +16,9 @@ from jaxsafe.controller.segment import segment_and_stop_check, virtual_predecess
 from jaxsafe.controller.servo import (MjxTrace, mjx_closed_loop, mjx_closed_loop_batch,
                                       predicted_clearance_envelope, predicted_joint_envelope,
                                       servo_model)
-from jaxsafe.controller.step import (STEP_REASON_NAMES, Controller, ControllerParams, ControllerState, StepInfo,
-                                     StepReason, make_controller, site_jacobian,
-                                     smooth_avoidance_rows)
+from jaxsafe.controller.step import (STEP_REASON_NAMES, Controller, ControllerParams,
+                                     ControllerState, StepInfo, StepReason, make_controller,
+                                     site_jacobian, smooth_avoidance_rows)
 
 __all__ = ["MODES", "ControllerConfig", "Controller", "ControllerParams", "ControllerState", "StepInfo",
            "StepReason", "STEP_REASON_NAMES", "make_controller", "site_jacobian",
