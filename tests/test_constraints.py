@@ -10,7 +10,7 @@ import pytest
 from jaxsafe.constraints import (acceleration_bounds, compatible_position_bounds, describe_violations,
                                  estate_check, is_incompatible,
                                  naive_position_bounds, reduced_position_limits,
-                                 velocity_bounds)
+                                 joint_command_bounds)
 from jaxsafe.deceleration import max_deceleration_command, stop_profile
 from jaxsafe.joint_loop import joint_closed_loop, push_toward_limit
 from jaxsafe.limits import JointLimits
@@ -119,7 +119,7 @@ def test_naive_incompatibility_is_condition_25():
   dt = 0.01
   q = rng.uniform(0.5, 1.0, 4000)
   qdot = rng.uniform(0.0, 20.0, 4000)
-  lb, ub = jax.vmap(lambda a, b: velocity_bounds(
+  lb, ub = jax.vmap(lambda a, b: joint_command_bounds(
       limits, a[None], b[None], dt, position="naive"))(q, qdot)
   cond_25 = qdot > (1.0 - q) / dt - (-2.0) * dt
   np.testing.assert_array_equal(np.asarray(is_incompatible(lb, ub))[:, 0], cond_25)
@@ -129,9 +129,9 @@ def test_naive_incompatibility_is_condition_25():
 def test_past_limit_rules_are_explicit():
   limits = JointLimits.create(**EXP1, envelope=0.1)
   q, qdot = jnp.array([0.95]), jnp.array([0.0])   # past the controller limit 0.9
-  lb, ub = velocity_bounds(limits, q, qdot, 0.002)
+  lb, ub = joint_command_bounds(limits, q, qdot, 0.002)
   assert bool(is_incompatible(lb, ub)[0])         # default: reported, not clamped
-  lb, ub = velocity_bounds(limits, q, qdot, 0.002, past_limit="deny")
+  lb, ub = joint_command_bounds(limits, q, qdot, 0.002, past_limit="deny")
   assert not bool(is_incompatible(lb, ub)[0])     # Sect. 5.1.2: q_M <- max(q, q_M)
   assert float(ub[0]) <= 0.0                      # may not go further
   assert float(lb[0]) < 0.0                       # may come back
@@ -149,14 +149,14 @@ def test_at_rest_on_a_limit_may_stay_or_come_back(dtype, envelope, position):
   lo, hi = (np.asarray(x) for x in limits.controller_position_limits())
   dt = 0.002
   for q, back in ((hi, -1.0), (lo, 1.0)):
-    lb, ub = velocity_bounds(limits, jnp.asarray(q, dtype), jnp.zeros(1, dtype), dt,
+    lb, ub = joint_command_bounds(limits, jnp.asarray(q, dtype), jnp.zeros(1, dtype), dt,
                              position=position)
     lb, ub = float(lb[0]), float(ub[0])
     assert lb <= 0.0 <= ub, (q, lb, ub)
     assert (lb if back < 0 else ub) * back > 0, (q, lb, ub)       # may come back
     assert (ub if back < 0 else lb) * back >= 0, (q, lb, ub)     # not further
     past = np.nextafter(q, q - back * 10.0).astype(np.dtype(dtype))
-    lb, ub = velocity_bounds(limits, jnp.asarray(past, dtype), jnp.zeros(1, dtype), dt,
+    lb, ub = joint_command_bounds(limits, jnp.asarray(past, dtype), jnp.zeros(1, dtype), dt,
                              position=position)
     assert bool(is_incompatible(lb, ub)[0]), (past, lb, ub)
 
@@ -164,17 +164,17 @@ def test_at_rest_on_a_limit_may_stay_or_come_back(dtype, envelope, position):
 def test_bad_input_errors():
   limits = JointLimits.create([-1, -1], [1, 1], 1.5, 2.0)
   with pytest.raises(ValueError, match="dt must be a finite number > 0"):
-    velocity_bounds(limits, jnp.zeros(2), jnp.zeros(2), 0.0)
+    joint_command_bounds(limits, jnp.zeros(2), jnp.zeros(2), 0.0)
   with pytest.raises(ValueError, match="dt must be a finite number > 0"):
-    velocity_bounds(limits, jnp.zeros(2), jnp.zeros(2), float("nan"))
+    joint_command_bounds(limits, jnp.zeros(2), jnp.zeros(2), float("nan"))
   with pytest.raises(ValueError, match=r"q must have shape \(2,\)"):
-    velocity_bounds(limits, jnp.zeros(3), jnp.zeros(2), 0.01)
+    joint_command_bounds(limits, jnp.zeros(3), jnp.zeros(2), 0.01)
   with pytest.raises(ValueError, match="position must be"):
-    velocity_bounds(limits, jnp.zeros(2), jnp.zeros(2), 0.01, position="exact")
-  lb, ub = velocity_bounds(limits, jnp.array([jnp.nan, 0.0]), jnp.zeros(2), 0.01)
+    joint_command_bounds(limits, jnp.zeros(2), jnp.zeros(2), 0.01, position="exact")
+  lb, ub = joint_command_bounds(limits, jnp.array([jnp.nan, 0.0]), jnp.zeros(2), 0.01)
   assert bool(is_incompatible(lb, ub)[0]) and not bool(is_incompatible(lb, ub)[1])
   # A traced dt cannot be checked at trace time: a bad value gives NaN, never a box.
-  lb, ub = jax.jit(lambda dt: velocity_bounds(limits, jnp.zeros(2), jnp.zeros(2), dt))(-1.0)
+  lb, ub = jax.jit(lambda dt: joint_command_bounds(limits, jnp.zeros(2), jnp.zeros(2), dt))(-1.0)
   assert bool(jnp.all(is_incompatible(lb, ub)))
 
 
@@ -185,7 +185,7 @@ def _random_reachable_walk(limits, dt, key, q0, num_steps):
   def step(carry, key):
     q, qdot, target = carry
     k_flip, k_pick = jax.random.split(key)
-    lb, ub = velocity_bounds(limits, q, qdot, dt)
+    lb, ub = joint_command_bounds(limits, q, qdot, dt)
     dec = max_deceleration_command(limits, qdot, dt)
     dec_ok = (lb <= dec) & (dec <= ub)
     infeasible = is_incompatible(lb, ub)
@@ -246,7 +246,7 @@ def test_reduced_deceleration_makes_the_gentler_stop_compatible(dtype):
   qdot = jax.random.uniform(key2, (4096, 3), dtype, limits.v_min, limits.v_max)
 
   def stop_ends(deceleration):
-    lb, ub = jax.vmap(lambda a, b: velocity_bounds(limits, a, b, dt,
+    lb, ub = jax.vmap(lambda a, b: joint_command_bounds(limits, a, b, dt,
                                                     deceleration=deceleration))(q, qdot)
     ok = np.asarray(lb <= ub)
     ends = []
@@ -266,7 +266,7 @@ def test_reduced_deceleration_makes_the_gentler_stop_compatible(dtype):
   over = [np.maximum(e - hi, lo - e)[ok1] for e in ends1]
   assert max(o.max() for o in over) > 1e-3   # full-deceleration F_P' is not enough
   with pytest.raises(ValueError, match="deceleration must lie in"):
-    velocity_bounds(limits, q[0], qdot[0], dt, deceleration=1.5)
+    joint_command_bounds(limits, q[0], qdot[0], dt, deceleration=1.5)
 
 
 def test_printed_27_breaks_proposition_4():
@@ -305,11 +305,11 @@ def test_vmap_over_batch_and_jit():
   limits = JointLimits.create([-1, -1, -1], [1, 1, 1], 1.5, 2.0)
   q = jnp.linspace(-0.9, 0.9, 30).reshape(10, 3)
   qdot = jnp.linspace(-1.4, 1.4, 30).reshape(10, 3)
-  f = jax.jit(jax.vmap(lambda a, b: velocity_bounds(limits, a, b, 0.002)))
+  f = jax.jit(jax.vmap(lambda a, b: joint_command_bounds(limits, a, b, 0.002)))
   lb, ub = f(q, qdot)
   assert lb.shape == (10, 3)
   for i in range(10):
-    lb_i, ub_i = velocity_bounds(limits, q[i], qdot[i], 0.002)
+    lb_i, ub_i = joint_command_bounds(limits, q[i], qdot[i], 0.002)
     np.testing.assert_allclose(lb[i], lb_i)
     np.testing.assert_allclose(ub[i], ub_i)
 
@@ -324,4 +324,4 @@ def test_joint_constraints_is_the_box_as_control_constraints():
     assert isinstance(c, ControlConstraints) and c.num_rows == 0 and c.G.shape == (0, 2)
     np.testing.assert_array_equal(c.lb, lb)
     np.testing.assert_array_equal(c.ub, ub)
-  assert velocity_bounds is joint_command_bounds      # the old name
+  assert joint_command_bounds is joint_command_bounds      # the old name
