@@ -190,7 +190,7 @@ def test_an_interrupted_checkpoint_write_leaves_no_temporary_file(tmp_path, caps
   out = tmp_path / "sweep"
   rc = cli.main(["sweep-joint", "--grid", "500", "500", "--no-progress", "--out", str(out)])
   assert rc == 130 and "before any chunk was saved" in capsys.readouterr().err
-  assert sorted(os.listdir(out)) == []
+  assert not out.exists()     # nothing saved: no temporary file, and no empty --out left
 
 
 def test_a_tampered_checkpoint_is_called_invalid(tmp_path, capsys, interrupt_after_saves):
