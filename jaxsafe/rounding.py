@@ -22,6 +22,7 @@ __all__ = [
     "rounding_residue_to_zero",
     "rounding_safe_limits",
     "checked_position_limits",
+    "interval_rounding_bound",
 ]
 
 
@@ -110,3 +111,14 @@ def checked_position_limits(limits):
   margin = sum_rounding_bound(limits.dtype, limits.q_min, limits.q_max,
                               limits.q_max - limits.q_min)
   return lo + margin, hi - margin
+
+
+def interval_rounding_bound(dtype, magnitude):
+  """Bound on the rounding error of one interval operation of result ``magnitude``.
+
+  ``4 eps |magnitude|``: one rounded add, multiply or 3-term dot (gamma_3 < 4 eps)
+  or a libm sin / cos (a few ulps; a constant cast from float64 is one rounding).
+  The interval arithmetic of ``jaxsafe.dynamics.interval`` adds it to the radius
+  of every result, so a float32 torque enclosure still holds the exact torque.
+  """
+  return 4 * jnp.finfo(dtype).eps * jnp.abs(magnitude)

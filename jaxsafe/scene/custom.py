@@ -3,7 +3,8 @@
 jaxsafe/v_max [rad/s], jaxsafe/a_max [rad/s^2], jaxsafe/envelope [rad] (one
 value, one per robot joint, or one per hinge/slide joint of the model),
 jaxsafe/clearance [m] (e_c, Sect. 5.1.2), jaxsafe/self_clearance [m] (the
-self pairs' clearance) and jaxsafe/self_collision (0 or 1).
+self pairs' clearance), jaxsafe/self_collision (0 or 1) and jaxsafe/tau_max
+[N m or N] (the joints' torque limits, read by ``jaxsafe.dynamics.limits``).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ __all__ = ["KNOWN_NUMERICS", "custom_numeric", "check_numeric_names", "self_coll
 # The <numeric name="jaxsafe/..."> values read here; any other jaxsafe/ name is a
 # typo that would silently leave its default (a zero clearance: F_O at the surface).
 KNOWN_NUMERICS = ("jaxsafe/v_max", "jaxsafe/a_max", "jaxsafe/envelope", "jaxsafe/clearance",
-                  "jaxsafe/self_clearance", "jaxsafe/self_collision")
+                  "jaxsafe/self_clearance", "jaxsafe/self_collision", "jaxsafe/tau_max")
 
 
 def custom_numeric(m, key):
