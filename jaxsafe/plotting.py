@@ -31,7 +31,7 @@ _COMPATIBLE_STYLE = dict(colors="w", linewidths=1.3, linestyles="dashdot")
 
 # Indexed by Reason. Safe is green, definite violations warm, undecidable grey.
 REASON_COLORS = ("#2ca02c", "#000000", "#8c564b", "#8c564b", "#7b2cbf", "#ff7f0e",
-                 "#d62728", "#7f7f7f", "#17becf", "#000000")
+                 "#d62728", "#7f7f7f", "#17becf", "#000000", "#e377c2")
 REASON_TEXT = (
     "certified clear of e_c and inside the joint limits until rest",
     "not safe: non-finite or invalid input",
@@ -44,6 +44,7 @@ REASON_TEXT = (
     "was certified",
     "not safe: the stop lasts longer than the sampled horizon",
     "not safe: a distance was not finite",
+    "not safe: the stop needs more torque than the actuators' range (not certified inside it)",
 )
 
 

@@ -75,6 +75,9 @@ def describe_result(scene: Scene, result: AsbResult, i: int) -> str:
   if r in (Reason.COLLISION, Reason.INITIAL_COLLISION):
     a, b = scene.pair_names(int(result.violation_pair[i]))
     msg += f" of {a!r} with {b!r} at t = {float(result.violation_time[i]):.4f} s"
+  elif r == Reason.TORQUE_LIMIT:
+    msg += (f" at joint {scene.joint_names[int(result.violation_joint[i])]!r} in the box "
+            f"from t = {float(result.violation_time[i]):.4f} s")
   elif r == Reason.POSITION_LIMIT:
     msg += (f" of joint {scene.joint_names[int(result.violation_joint[i])]!r} at "
             f"t = {float(result.violation_time[i]):.4f} s")

@@ -50,6 +50,7 @@ class Reason(enum.IntEnum):
   UNDECIDED = 7               # certified mode: budget exhausted / not certifiable
   HORIZON_EXCEEDED = 8        # sampled mode: the stop lasts longer than num_steps
   NON_FINITE_DISTANCE = 9     # a distance kernel returned NaN/inf
+  TORQUE_LIMIT = 10           # the stop's torque bound leaves the actuators' range (asb.torque)
 
 
 REASON_NAMES = tuple(r.name.lower() for r in Reason)

@@ -1,0 +1,358 @@
+"""Can the motors make the stop? Joint torques along the maximum-deceleration stop.
+
+The ASB (Sect. 4.5) certifies the stop (32) -- each joint braking at the
+constant ``alpha a_max`` (``alpha a_min``) -- against the joint limits and
+collisions. A real joint brakes with the torque
+``tau = M(q) qddot + C(q, qdot) qdot + g(q) - qfrc_passive`` (``jaxsafe.dynamics.rne``),
+which must stay inside the actuators' range (``jaxsafe.dynamics.limits``):
+a constant ``a_max`` can ask for more than the motors have.
+
+Continuous model checked. The stop's samples ``(q_k, qdot_k)`` are those of
+:func:`jaxsafe.deceleration.stop_state`; over the control period
+``[k dt, (k+1) dt]`` the executed motion has the period's constant
+acceleration ``qddot_k = (qdot_{k+1} - qdot_k) / dt``, its velocity between
+``qdot_k`` and ``qdot_{k+1}`` and its position between ``q_k`` and
+``q_k + dt qdot_k``. That box holds both the paper's linear interpolation
+of the samples (Sect. 2) and a velocity ramp started at ``(q_k, qdot_k)``.
+The torque is bounded over the WHOLE box by interval arithmetic
+(:func:`jaxsafe.dynamics.rne.torque_enclosure`, rounding included), so
+"feasible" holds for every state of every period, not only at the samples.
+After the stop the robot rests at ``q_K`` and its motors hold it against
+gravity: that state (``qdot = qddot = 0``) is checked too. ``steps_per_box``
+periods may share one box (their hull): fewer, wider boxes, a looser bound,
+still conservative.
+
+Kernels are written for one candidate; :func:`torque_check` vmaps them over
+the batch in one place.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import weakref
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from jaxsafe import deceleration, validation
+from jaxsafe.asb.check import asb_check, check_arguments, stop_horizon_steps
+from jaxsafe.asb.verdict import AsbResult, Reason
+from jaxsafe.dynamics import interval as iv
+from jaxsafe.dynamics import rne
+from jaxsafe.dynamics.limits import TorqueLimits, torque_limits_from_model
+from jaxsafe.limits import JointLimits
+from jaxsafe.rounding import sum_rounding_bound
+from jaxsafe.scene import Scene
+
+__all__ = ["TorqueModel", "torque_model", "scene_torque_limits", "TorqueResult",
+           "torque_check", "stop_torques", "stop_torque_bounds", "TorqueAsbResult",
+           "asb_torque_check"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TorqueModel:
+  """Static dynamics data of a scene's robot (build with :func:`torque_model`)."""
+
+  plan: rne.DynamicsPlan
+  mjx_model: object          # mjx model of the constraint-free copy
+  qpos0: np.ndarray
+  qpos_adr: np.ndarray
+  dof_adr: np.ndarray
+  joint_names: tuple
+
+
+_MODELS = weakref.WeakKeyDictionary()
+
+
+def torque_model(scene: Scene) -> TorqueModel:
+  """The :class:`TorqueModel` of ``scene`` (built once per scene).
+
+  Raises:
+    ValueError: forces the dynamics do not model (``rne.dynamics_plan``), by name.
+  """
+  if not isinstance(scene, Scene):
+    raise ValueError(f"torque_model: scene must be a jaxsafe Scene, got {type(scene).__name__}")
+  if scene not in _MODELS:
+    m = rne.constraint_free_model(scene.mj_model)
+    plan = rne.dynamics_plan(m, scene.joint_ids, scene.joint_names)
+    with jax.ensure_compile_time_eval():   # may be first called under jit: concrete arrays
+      mjx_model = mjx.put_model(m)
+    _MODELS[scene] = TorqueModel(
+        plan=plan, mjx_model=mjx_model, qpos0=m.qpos0.copy(), qpos_adr=scene.qpos_adr.copy(),
+        dof_adr=m.jnt_dofadr[scene.joint_ids].copy(), joint_names=scene.joint_names)
+  return _MODELS[scene]
+
+
+def scene_torque_limits(scene: Scene, tau_max=None, dtype=None) -> TorqueLimits:
+  """The robot joints' torque limits read from the scene's model
+  (:func:`jaxsafe.dynamics.limits.torque_limits_from_model`)."""
+  return torque_limits_from_model(scene.mj_model, scene.joint_ids, scene.joint_names,
+                                  tau_max=tau_max, dtype=dtype)
+
+
+class TorqueResult(NamedTuple):
+  """Torque verdicts of a batch of B stops (leading axis B).
+
+  Attributes:
+    feasible: (B,) bool, True only if the torque bound stays inside the range
+      over every period of the stop and at rest after it.
+    reason: (B,) int32 :class:`~jaxsafe.asb.verdict.Reason`: SAFE, TORQUE_LIMIT,
+      or a start-state reason (NON_FINITE_INPUT, INITIAL_VELOCITY_LIMIT: the
+      horizon covers velocities within the limits only, HORIZON_EXCEEDED).
+    violation_joint: (B,) int32, the joint whose bound first leaves its range (-1: none).
+    violation_time: (B,) start [s] of the first box (``steps_per_box`` periods)
+      where a bound leaves the range (inf: none).
+    margin: (B, n) per joint, a certified lower bound of
+      ``min over the stop of min(tau_max - tau, tau - tau_min)`` [N m or N]:
+      >= 0 for every joint whenever ``feasible`` (NaN for a rejected start).
+    margin_time: (B, n) start [s] of the box where that bound is smallest.
+  """
+
+  feasible: jax.Array
+  reason: jax.Array
+  violation_joint: jax.Array
+  violation_time: jax.Array
+  margin: jax.Array
+  margin_time: jax.Array
+
+
+def _step_box(limits, q, qdot, dt, alpha, k):
+  """Bounds of the state over period k (module docstring), rounding included:
+  (q_lo, q_hi, qd_lo, qd_hi, qdd_lo, qdd_hi), each (n,)."""
+  dtype = limits.dtype
+  qa, va = deceleration.stop_state(limits, q, qdot, dt, k, alpha)
+  _, vb = deceleration.stop_state(limits, q, qdot, dt, k + 1, alpha)
+  qc = qa + dt * va
+  kf = jnp.asarray(k, dtype)
+  decel = jnp.maximum(-limits.a_min, limits.a_max) * alpha
+  # closed-form errors: terms up to dt (k + 1) |qdot(0)| in q, |qdot(0)| + a dt in qdot
+  eq = sum_rounding_bound(dtype, q, 2 * dt * (kf + 2) * qdot)
+  ev = sum_rounding_bound(dtype, qdot, qdot, decel * dt)
+  acc = (vb - va) / dt
+  ea = 2 * ev / dt
+  return (jnp.minimum(qa, qc) - eq, jnp.maximum(qa, qc) + eq,
+          jnp.minimum(va, vb) - ev, jnp.maximum(va, vb) + ev, acc - ea, acc + ea)
+
+
+def stop_torque_bounds(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0, *,
+                       num_steps: int, steps_per_box: int = 1):
+  """Torque enclosures along the stop of ONE candidate, box by box.
+
+  Args:
+    scene: the scene (static); limits: joint limits; q, qdot: (n,) start.
+    dt: control period [s]; alpha: deceleration scale (ASB2, Sect. 4.5.2).
+    num_steps: periods covered (static): boxes hold periods 0..num_steps, the
+      last at rest when the stop is shorter.
+    steps_per_box: periods per box (static).
+
+  Returns:
+    (tau_lo, tau_hi, t0): (NB, n) lower and upper torque bounds and (NB,) the
+    box start times [s], ``NB = ceil((num_steps + 1) / steps_per_box)``.
+  """
+  tm = torque_model(scene)
+  nb = -(-(num_steps + 1) // steps_per_box)
+  offsets = jnp.arange(steps_per_box)
+
+  def one_box(b):
+    ks = jnp.minimum(b * steps_per_box + offsets, num_steps)
+    lo_q, hi_q, lo_v, hi_v, lo_a, hi_a = jax.vmap(
+        lambda k: _step_box(limits, q, qdot, dt, alpha, k))(ks)
+    tau = rne.torque_enclosure(
+        tm.plan, iv.box(lo_q.min(0), hi_q.max(0)), iv.box(lo_v.min(0), hi_v.max(0)),
+        iv.box(lo_a.min(0), hi_a.max(0)))
+    return iv.lower(tau), iv.upper(tau)
+
+  # one box at a time: a (B, NB) batch of enclosures would not fit in memory
+  lo, hi = jax.lax.map(one_box, jnp.arange(nb))
+  return lo, hi, jnp.arange(nb) * steps_per_box * dt
+
+
+def _check_one(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, steps_per_box):
+  """TorqueResult fields of ONE candidate."""
+  dtype = limits.dtype
+  q, qdot = jnp.asarray(q, dtype), jnp.asarray(qdot, dtype)
+  dt, alpha = jnp.asarray(dt, dtype), jnp.asarray(alpha, dtype)
+  finite = (jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qdot)) & jnp.isfinite(dt)
+            & (dt > 0) & jnp.isfinite(alpha) & (alpha > 0) & (alpha <= 1) & limits.valid()
+            & torque_limits.valid())
+  vel_bad = jnp.any((qdot < limits.v_min) | (qdot > limits.v_max))
+  q_s = jnp.where(finite, q, 0.5 * (limits.q_min + limits.q_max))
+  ok_v = finite & ~vel_bad
+  qdot_s = jnp.where(ok_v, qdot, 0.0)
+  dt_s, alpha_s = jnp.where(finite, dt, 1.0), jnp.where(finite, alpha, 1.0)
+  steps = jnp.max(deceleration.stop_steps(limits, qdot_s, dt_s, alpha_s))
+  long = steps > num_steps
+  lo, hi, t0 = stop_torque_bounds(scene, limits, q_s, qdot_s, dt_s, alpha_s,
+                                  num_steps=num_steps, steps_per_box=steps_per_box)
+  t0 = t0.astype(dtype)
+  tmin = jnp.asarray(torque_limits.tau_min, dtype)
+  tmax = jnp.asarray(torque_limits.tau_max, dtype)
+  box_margin = jnp.minimum(tmax - hi, lo - tmin)          # (NB, n); NaN stays NaN
+  bad = ~(box_margin >= 0)                                  # NaN: not feasible
+  margin = jnp.min(box_margin, axis=0)
+  margin = jnp.where(jnp.any(jnp.isnan(box_margin), axis=0), jnp.nan, margin)
+  margin_time = t0[jnp.argmin(jnp.where(jnp.isnan(box_margin), -jnp.inf, box_margin), axis=0)]
+  box_bad = jnp.any(bad, axis=1)
+  first = jnp.argmax(box_bad)
+  any_bad = jnp.any(box_bad)
+  joint = jnp.argmax(bad[first])
+  reason = jnp.where(~finite, Reason.NON_FINITE_INPUT,
+                     jnp.where(vel_bad, Reason.INITIAL_VELOCITY_LIMIT,
+                               jnp.where(long, Reason.HORIZON_EXCEEDED,
+                                         jnp.where(any_bad, Reason.TORQUE_LIMIT, Reason.SAFE))))
+  reason = reason.astype(jnp.int32)
+  ok = ok_v & ~long
+  torque_bad = reason == Reason.TORQUE_LIMIT
+  return TorqueResult(
+      feasible=reason == Reason.SAFE, reason=reason,
+      violation_joint=jnp.where(torque_bad, joint, -1).astype(jnp.int32),
+      violation_time=jnp.where(torque_bad, t0[first], jnp.inf),
+      margin=jnp.where(ok, margin, jnp.nan),
+      margin_time=jnp.where(ok, margin_time, jnp.nan))
+
+
+def _check_torque_arguments(who, scene, limits, torque_limits, q, qdot, dt, alpha,
+                            num_steps, steps_per_box):
+  check_arguments(who, scene, limits, q, qdot, dt, alpha, None, "certified", 1,
+                  num_steps, 1.0, None, None, 0, batched=True)
+  if not isinstance(torque_limits, TorqueLimits):
+    raise ValueError(f"{who}: torque_limits must be a TorqueLimits (jaxsafe.asb.torque."
+                     f"scene_torque_limits(scene)), got {type(torque_limits).__name__}")
+  if torque_limits.n != scene.n:
+    raise ValueError(f"{who}: torque_limits have {torque_limits.n} joints, the scene has "
+                     f"{scene.n} ({scene.joint_names})")
+  torque_limits.check(who)
+  validation.integer("steps_per_box", steps_per_box, who, low=1, high=validation.INT32_MAX)
+  torque_model(scene)   # refuses unmodelled forces before tracing
+
+
+def torque_check(scene: Scene, limits: JointLimits, torque_limits: TorqueLimits, q, qdot, dt,
+                 alpha=1.0, *, num_steps: int | None = None,
+                 steps_per_box: int = 1) -> TorqueResult:
+  """Batched torque check of the maximum-deceleration stops (32) of B candidates.
+
+  Args:
+    scene: the scene (static); limits: joint limits (their a_max, a_min make the stop).
+    torque_limits: the joints' actuator ranges (:func:`scene_torque_limits`).
+    q, qdot: (B, n) start states [rad, rad/s].
+    dt: control period [s]; alpha: deceleration scale in (0, 1] (ASB2).
+    num_steps: periods covered (static); default :func:`stop_horizon_steps`
+      (concrete limits, dt and alpha; pass it under ``jit``). A longer stop is
+      not feasible (HORIZON_EXCEEDED).
+    steps_per_box: periods per enclosure box (static; module docstring).
+
+  Returns:
+    :class:`TorqueResult` with leading axis B.
+
+  Raises:
+    ValueError: as :func:`jaxsafe.asb.asb_check` for the shared arguments;
+      torque_limits not a valid TorqueLimits of the scene's joints; a model
+      with forces the dynamics do not model.
+  """
+  _check_torque_arguments("torque_check", scene, limits, torque_limits, q, qdot, dt, alpha,
+                          num_steps, steps_per_box)
+  if num_steps is None:
+    num_steps = stop_horizon_steps(limits, dt, alpha)
+  kernel = functools.partial(_check_one, scene, limits, torque_limits,
+                             num_steps=num_steps, steps_per_box=steps_per_box)
+  return jax.vmap(kernel, in_axes=(0, 0, None, None))(jnp.asarray(q), jnp.asarray(qdot),
+                                                      dt, alpha)
+
+
+def stop_torques(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0, *,
+                 num_steps: int):
+  """Torques at the control samples of B stops, through ``mjx.inverse``.
+
+  Sample k is ``(q_k, qdot_k)`` of :func:`jaxsafe.deceleration.stop_state` with
+  the acceleration of period k, ``(qdot_{k+1} - qdot_k) / dt`` (0 once at rest).
+
+  Args:
+    q, qdot: (B, n) start states; num_steps: samples 0..num_steps (static).
+
+  Returns:
+    (tau (B, num_steps + 1, n), t (num_steps + 1,) [s]).
+  """
+  validation.integer("num_steps", num_steps, "stop_torques", low=0,
+                     high=validation.INT32_MAX - 1)
+  tm = torque_model(scene)
+
+  def sample(q0, v0, k):
+    qa, va = deceleration.stop_state(limits, q0, v0, dt, k, alpha)
+    _, vb = deceleration.stop_state(limits, q0, v0, dt, k + 1, alpha)
+    return rne.mjx_torques(tm.mjx_model, tm.qpos0, tm.qpos_adr, tm.dof_adr, qa, va,
+                           (vb - va) / dt)
+
+  ks = jnp.arange(num_steps + 1)
+  one = lambda q0, v0: jax.vmap(lambda k: sample(q0, v0, k))(ks)
+  q = jnp.asarray(q, limits.dtype)
+  qdot = jnp.asarray(qdot, limits.dtype)
+  return jax.vmap(one)(q, qdot), ks * dt
+
+
+class TorqueAsbResult(NamedTuple):
+  """The certified ASB with the torque check (:func:`asb_torque_check`).
+
+  Attributes:
+    result: the :class:`~jaxsafe.asb.verdict.AsbResult`, its verdict merged:
+      a stop the ASB certifies whose torque check fails is not safe with
+      reason TORQUE_LIMIT (``violation_joint``, ``violation_time`` the torque
+      check's), as is one whose torque violation comes before its collision or
+      joint-limit violation.
+    torque: the :class:`TorqueResult` (None when ``torque=False``).
+    asb: the ASB's own result, before merging.
+  """
+
+  result: AsbResult
+  torque: TorqueResult | None
+  asb: AsbResult
+
+
+def _merge(asb: AsbResult, tq: TorqueResult) -> AsbResult:
+  definite = (asb.reason == Reason.COLLISION) | (asb.reason == Reason.POSITION_LIMIT)
+  earlier = definite & (tq.violation_time < asb.violation_time)
+  use = (tq.reason == Reason.TORQUE_LIMIT) & (asb.safe | earlier)
+  return asb._replace(
+      safe=asb.safe & tq.feasible,
+      reason=jnp.where(use, Reason.TORQUE_LIMIT, asb.reason).astype(jnp.int32),
+      violation_time=jnp.where(use, tq.violation_time, asb.violation_time),
+      violation_pair=jnp.where(use, -1, asb.violation_pair).astype(jnp.int32),
+      violation_joint=jnp.where(use, tq.violation_joint, asb.violation_joint).astype(jnp.int32),
+      certified_until=jnp.where(use, jnp.minimum(asb.certified_until, tq.violation_time),
+                                asb.certified_until))
+
+
+def asb_torque_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
+                     clearance=None, *, torque: bool = True,
+                     torque_limits: TorqueLimits | None = None,
+                     steps_per_box: int = 1, torque_steps: int | None = None,
+                     **asb_options) -> TorqueAsbResult:
+  """The ASB check (:func:`jaxsafe.asb.asb_check`) and, with ``torque``, the torque check.
+
+  A stop is safe when the ASB certifies it AND its torques are certified
+  inside the actuators' ranges (:func:`torque_check`).
+
+  Args:
+    scene, limits, q, qdot, dt, alpha, clearance: as :func:`~jaxsafe.asb.asb_check`.
+    torque: the mode flag: False gives the plain ASB (``torque`` None).
+    torque_limits: default :func:`scene_torque_limits` (the model's, in the
+      limits' dtype).
+    steps_per_box, torque_steps: :func:`torque_check`'s ``steps_per_box`` and
+      ``num_steps``.
+    **asb_options: the keyword options of :func:`~jaxsafe.asb.asb_check`.
+  """
+  validation.boolean("torque", torque, "asb_torque_check")
+  if torque:
+    if torque_limits is None:
+      torque_limits = scene_torque_limits(scene, dtype=limits.dtype)
+    _check_torque_arguments("asb_torque_check", scene, limits, torque_limits, q, qdot, dt,
+                            alpha, torque_steps, steps_per_box)
+  res = asb_check(scene, limits, q, qdot, dt, alpha, clearance, **asb_options)
+  if not torque:
+    return TorqueAsbResult(res, None, res)
+  tq = torque_check(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps=torque_steps,
+                    steps_per_box=steps_per_box)
+  return TorqueAsbResult(_merge(res, tq), tq, res)
