@@ -1,0 +1,362 @@
+"""Torques along the maximum-deceleration stop (32): limits from the model, MJX and
+interval torques against MuJoCo C (``mj_inverse``), the torque check against a dense
+C evaluation of each stop, and the heavy-payload arm where a constant a_max is not
+executable."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from jaxsafe.asb import Reason, asb_check, describe_result
+from jaxsafe.asb import torque as T
+from jaxsafe.dynamics import interval as iv
+from jaxsafe.dynamics import rne
+from jaxsafe.dynamics.limits import TorqueLimits
+from jaxsafe.limits import JointLimits
+from jaxsafe.scene import Scene, models_dir
+
+DT = 0.01
+
+# The bundled arm with a 40 kg payload at the tool and force-limited actuators: the
+# shoulder's and elbow's ranges hold the arm at rest everywhere, but not the declared
+# a_max braking from every state (gear 100 x 22 = 2200 N m; elbow by actuatorfrcrange).
+_ACTUATORS = """
+  <actuator>
+    <motor joint="j1_azimuth" gear="1" ctrlrange="-800 800"/>
+    <motor joint="j2_shoulder" gear="100" forcerange="-22 22"/>
+    <general joint="j3_elbow" forcerange="-5000 5000"/>
+    <motor joint="j4_roll" forcerange="-300 300"/>
+    <motor joint="j5_pitch" forcerange="-400 400"/>
+    <motor joint="j6_tool" forcerange="-50 50"/>
+  </actuator>
+</mujoco>"""
+
+
+def payload_arm_xml(mass=40.0, gravity=True):
+  xml = open(f"{models_dir()}/arm6.xml").read()
+  xml = xml.replace(
+      '<site name="tcp" pos="0 0 0.34"/>',
+      '<site name="tcp" pos="0 0 0.34"/><body name="payload" pos="0 0 0.34">'
+      f'<geom name="payload" type="sphere" size="0.05" mass="{mass}" contype="0" '
+      'conaffinity="0"/></body>')
+  xml = xml.replace('<joint name="j3_elbow" axis="0 1 0" range="-2.5 2.5"/>',
+                    '<joint name="j3_elbow" axis="0 1 0" range="-2.5 2.5" '
+                    'actuatorfrcrange="-1000 1000"/>')
+  if not gravity:
+    xml = xml.replace('<option timestep="0.002"/>', '<option timestep="0.002" gravity="0 0 0"/>')
+  return xml.replace("</mujoco>", _ACTUATORS)
+
+
+# A slide (vertical, against gravity) carrying a hinge arm; a second hinge "wrist"
+# with a nonzero ref is held out of the robot set (at qpos0, at rest).
+SLIDE_XML = """
+<mujoco>
+  <compiler angle="radian"/>
+  <option gravity="0 0 {g}"/>
+  <custom><numeric name="jaxsafe/v_max" data="0.5 1.5"/><numeric name="jaxsafe/a_max" data="1 2"/>
+          <numeric name="jaxsafe/tau_max" data="{tau}"/></custom>
+  <worldbody>
+    <geom name="floor" type="plane" size="2 2 0.1" pos="0 0 -1"/>
+    <body name="carriage">
+      <joint name="lift" type="slide" axis="0 0 1" range="-0.5 0.5" damping="3" armature="0.2"/>
+      <geom type="box" size="0.1 0.1 0.1" mass="20"/>
+      <body name="arm" pos="0.1 0 0.05" euler="0.2 0 0">
+        <joint name="swing" axis="0 1 0" pos="0.02 0 0" range="-2 2" stiffness="5" springref="0.3"/>
+        <geom type="capsule" fromto="0 0 0 0.6 0 0.1" size="0.04" mass="6"/>
+        <body name="hand" pos="0.6 0 0.1">
+          <joint name="wrist" axis="0 0 1" ref="0.4" range="-1 1"/>
+          <geom type="box" size="0.05 0.05 0.05" pos="0.1 0 0" mass="3"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>"""
+
+
+def slide_scene(g=-9.81, tau="400 150"):
+  return Scene.from_mjcf(SLIDE_XML.format(g=g, tau=tau), joints=["lift", "swing"])
+
+
+@pytest.fixture(scope="module")
+def payload():
+  return Scene.from_mjcf(payload_arm_xml())
+
+
+@pytest.fixture(scope="module")
+def slide():
+  return slide_scene()
+
+
+# ------------------------------------------------------------ reference (numpy, C)
+def reference_stop(limits, q0, v0, dt, alpha=1.0):
+  """Samples of (32) step by step (independent of jaxsafe's closed form): q (K+1, n), v."""
+  a_up = -np.asarray(limits.a_min) * alpha   # braking when moving up
+  a_dn = np.asarray(limits.a_max) * alpha
+  qs, vs = [np.array(q0, float)], [np.array(v0, float)]
+  while np.any(vs[-1] != 0):
+    v = vs[-1]
+    nxt = np.where(v >= a_up * dt, v - a_up * dt, np.where(v <= -a_dn * dt, v + a_dn * dt, 0.0))
+    qs.append(qs[-1] + dt * nxt)
+    vs.append(nxt)
+  return np.array(qs), np.array(vs)
+
+
+def c_torque(m, d, adr, dof, q, v, a):
+  d.qpos[:] = m.qpos0
+  d.qvel[:] = 0
+  d.qacc[:] = 0
+  d.qpos[adr], d.qvel[dof], d.qacc[dof] = q, v, a
+  mujoco.mj_inverse(m, d)
+  return d.qfrc_inverse[dof].copy()
+
+
+def dense_reference(scene, limits, q0, v0, dt, num_steps, points=6):
+  """Per period k = 0..num_steps: (lo, hi) of the torques of the executed stop
+  (constant acceleration over the period, on the ramp from (q_k, qdot_k) and on
+  the samples' linear interpolation), by MuJoCo C at ``points`` times."""
+  m = rne.constraint_free_model(scene.mj_model)
+  d = mujoco.MjData(m)
+  adr, dof = scene.qpos_adr, m.jnt_dofadr[scene.joint_ids]
+  qs, vs = reference_stop(limits, q0, v0, dt)
+  K = len(qs) - 1
+  assert K <= num_steps
+  lo = np.full((num_steps + 1, scene.n), np.inf)
+  hi = -lo
+  for k in range(num_steps + 1):
+    qk, vk = qs[min(k, K)], vs[min(k, K)]
+    vn = vs[min(k + 1, K)]
+    a = (vn - vk) / dt
+    for s in np.linspace(0.0, dt, points):
+      for q, v in ((qk + s * vk + 0.5 * s * s * a, vk + s * a), (qk + s * vn, vk + s * a)):
+        t = c_torque(m, d, adr, dof, q, v, a)
+        lo[k], hi[k] = np.minimum(lo[k], t), np.maximum(hi[k], t)
+  return lo, hi
+
+
+def random_states(limits, rng, B, speed=1.0, inset=0.15):
+  lo, hi = limits.controller_position_limits()
+  q = rng.uniform(np.asarray(lo) + inset, np.asarray(hi) - inset, (B, limits.n))
+  v = rng.uniform(-1, 1, (B, limits.n)) * np.asarray(limits.v_max) * speed
+  return q, v
+
+
+# -------------------------------------------------------------------- limits
+def test_torque_limits_from_the_model_actuators_joint_range_and_numeric(payload, slide):
+  tl = T.scene_torque_limits(payload)
+  # ctrlrange motor; gear 100 x forcerange 22; actuatorfrcrange 1000 below the
+  # actuator's 5000; plain forceranges
+  np.testing.assert_array_equal(np.asarray(tl.tau_max), [800, 2200, 1000, 300, 400, 50])
+  np.testing.assert_array_equal(np.asarray(tl.tau_min), -np.asarray(tl.tau_max))
+  assert tl.names == payload.joint_names
+  # the argument only tightens
+  tl2 = T.scene_torque_limits(payload, tau_max=[900, 2000, 2000, 100, 400, 50])
+  np.testing.assert_array_equal(np.asarray(tl2.tau_max), [800, 2000, 1000, 100, 400, 50])
+  # a <numeric name="jaxsafe/tau_max"> per robot joint
+  np.testing.assert_array_equal(np.asarray(T.scene_torque_limits(slide).tau_max), [400, 150])
+  # two actuators on one joint add up, each gear times its range (asymmetric)
+  xml = ('<mujoco><worldbody><geom name="f" type="plane" size="1 1 1"/><body pos="0 0 1">'
+         '<joint name="a"/><geom size=".1"/></body></worldbody><actuator>'
+         '<motor joint="a" gear="-2" forcerange="-1 3"/><motor joint="a" forcerange="-4 5"/>'
+         '</actuator></mujoco>')
+  tl3 = T.scene_torque_limits(Scene.from_mjcf(xml))
+  assert float(tl3.tau_min[0]) == -10 and float(tl3.tau_max[0]) == 7
+
+
+def test_missing_or_bad_torque_limits_name_the_joint():
+  bare = Scene.from_mjcf(f"{models_dir()}/arm6.xml")
+  with pytest.raises(ValueError, match="j1_azimuth.*j6_tool"):
+    T.scene_torque_limits(bare)
+  # one actuator without any limit leaves its joint unbounded
+  xml = payload_arm_xml().replace('<motor joint="j4_roll" forcerange="-300 300"/>',
+                                  '<motor joint="j4_roll"/>')
+  with pytest.raises(ValueError, match=r"no torque limit for joints \['j4_roll'\]"):
+    T.scene_torque_limits(Scene.from_mjcf(xml))
+  with pytest.raises(ValueError, match="j2_shoulder.*must be finite and > 0"):
+    T.scene_torque_limits(bare, tau_max=[1, 0, 1, 1, 1, 1])
+  with pytest.raises(ValueError, match="joint 1 \\('b'\\): tau_max = nan is not finite"):
+    TorqueLimits.create([1.0, np.nan], names=("a", "b"))
+  with pytest.raises(ValueError, match="joint 0 \\('a'\\): tau_min = 1.0 must be < 0"):
+    TorqueLimits.create([2.0], tau_min=[1.0], names=("a",))
+  with pytest.raises(ValueError, match="jaxsafe/tau_max.* 4 values"):
+    T.scene_torque_limits(slide_scene(tau="1 2 3 4"))
+
+
+def test_unmodelled_forces_are_refused_by_name():
+  xml = payload_arm_xml().replace('<joint name="j4_roll" axis="0 0 1" range="-3.0 3.0"/>',
+                                  '<joint name="j4_roll" axis="0 0 1" range="-3.0 3.0" '
+                                  'frictionloss="2"/>')
+  with pytest.raises(ValueError, match=r"frictionloss.*\['j4_roll'\]"):
+    T.torque_model(Scene.from_mjcf(xml))
+  xml = payload_arm_xml().replace('<body name="payload" pos="0 0 0.34">',
+                                  '<body name="payload" pos="0 0 0.34" gravcomp="1">')
+  with pytest.raises(ValueError, match=r"gravity compensation.*\['payload'\]"):
+    T.torque_model(Scene.from_mjcf(xml))
+
+
+# ------------------------------------------------ point torques against MuJoCo C
+@pytest.mark.parametrize("case", ["arm_gravity", "arm_no_gravity", "slide_held_out"])
+def test_sample_torques_match_mj_inverse(case, payload, slide):
+  """MJX (stop_torques) and the interval recursion at a point both equal mj_inverse at
+  the stop's samples, float64, 1e-9 relative."""
+  scene = {"arm_gravity": payload, "slide_held_out": slide}.get(case)
+  if scene is None:
+    scene = Scene.from_mjcf(payload_arm_xml(gravity=False))
+  limits = scene.limits
+  rng = np.random.default_rng(3)
+  q, v = random_states(limits, rng, 3)
+  steps = 6
+  tau, _ = jax.jit(functools.partial(T.stop_torques, scene, limits, dt=DT, num_steps=steps))(
+      q, v)
+  m = rne.constraint_free_model(scene.mj_model)
+  d = mujoco.MjData(m)
+  dof = m.jnt_dofadr[scene.joint_ids]
+  plan = T.torque_model(scene).plan
+  point = jax.jit(lambda a, b, c: rne.torque_enclosure(plan, iv.point(a), iv.point(b),
+                                                       iv.point(c)))
+  for i in range(3):
+    qs, vs = reference_stop(limits, q[i], v[i], DT)
+    for k in range(steps + 1):
+      a = (vs[min(k + 1, len(vs) - 1)] - vs[min(k, len(vs) - 1)]) / DT
+      ref = c_torque(m, d, scene.qpos_adr, dof, qs[min(k, len(qs) - 1)], vs[min(k, len(vs) - 1)], a)
+      scale = np.abs(ref).max()
+      assert scale > 1.0
+      np.testing.assert_allclose(np.asarray(tau[i, k]), ref, rtol=0, atol=1e-9 * scale)
+      e = point(jnp.asarray(qs[min(k, len(qs) - 1)]), jnp.asarray(vs[min(k, len(vs) - 1)]),
+                jnp.asarray(a))
+      np.testing.assert_allclose(np.asarray(e.m), ref, rtol=0, atol=1e-9 * scale)
+      assert np.all(np.asarray(e.r) <= 1e-9 * scale)
+  if case == "slide_held_out":   # the held-out wrist and the slide's gravity matter
+    assert plan.bodies[-1].joint == -1 and abs(float(tau[0, 0, 0])) > 9.81 * 29 * 0.5
+
+
+# ------------------------------------- the torque check against a dense C reference
+def _torque_run(scene, limits, tl, B_q, B_v, num_steps, dtype=jnp.float64):
+  f = jax.jit(functools.partial(T.torque_check, scene, limits.astype(dtype), tl.astype(dtype),
+                                dt=DT, num_steps=num_steps))
+  return jax.tree_util.tree_map(np.asarray, f(jnp.asarray(B_q, dtype), jnp.asarray(B_v, dtype)))
+
+
+def test_bounds_hold_the_dense_reference_slide_and_hinge(slide):
+  """Between samples: every box's enclosure holds MuJoCo C's torques at dense times of
+  its period (gravity on, a slide, a held-out joint, damping, armature, a spring)."""
+  limits = slide.limits
+  rng = np.random.default_rng(5)
+  q, v = random_states(limits, rng, 4)
+  n_steps = T.stop_horizon_steps(limits, DT)
+  f = jax.jit(jax.vmap(functools.partial(T.stop_torque_bounds, slide, limits, dt=DT,
+                                         num_steps=n_steps)))
+  lo, hi, _ = map(np.asarray, f(jnp.asarray(q), jnp.asarray(v)))
+  for i in range(4):
+    rlo, rhi = dense_reference(slide, limits, q[i], v[i], DT, n_steps)
+    assert np.all(lo[i] <= rlo) and np.all(rhi <= hi[i])
+    # and not loose: within a few percent of the range of the torques
+    assert np.max(hi[i] - rhi) < 0.05 * np.abs(rhi).max()
+
+
+def test_heavy_payload_constant_a_max_is_not_executable(payload):
+  """The certified ASB says safe for stops the motors cannot make; the torque check
+  refuses every stop the dense C reference finds infeasible, and accepts those the
+  reference finds clear by more than 3 % of the range."""
+  limits = payload.limits
+  tl = T.scene_torque_limits(payload)
+  rng = np.random.default_rng(11)
+  B = 24
+  q, v = random_states(limits, rng, B)
+  n_steps = T.stop_horizon_steps(limits, DT)
+  res = _torque_run(payload, limits, tl, q, v, n_steps)
+  asb = jax.jit(functools.partial(asb_check, payload, limits, dt=DT))(q, v)
+  tmax, tmin = np.asarray(tl.tau_max), np.asarray(tl.tau_min)
+  ref_margin = np.empty((B, 6))
+  for i in range(B):
+    rlo, rhi = dense_reference(payload, limits, q[i], v[i], DT, n_steps, points=3)
+    ref_margin[i] = np.minimum(tmax - rhi, rlo - tmin).min(axis=0)
+  ref_ok = (ref_margin >= 0).all(axis=1)
+  # never feasible where the motors cannot (the safety property)
+  assert not np.any(res.feasible & ~ref_ok)
+  assert np.all(res.margin[res.feasible] <= ref_margin[res.feasible])
+  # the declared a_max is optimistic: the ASB certifies stops that are not executable
+  fooled = np.asarray(asb.safe) & ~ref_ok
+  assert fooled.sum() >= 2
+  assert np.all(res.reason[~ref_ok] == Reason.TORQUE_LIMIT)
+  # tight: clear by 3 % of the range -> feasible
+  clear = (ref_margin > 0.03 * tmax).all(axis=1)
+  assert clear.sum() >= 5 and np.all(res.feasible[clear])
+  assert 0 < ref_ok.sum() < B
+  # the violated joint is one the reference finds short of torque
+  for i in np.flatnonzero(~ref_ok):
+    assert ref_margin[i, res.violation_joint[i]] < 0.03 * tmax[res.violation_joint[i]]
+  # the combined check: not safe, torque_limit, for exactly the fooled stops
+  both = jax.jit(functools.partial(T.asb_torque_check, payload, limits, dt=DT,
+                                   torque_limits=tl, torque_steps=n_steps))(q, v)
+  r = np.asarray(both.result.reason)
+  np.testing.assert_array_equal(np.asarray(both.asb.reason), np.asarray(asb.reason))
+  assert np.all(r[fooled] == Reason.TORQUE_LIMIT) and not np.any(np.asarray(both.result.safe)[~ref_ok])
+  np.testing.assert_array_equal(np.asarray(both.result.safe), np.asarray(asb.safe) & res.feasible)
+  i = int(np.flatnonzero(fooled)[0])
+  assert "not safe: torque_limit at joint" in describe_result(payload, both.result, i)
+
+
+def test_gravity_free_arm_brakes_within_range():
+  """Without gravity the same payload arm at low speed needs only the braking torques;
+  they are bounded, and a stop from rest needs none (margin = the range)."""
+  scene = Scene.from_mjcf(payload_arm_xml(gravity=False))
+  limits = scene.limits
+  tl = T.scene_torque_limits(scene)
+  rng = np.random.default_rng(2)
+  q, v = random_states(limits, rng, 3, speed=0.3)
+  v[0] = 0.0
+  n_steps = T.stop_horizon_steps(limits, DT)
+  res = _torque_run(scene, limits, tl, q, v, n_steps)
+  assert res.feasible.all()
+  np.testing.assert_allclose(res.margin[0], np.asarray(tl.tau_max), rtol=1e-12)
+  for i in (1, 2):
+    rlo, rhi = dense_reference(scene, limits, q[i], v[i], DT, n_steps, points=3)
+    ref = np.minimum(np.asarray(tl.tau_max) - rhi, rlo - np.asarray(tl.tau_min)).min(axis=0)
+    assert np.all(res.margin[i] <= ref) and np.all(res.margin[i] > ref - 0.05 * np.asarray(tl.tau_max))
+
+
+def test_float32_is_conservative(slide):
+  limits = slide.limits
+  tl = T.scene_torque_limits(slide)
+  rng = np.random.default_rng(8)
+  q, v = random_states(limits, rng, 4)
+  n_steps = T.stop_horizon_steps(limits, DT)
+  r64 = _torque_run(slide, limits, tl, q, v, n_steps)
+  r32 = _torque_run(slide, limits, tl, q, v, n_steps, jnp.float32)
+  assert r32.margin.dtype == np.float32
+  assert np.all(r32.margin <= r64.margin + 1e-9)
+  assert np.all(r32.margin > r64.margin - 1e-3 * np.asarray(tl.tau_max))
+
+
+def test_bad_states_are_not_feasible_and_bad_arguments_are_refused(slide):
+  limits = slide.limits
+  tl = T.scene_torque_limits(slide)
+  n_steps = T.stop_horizon_steps(limits, DT)
+  q = np.zeros((4, 2))
+  v = np.array([[np.nan, 0], [0.0, 1.6], [0.3, 0.5], [0.0, 0.0]])
+  res = _torque_run(slide, limits, tl, q, v, n_steps)
+  assert list(res.reason[:2]) == [Reason.NON_FINITE_INPUT, Reason.INITIAL_VELOCITY_LIMIT]
+  assert not res.feasible[:2].any() and np.isnan(res.margin[:2]).all()
+  short = _torque_run(slide, limits, tl, q, v, 3)
+  assert short.reason[2] == Reason.HORIZON_EXCEEDED and short.reason[3] == Reason.SAFE
+  # a range too small to hold the arm at rest
+  weak = TorqueLimits.create([400.0, 1.0], names=slide.joint_names)
+  res = _torque_run(slide, limits, weak, q, v, n_steps)
+  assert np.all(res.reason[2:] == Reason.TORQUE_LIMIT) and np.all(res.violation_joint[2:] == 1)
+  assert np.all(res.violation_time[2:] == 0.0)
+  with pytest.raises(ValueError, match="torque_limits have 1 joints, the scene has 2"):
+    T.torque_check(slide, limits, TorqueLimits.create([1.0]), q, v, DT)
+  with pytest.raises(ValueError, match="torque_limits must be a TorqueLimits"):
+    T.torque_check(slide, limits, [1.0, 2.0], q, v, DT)
+  with pytest.raises(ValueError, match="steps_per_box"):
+    T.torque_check(slide, limits, tl, q, v, DT, steps_per_box=0)
+  with pytest.raises(ValueError, match="dt"):
+    T.torque_check(slide, limits, tl, q, v, -1.0)
+  with pytest.raises(ValueError, match="no torque limit"):
+    T.asb_torque_check(Scene.from_mjcf(SLIDE_XML.format(g=-9.81, tau="1 1").replace(
+        '<numeric name="jaxsafe/tau_max" data="1 1"/>', ""), joints=["lift", "swing"]),
+        limits, q, v, DT)
