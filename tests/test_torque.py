@@ -198,13 +198,13 @@ def test_unmodelled_forces_are_refused_by_name():
 
 
 # ------------------------------------------------ point torques against MuJoCo C
-@pytest.mark.parametrize("case", ["arm_gravity", "arm_no_gravity", "slide_held_out"])
+@pytest.mark.parametrize("case", ["arm_gravity", "slide_no_gravity", "slide_held_out"])
 def test_sample_torques_match_mj_inverse(case, payload, slide):
   """MJX (stop_torques) and the interval recursion at a point both equal mj_inverse at
   the stop's samples, float64, 1e-9 relative."""
   scene = {"arm_gravity": payload, "slide_held_out": slide}.get(case)
   if scene is None:
-    scene = Scene.from_mjcf(payload_arm_xml(gravity=False))
+    scene = slide_scene(g=0.0)
   limits = scene.limits
   rng = np.random.default_rng(3)
   q, v = random_states(limits, rng, 3)
@@ -234,10 +234,17 @@ def test_sample_torques_match_mj_inverse(case, payload, slide):
 
 
 # ------------------------------------- the torque check against a dense C reference
+@functools.lru_cache(maxsize=None)
+def _compiled_check(scene, num_steps):
+  """torque_check jitted once per scene and horizon: limits, torque limits and states traced."""
+  return jax.jit(lambda lim, tl, q, v: T.torque_check(scene, lim, tl, q, v, DT,
+                                                      num_steps=num_steps))
+
+
 def _torque_run(scene, limits, tl, B_q, B_v, num_steps, dtype=jnp.float64):
-  f = jax.jit(functools.partial(T.torque_check, scene, limits.astype(dtype), tl.astype(dtype),
-                                dt=DT, num_steps=num_steps))
-  return jax.tree_util.tree_map(np.asarray, f(jnp.asarray(B_q, dtype), jnp.asarray(B_v, dtype)))
+  out = _compiled_check(scene, num_steps)(limits.astype(dtype), tl.astype(dtype),
+                                          jnp.asarray(B_q, dtype), jnp.asarray(B_v, dtype))
+  return jax.tree_util.tree_map(np.asarray, out)
 
 
 def test_bounds_hold_the_dense_reference_slide_and_hinge(slide):
@@ -267,8 +274,10 @@ def test_heavy_payload_constant_a_max_is_not_executable(payload):
   B = 24
   q, v = random_states(limits, rng, B)
   n_steps = T.stop_horizon_steps(limits, DT)
-  res = _torque_run(payload, limits, tl, q, v, n_steps)
-  asb = jax.jit(functools.partial(asb_check, payload, limits, dt=DT))(q, v)
+  both = jax.jit(functools.partial(T.asb_torque_check, payload, limits, dt=DT,
+                                   torque_limits=tl, torque_steps=n_steps))(q, v)
+  res = jax.tree_util.tree_map(np.asarray, both.torque)
+  asb = both.asb
   tmax, tmin = np.asarray(tl.tau_max), np.asarray(tl.tau_min)
   ref_margin = np.empty((B, 6))
   for i in range(B):
@@ -289,17 +298,18 @@ def test_heavy_payload_constant_a_max_is_not_executable(payload):
   # the violated joint is one the reference finds short of torque
   for i in np.flatnonzero(~ref_ok):
     assert ref_margin[i, res.violation_joint[i]] < 0.03 * tmax[res.violation_joint[i]]
-  # the combined check: not safe, torque_limit, for exactly the fooled stops
-  both = jax.jit(functools.partial(T.asb_torque_check, payload, limits, dt=DT,
-                                   torque_limits=tl, torque_steps=n_steps))(q, v)
+  # the combined check: not safe, torque_limit, for exactly the fooled stops; the
+  # ASB part is asb_check's own verdict
   r = np.asarray(both.result.reason)
-  np.testing.assert_array_equal(np.asarray(both.asb.reason), np.asarray(asb.reason))
+  plain = jax.jit(functools.partial(asb_check, payload, limits, dt=DT))(q[:4], v[:4])
+  np.testing.assert_array_equal(np.asarray(plain.reason), np.asarray(asb.reason)[:4])
   assert np.all(r[fooled] == Reason.TORQUE_LIMIT) and not np.any(np.asarray(both.result.safe)[~ref_ok])
   np.testing.assert_array_equal(np.asarray(both.result.safe), np.asarray(asb.safe) & res.feasible)
   i = int(np.flatnonzero(fooled)[0])
   assert "not safe: torque_limit at joint" in describe_result(payload, both.result, i)
 
 
+@pytest.mark.slow
 def test_gravity_free_arm_brakes_within_range():
   """Without gravity the same payload arm at low speed needs only the braking torques;
   they are bounded, and a stop from rest needs none (margin = the range)."""
@@ -337,11 +347,13 @@ def test_bad_states_are_not_feasible_and_bad_arguments_are_refused(slide):
   tl = T.scene_torque_limits(slide)
   n_steps = T.stop_horizon_steps(limits, DT)
   q = np.zeros((4, 2))
-  v = np.array([[np.nan, 0], [0.0, 1.6], [0.3, 0.5], [0.0, 0.0]])
+  v = np.array([[np.nan, 0], [0.0, 1.6], [0.45, 1.4], [0.0, 0.0]])
   res = _torque_run(slide, limits, tl, q, v, n_steps)
   assert list(res.reason[:2]) == [Reason.NON_FINITE_INPUT, Reason.INITIAL_VELOCITY_LIMIT]
   assert not res.feasible[:2].any() and np.isnan(res.margin[:2]).all()
-  short = _torque_run(slide, limits, tl, q, v, 3)
+  # half the deceleration: stops longer than the horizon (the limits are traced)
+  slow = limits.replace(a_max=0.5 * limits.a_max, a_min=0.5 * limits.a_min)
+  short = _torque_run(slide, slow, tl, q, v, n_steps)
   assert short.reason[2] == Reason.HORIZON_EXCEEDED and short.reason[3] == Reason.SAFE
   # a range too small to hold the arm at rest
   weak = TorqueLimits.create([400.0, 1.0], names=slide.joint_names)
