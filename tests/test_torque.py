@@ -372,3 +372,27 @@ def test_bad_states_are_not_feasible_and_bad_arguments_are_refused(slide):
     T.asb_torque_check(Scene.from_mjcf(SLIDE_XML.format(g=-9.81, tau="1 1").replace(
         '<numeric name="jaxsafe/tau_max" data="1 1"/>', ""), joints=["lift", "swing"]),
         limits, q, v, DT)
+
+
+@pytest.mark.slow
+def test_feasible_deceleration_scale_is_certified_and_torque_feasible(slide):
+  """The scale found per state makes a stop the check and the dense C reference accept;
+  a state whose declared a_max is infeasible gets a scale below 1."""
+  limits = slide.limits
+  tl = TorqueLimits.create([300.0, 25.0], names=slide.joint_names)
+  q, v = random_states(limits, np.random.default_rng(0), 8)
+  n_steps = T.stop_horizon_steps(limits, DT, 0.25)
+  scale = np.asarray(jax.jit(functools.partial(
+      T.feasible_deceleration_scale, slide, limits, tl, dt=DT, low=0.25, high=2.0,
+      iterations=8, num_steps=n_steps))(q, v))
+  declared = _torque_run(slide, limits, tl, q, v, n_steps)
+  assert np.all(scale[declared.feasible] >= 1.0)
+  reduced = np.flatnonzero(~declared.feasible & (scale > 0))
+  assert len(reduced) >= 1 and np.all(scale[reduced] < 1)
+  for i in np.flatnonzero(scale > 0):
+    lim = limits.replace(a_max=limits.a_max * scale[i], a_min=limits.a_min * scale[i])
+    # the batch's shape (one compile): state i in every row
+    rows = np.zeros(len(q), int) + i
+    assert _torque_run(slide, lim, tl, q[rows], v[rows], n_steps).feasible.all()
+    rlo, rhi = dense_reference(slide, lim, q[i], v[i], DT, n_steps, points=3)
+    assert np.all(rhi <= np.asarray(tl.tau_max)) and np.all(rlo >= np.asarray(tl.tau_min))

@@ -50,7 +50,7 @@ from jaxsafe.scene import Scene
 
 __all__ = ["TorqueModel", "torque_model", "scene_torque_limits", "TorqueResult",
            "torque_check", "stop_torques", "stop_torque_bounds", "TorqueAsbResult",
-           "asb_torque_check"]
+           "asb_torque_check", "feasible_deceleration_scale"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -356,3 +356,67 @@ def asb_torque_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   tq = torque_check(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps=torque_steps,
                     steps_per_box=steps_per_box)
   return TorqueAsbResult(_merge(res, tq), tq, res)
+
+
+def feasible_deceleration_scale(scene: Scene, limits: JointLimits, torque_limits: TorqueLimits,
+                                q, qdot, dt, *, low: float = 0.1, high: float = 1.0,
+                                iterations: int = 10, steps_per_box: int = 1,
+                                num_steps: int | None = None):
+  """What a_max may a user declare? A torque-feasible deceleration scale per state.
+
+  For each state, bisection on ``s`` in ``[low, high]``: the stop (32) with the
+  accelerations ``s a_max`` and ``s a_min`` is torque-checked
+  (:func:`torque_check`, certified) at each trial ``s``. The returned ``s`` is
+  certified feasible for that state's stop (0 where not even ``low`` is).
+  Feasibility need not be monotone in ``s`` (a slower stop rests elsewhere):
+  the result is a certified feasible scale, within ``(high - low) / 2^iterations``
+  of the largest feasible one where it is; not proved the largest otherwise.
+  ``min`` over a set of states gives a scale for every stop from it:
+  ``s * limits.a_max`` is then an a_max the motors can make from each state.
+
+  Args:
+    scene, limits, torque_limits, q, qdot, dt: as :func:`torque_check` (q, qdot (B, n)).
+    low, high: the bracket, ``0 < low < high`` (concrete); the horizon covers the
+      slowest stop, at ``low``.
+    iterations: bisection steps (static).
+    steps_per_box: as :func:`torque_check`.
+    num_steps: the horizon (static); default :func:`stop_horizon_steps` at
+      ``alpha = low`` (concrete limits and dt: pass it under ``jit``).
+
+  Returns:
+    (B,) scale per state (0: not feasible at ``low``).
+  """
+  who = "feasible_deceleration_scale"
+  _check_torque_arguments(who, scene, limits, torque_limits, q, qdot, dt, 1.0, num_steps,
+                          steps_per_box)
+  validation.real_scalar("low", low, who, low=0.0, low_open=True)
+  validation.real_scalar("high", high, who, low=float(low), low_open=True)
+  validation.integer("iterations", iterations, who, low=0, high=64)
+  if num_steps is None:
+    num_steps = stop_horizon_steps(limits, dt, float(low))
+  dtype = limits.dtype
+  q, qdot = jnp.asarray(q, dtype), jnp.asarray(qdot, dtype)
+
+  def feasible(scale):
+    def one(q0, v0, s):
+      lim = dataclasses.replace(limits, a_max=limits.a_max * s, a_min=limits.a_min * s)
+      return _check_one(scene, lim, torque_limits, q0, v0, dt, 1.0, num_steps,
+                        steps_per_box).feasible
+    return jax.vmap(one)(q, qdot, scale)
+
+  B = q.shape[0]
+  lo = jnp.full(B, low, dtype)
+  hi = jnp.full(B, high, dtype)
+
+  # one check per pass (one compiled copy): pass 0 tries high, pass 1 low, then bisection
+  def step(i, c):
+    a, b, ok_hi, ok_lo = c
+    trial = jnp.where(i == 0, hi, jnp.where(i == 1, lo, 0.5 * (a + b)))
+    ok = feasible(trial)
+    bisect = i >= 2
+    return (jnp.where(bisect & ok, trial, a), jnp.where(bisect & ~ok, trial, b),
+            jnp.where(i == 0, ok, ok_hi), jnp.where(i == 1, ok, ok_lo))
+
+  no = jnp.zeros(B, bool)
+  a, _, ok_hi, ok_lo = jax.lax.fori_loop(0, iterations + 2, step, (lo, hi, no, no))
+  return jnp.where(ok_hi, hi, jnp.where(ok_lo, a, 0.0))
