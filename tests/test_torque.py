@@ -396,3 +396,23 @@ def test_feasible_deceleration_scale_is_certified_and_torque_feasible(slide):
     assert _torque_run(slide, lim, tl, q[rows], v[rows], n_steps).feasible.all()
     rlo, rhi = dense_reference(slide, lim, q[i], v[i], DT, n_steps, points=3)
     assert np.all(rhi <= np.asarray(tl.tau_max)) and np.all(rlo >= np.asarray(tl.tau_min))
+
+
+@pytest.mark.slow
+def test_torque_margin_figure_has_units_legend_and_the_margin(slide):
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  from jaxsafe.plotting_torque import plot_stop_torques
+  limits = slide.limits
+  tl = T.scene_torque_limits(slide)
+  fig = plot_stop_torques(slide, limits, tl, [0.1, 0.2], [0.4, -1.2], DT)
+  axes = [a for a in fig.axes if a.get_visible()]
+  assert len(axes) == 2
+  assert axes[0].get_ylabel() == "joint torque [N]" and axes[1].get_ylabel() == "joint torque [N m]"
+  assert all(a.get_xlabel() == "time along the stop [s]" for a in axes)
+  assert axes[0].get_title().startswith("lift: margin ≥ ")
+  texts = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+  assert any("certified enclosure" in t for t in texts) and any("range" in t for t in texts)
+  assert "certified feasible" in fig._suptitle.get_text()
+  plt.close(fig)

@@ -50,7 +50,7 @@ from jaxsafe.scene import Scene
 
 __all__ = ["TorqueModel", "torque_model", "scene_torque_limits", "TorqueResult",
            "torque_check", "stop_torques", "stop_torque_bounds", "TorqueAsbResult",
-           "asb_torque_check", "feasible_deceleration_scale"]
+           "asb_torque_check", "feasible_deceleration_scale", "box_margins"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -171,6 +171,15 @@ def stop_torque_bounds(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0
   return lo, hi, jnp.arange(nb) * steps_per_box * dt
 
 
+def box_margins(tau_lo, tau_hi, torque_limits: TorqueLimits):
+  """Per box and joint, the certified margin ``min(tau_max - tau_hi, tau_lo - tau_min)``
+  (NaN stays NaN: never a margin)."""
+  dtype = tau_lo.dtype
+  tmin = jnp.asarray(torque_limits.tau_min, dtype)
+  tmax = jnp.asarray(torque_limits.tau_max, dtype)
+  return jnp.minimum(tmax - tau_hi, tau_lo - tmin)
+
+
 def _check_one(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, steps_per_box):
   """TorqueResult fields of ONE candidate."""
   dtype = limits.dtype
@@ -189,9 +198,7 @@ def _check_one(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, step
   lo, hi, t0 = stop_torque_bounds(scene, limits, q_s, qdot_s, dt_s, alpha_s,
                                   num_steps=num_steps, steps_per_box=steps_per_box)
   t0 = t0.astype(dtype)
-  tmin = jnp.asarray(torque_limits.tau_min, dtype)
-  tmax = jnp.asarray(torque_limits.tau_max, dtype)
-  box_margin = jnp.minimum(tmax - hi, lo - tmin)          # (NB, n); NaN stays NaN
+  box_margin = box_margins(lo, hi, torque_limits)
   bad = ~(box_margin >= 0)                                  # NaN: not feasible
   margin = jnp.min(box_margin, axis=0)
   margin = jnp.where(jnp.any(jnp.isnan(box_margin), axis=0), jnp.nan, margin)
