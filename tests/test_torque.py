@@ -416,3 +416,30 @@ def test_torque_margin_figure_has_units_legend_and_the_margin(slide):
   assert any("certified enclosure" in t for t in texts) and any("range" in t for t in texts)
   assert "certified feasible" in fig._suptitle.get_text()
   plt.close(fig)
+
+
+def test_cli_torque_without_limits_is_one_line_error(tmp_path, capsys):
+  from jaxsafe import cli
+  rc = cli.main(["asb-check", "--scene", "plane", "--torque", "--out", str(tmp_path / "o")])
+  err = capsys.readouterr().err
+  assert rc == 2 and "Traceback" not in err
+  assert "--torque: torque_limits_from_model: no torque limit for joints ['j1_azimuth'" in err
+  rc = cli.main(["asb-check", "--scene", "plane", "--tau-max", "5", "--out", str(tmp_path / "p")])
+  assert rc == 2 and "need --torque" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_cli_torque_on_the_payload_arm(tmp_path):
+  import json
+  from jaxsafe import cli
+  path = tmp_path / "payload.xml"
+  path.write_text(payload_arm_xml())
+  rc = cli.main(["asb-check", "--scene", str(path), "--torque", "--batch", "32", "--dt", "0.01",
+                 "--out", str(tmp_path / "out")])
+  assert rc == 0
+  summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+  assert set(summary["torque"]["smallest_margin_per_joint"]) == set(
+      Scene.from_mjcf(str(path)).joint_names)
+  data = np.load(tmp_path / "out" / "asb.npz")
+  assert data["torque_margin"].shape == (32, 6)
+  assert np.all(data["safe"] <= data["torque_feasible"])

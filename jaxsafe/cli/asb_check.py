@@ -59,6 +59,17 @@ def add_parser(sub):
   p.add_argument("--budget", type=int, default=48,
                  help="certified mode: distance evaluations per candidate; a candidate not "
                  "decided within them is undecided (not safe)")
+  p.add_argument("--torque", action="store_true",
+                 help="also certify that the stop's joint torques stay inside the actuators' "
+                 "range (jaxsafe.asb.torque; limits from the model's actuators, joint "
+                 "actuatorfrcrange or <numeric name=\"jaxsafe/tau_max\">, or --tau-max): a "
+                 "stop the motors cannot make is not safe, reason torque_limit")
+  p.add_argument("--tau-max", type=float, nargs="+", default=None, metavar="T",
+                 help="with --torque: torque limit [N m or N], one value or one per joint, "
+                 "intersected with the model's")
+  p.add_argument("--steps-per-box", type=int, default=1,
+                 help="with --torque: control periods per torque-enclosure box (more: faster, "
+                 "looser, still conservative)")
   p.add_argument("--seed", type=int, default=0, help="random seed of the candidates")
   p.add_argument("--float32", action="store_true",
                  help="compute in float32 (default: float64)")
@@ -73,6 +84,12 @@ def _check_options(args):
       check_option(option, v, low=0.0, low_open=low_open)
   if args.batch < 1:
     raise InputError(f"--batch must be >= 1, got {args.batch}")
+  for v in args.tau_max or ():
+    check_option("--tau-max", v, low=0.0, low_open=True)
+  if (args.tau_max is not None or args.steps_per_box != 1) and not args.torque:
+    raise InputError("--tau-max and --steps-per-box need --torque")
+  if args.steps_per_box < 1:
+    raise InputError(f"--steps-per-box must be >= 1, got {args.steps_per_box}")
   if args.seed < 0:
     raise InputError(f"--seed must be an integer >= 0, got {args.seed}")
   if args.states is not None and not os.path.isfile(args.states):
@@ -209,17 +226,41 @@ def run(args) -> int:
     print(f"jaxsafe asb-check: note: clearance e_c = 0 m ({clearance_source})", file=sys.stderr)
   num_steps = (asb.stop_horizon_steps(limits, args.dt, args.alpha)
                if args.mode == "sampled" else None)
-  # jitted here, at the edge; limits, dt, alpha and clearance stay traced
-  check = jax.jit(functools.partial(asb.asb_check, scene, mode=args.mode,
-                                    budget=args.budget, num_steps=num_steps))
-  t0 = time.perf_counter()
-  res = jax.block_until_ready(check(limits, q, qdot, args.dt, args.alpha, clearance))
-  elapsed = time.perf_counter() - t0
-  _write_outputs(args, out_dir, scene, q, qdot, res, clearance, clearance_source, elapsed)
+  torque = None
+  if args.torque:
+    from jaxsafe.asb import torque as asb_torque
+    tau_max = args.tau_max
+    if tau_max is not None and len(tau_max) not in (1, scene.n):
+      raise InputError(f"--tau-max takes one value or {scene.n} (one per joint) for joints "
+                       f"{scene.joint_names}, got {len(tau_max)}")
+    try:
+      torque_limits = asb_torque.scene_torque_limits(scene, tau_max=tau_max, dtype=limits.dtype)
+      asb_torque.torque_model(scene)
+    except ValueError as e:
+      raise InputError(f"--torque: {e}") from e
+    horizon = asb.stop_horizon_steps(limits, args.dt, args.alpha)
+    # jitted here, at the edge; limits, torque limits, dt, alpha and clearance stay traced
+    checked = jax.jit(functools.partial(
+        asb_torque.asb_torque_check, scene, mode=args.mode, budget=args.budget,
+        num_steps=num_steps, torque_steps=horizon, steps_per_box=args.steps_per_box))
+    t0 = time.perf_counter()
+    both = jax.block_until_ready(checked(limits, q, qdot, args.dt, args.alpha, clearance,
+                                         torque_limits=torque_limits))
+    elapsed = time.perf_counter() - t0
+    res, torque = both.result, both.torque
+  else:
+    check = jax.jit(functools.partial(asb.asb_check, scene, mode=args.mode,
+                                      budget=args.budget, num_steps=num_steps))
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(check(limits, q, qdot, args.dt, args.alpha, clearance))
+    elapsed = time.perf_counter() - t0
+  _write_outputs(args, out_dir, scene, q, qdot, res, clearance, clearance_source, elapsed,
+                 torque)
   return 0
 
 
-def _write_outputs(args, out_dir, scene, q, qdot, res, clearance, clearance_source, elapsed):
+def _write_outputs(args, out_dir, scene, q, qdot, res, clearance, clearance_source, elapsed,
+                   torque=None):
   import jax
   import matplotlib
   matplotlib.use("Agg")
@@ -233,9 +274,19 @@ def _write_outputs(args, out_dir, scene, q, qdot, res, clearance, clearance_sour
   summary.update(scene=args.scene, mode=args.mode, dt=args.dt, alpha=args.alpha,
                  clearance=clearance, clearance_source=clearance_source,
                  seconds_including_compile=elapsed)
+  extra = {}
+  if torque is not None:
+    margin = np.asarray(torque.margin)
+    summary["torque"] = {
+        "feasible": int(np.asarray(torque.feasible).sum()),
+        "steps_per_box": args.steps_per_box,
+        "smallest_margin_per_joint": {
+            name: (float(np.nanmin(margin[:, j])) if np.isfinite(margin[:, j]).any() else None)
+            for j, name in enumerate(scene.joint_names)}}
+    extra = {f"torque_{f}": np.asarray(v) for f, v in torque._asdict().items()}
   print(json.dumps(summary, indent=2))
   np.savez(os.path.join(out_dir, "asb.npz"), q=np.asarray(q), qdot=np.asarray(qdot),
-           **{f: np.asarray(v) for f, v in res._asdict().items()})
+           **{f: np.asarray(v) for f, v in res._asdict().items()}, **extra)
   fig = plot_asb_summary(res, clearance, scene=scene,
                          title=f"scene {args.scene}: {summary['safe']} of {summary['candidates']} "
                          f"stops safe, dt = {args.dt * 1e3:g} ms, alpha = {args.alpha:g}")
