@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsafe.asb import Reason, asb_check, describe_result
+from jaxsafe.asb import AsbResult, Reason, asb_check, describe_result
 from jaxsafe.asb import torque as T
 from jaxsafe.dynamics import interval as iv
 from jaxsafe.dynamics import rne
@@ -116,8 +116,9 @@ def c_torque(m, d, adr, dof, q, v, a):
 
 def dense_reference(scene, limits, q0, v0, dt, num_steps, points=6):
   """Per period k = 0..num_steps: (lo, hi) of the torques of the executed stop
-  (constant acceleration over the period, on the ramp from (q_k, qdot_k) and on
-  the samples' linear interpolation), by MuJoCo C at ``points`` times."""
+  (constant acceleration over the period; positions on the samples' linear
+  interpolation, on a ramp from (q_k, qdot_k), and on the one continuous ramp
+  from (q_0, qdot_0), which runs ahead of the samples), by MuJoCo C at ``points`` times."""
   m = rne.constraint_free_model(scene.mj_model)
   d = mujoco.MjData(m)
   adr, dof = scene.qpos_adr, m.jnt_dofadr[scene.joint_ids]
@@ -130,8 +131,10 @@ def dense_reference(scene, limits, q0, v0, dt, num_steps, points=6):
     qk, vk = qs[min(k, K)], vs[min(k, K)]
     vn = vs[min(k + 1, K)]
     a = (vn - vk) / dt
+    ramp = qk + 0.5 * dt * (vs[0] - vk)     # the continuous ramp's position at k dt
     for s in np.linspace(0.0, dt, points):
-      for q, v in ((qk + s * vk + 0.5 * s * s * a, vk + s * a), (qk + s * vn, vk + s * a)):
+      for q, v in ((qk + s * vk + 0.5 * s * s * a, vk + s * a), (qk + s * vn, vk + s * a),
+                   (ramp + s * vk + 0.5 * s * s * a, vk + s * a)):
         t = c_torque(m, d, adr, dof, q, v, a)
         lo[k], hi[k] = np.minimum(lo[k], t), np.maximum(hi[k], t)
   return lo, hi
@@ -340,6 +343,35 @@ def test_float32_is_conservative(slide):
   assert r32.margin.dtype == np.float32
   assert np.all(r32.margin <= r64.margin + 1e-9)
   assert np.all(r32.margin > r64.margin - 1e-3 * np.asarray(tl.tau_max))
+
+
+def test_merge_keeps_the_first_violation_and_never_a_safe_reason_when_not_safe():
+  B = 5
+  asb = AsbResult(
+      safe=np.array([True, True, True, False, False]),
+      reason=np.array([0, 0, 0, Reason.COLLISION, Reason.INITIAL_COLLISION], np.int32),
+      violation_time=np.array([np.inf, np.inf, np.inf, 0.5, 0.0]),
+      violation_pair=np.array([-1, -1, -1, 3, 2], np.int32),
+      violation_joint=np.full(B, -1, np.int32), certified_until=np.array([1, 1, 1, 0.4, 0.0]),
+      min_distance=np.ones(B), min_distance_pair=np.zeros(B, np.int32), min_margin=np.ones(B),
+      min_margin_pair=np.zeros(B, np.int32), stop_time=np.ones(B),
+      evaluations=np.ones(B, np.int32), undecided_pair=np.full(B, -1, np.int32),
+      undecided_time=np.full(B, np.inf))
+  tq = T.TorqueResult(
+      feasible=np.array([True, False, False, False, False]),
+      reason=np.array([0, Reason.TORQUE_LIMIT, Reason.HORIZON_EXCEEDED, Reason.TORQUE_LIMIT,
+                       Reason.TORQUE_LIMIT], np.int32),
+      violation_joint=np.array([-1, 2, -1, 1, 1], np.int32),
+      violation_time=np.array([np.inf, 0.3, np.inf, 0.2, 0.1]),
+      margin=np.zeros((B, 2)), margin_time=np.zeros((B, 2)))
+  r = jax.tree_util.tree_map(np.asarray, T._merge(asb, tq))
+  np.testing.assert_array_equal(r.safe, [True, False, False, False, False])
+  np.testing.assert_array_equal(r.reason, [0, Reason.TORQUE_LIMIT, Reason.HORIZON_EXCEEDED,
+                                           Reason.TORQUE_LIMIT, Reason.INITIAL_COLLISION])
+  assert np.all((r.reason == Reason.SAFE) == r.safe)
+  np.testing.assert_array_equal(r.violation_joint, [-1, 2, -1, 1, -1])
+  np.testing.assert_array_equal(r.violation_pair, [-1, -1, -1, -1, 2])
+  np.testing.assert_array_equal(r.certified_until, [1, 0.3, 0.0, 0.2, 0.0])
 
 
 def test_bad_states_are_not_feasible_and_bad_arguments_are_refused(slide):

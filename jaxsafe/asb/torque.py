@@ -10,10 +10,15 @@ a constant ``a_max`` can ask for more than the motors have.
 Continuous model checked. The stop's samples ``(q_k, qdot_k)`` are those of
 :func:`jaxsafe.deceleration.stop_state`; over the control period
 ``[k dt, (k+1) dt]`` the executed motion has the period's constant
-acceleration ``qddot_k = (qdot_{k+1} - qdot_k) / dt``, its velocity between
-``qdot_k`` and ``qdot_{k+1}`` and its position between ``q_k`` and
-``q_k + dt qdot_k``. That box holds both the paper's linear interpolation
-of the samples (Sect. 2) and a velocity ramp started at ``(q_k, qdot_k)``.
+acceleration ``qddot_k = (qdot_{k+1} - qdot_k) / dt`` and its velocity
+between ``qdot_k`` and ``qdot_{k+1}``. Its position lies in the hull of
+``q_k``, ``q_k + dt qdot_k`` and the velocity ramp's own positions: a motion
+whose velocity is linear between the samples' velocities runs ahead of the
+paper's positions (Sect. 2, ``q`` linear between samples) by
+``r_k = dt (qdot_0 - qdot_k) / 2`` at ``k dt``, so the box reaches
+``q_k + r_k + dt (qdot_k + qdot_{k+1}) / 2``. The box holds the paper's
+linear interpolation of the samples and the continuous ramp from
+``(q_0, qdot_0)`` alike.
 The torque is bounded over the WHOLE box by interval arithmetic
 (:func:`jaxsafe.dynamics.rne.torque_enclosure`, rounding included), so
 "feasible" holds for every state of every period, not only at the samples.
@@ -127,6 +132,8 @@ def _step_box(limits, q, qdot, dt, alpha, k):
   qa, va = deceleration.stop_state(limits, q, qdot, dt, k, alpha)
   _, vb = deceleration.stop_state(limits, q, qdot, dt, k + 1, alpha)
   qc = qa + dt * va
+  qr = qa + 0.5 * dt * (qdot - va)          # the velocity ramp's position at k dt
+  qe = qr + 0.5 * dt * (va + vb)            # and at (k + 1) dt
   kf = jnp.asarray(k, dtype)
   decel = jnp.maximum(-limits.a_min, limits.a_max) * alpha
   # closed-form errors: terms up to dt (k + 1) |qdot(0)| in q, |qdot(0)| + a dt in qdot
@@ -134,7 +141,9 @@ def _step_box(limits, q, qdot, dt, alpha, k):
   ev = sum_rounding_bound(dtype, qdot, qdot, decel * dt)
   acc = (vb - va) / dt
   ea = 2 * ev / dt
-  return (jnp.minimum(qa, qc) - eq, jnp.maximum(qa, qc) + eq,
+  q_lo = jnp.minimum(jnp.minimum(qa, qc), jnp.minimum(qr, qe))
+  q_hi = jnp.maximum(jnp.maximum(qa, qc), jnp.maximum(qr, qe))
+  return (q_lo - eq, q_hi + eq,
           jnp.minimum(va, vb) - ev, jnp.maximum(va, vb) + ev, acc - ea, acc + ea)
 
 
@@ -305,10 +314,11 @@ class TorqueAsbResult(NamedTuple):
 
   Attributes:
     result: the :class:`~jaxsafe.asb.verdict.AsbResult`, its verdict merged:
-      a stop the ASB certifies whose torque check fails is not safe with
-      reason TORQUE_LIMIT (``violation_joint``, ``violation_time`` the torque
-      check's), as is one whose torque violation comes before its collision or
-      joint-limit violation.
+      a stop the ASB certifies whose torque check fails is not safe with the
+      torque check's reason (TORQUE_LIMIT, with ``violation_joint`` and
+      ``violation_time`` the torque check's; HORIZON_EXCEEDED for a
+      ``torque_steps`` shorter than the stop), as is one whose torque
+      violation comes before its collision or joint-limit violation.
     torque: the :class:`TorqueResult` (None when ``torque=False``).
     asb: the ASB's own result, before merging.
   """
@@ -319,16 +329,22 @@ class TorqueAsbResult(NamedTuple):
 
 
 def _merge(asb: AsbResult, tq: TorqueResult) -> AsbResult:
+  """The ASB's verdict with the torque check's: a stop the ASB certifies whose torque
+  check fails (any reason) is not safe with the torque check's reason; a torque
+  violation before the ASB's definite violation is reported instead of it."""
   definite = (asb.reason == Reason.COLLISION) | (asb.reason == Reason.POSITION_LIMIT)
-  earlier = definite & (tq.violation_time < asb.violation_time)
-  use = (tq.reason == Reason.TORQUE_LIMIT) & (asb.safe | earlier)
+  torque_limit = tq.reason == Reason.TORQUE_LIMIT
+  earlier = definite & torque_limit & (tq.violation_time < asb.violation_time)
+  use = (asb.safe & ~tq.feasible) | earlier
+  # the torque check certifies nothing past its violation (or at all, for a start reason)
+  torque_until = jnp.where(torque_limit, tq.violation_time, 0.0)
   return asb._replace(
       safe=asb.safe & tq.feasible,
-      reason=jnp.where(use, Reason.TORQUE_LIMIT, asb.reason).astype(jnp.int32),
+      reason=jnp.where(use, tq.reason, asb.reason).astype(jnp.int32),
       violation_time=jnp.where(use, tq.violation_time, asb.violation_time),
       violation_pair=jnp.where(use, -1, asb.violation_pair).astype(jnp.int32),
       violation_joint=jnp.where(use, tq.violation_joint, asb.violation_joint).astype(jnp.int32),
-      certified_until=jnp.where(use, jnp.minimum(asb.certified_until, tq.violation_time),
+      certified_until=jnp.where(use, jnp.minimum(asb.certified_until, torque_until),
                                 asb.certified_until))
 
 
