@@ -196,7 +196,19 @@ def _stacked(plan: DynamicsPlan):
   axis = np.array([b.jnt_axis if b.joint >= 0 else np.array([0.0, 0.0, 1.0]) for b in bs])
   jpos = np.array([b.jnt_pos if h else np.zeros(3) for b, h in zip(bs, hinge)])
   K = np.array([_skew(a) for a in axis])
-  return dict(
+  rot = np.array([b.body_rot for b in bs])
+  pos = np.array([b.body_pos for b in bs])
+  ipos = np.array([b.ipos for b in bs])
+  irot = np.array([b.irot for b in bs])
+  inertia = np.array([b.inertia for b in bs])
+  prot = np.array([b.parent_rot for b in bs])
+  # products of model constants in float64 here: each is then one cast (iv.constant's radius)
+  derived = dict(
+      rot_K=rot @ K, rot_K2=rot @ K @ K, axis_p=np.einsum("bij,bj->bi", rot, axis),
+      anchor_p=pos + np.einsum("bij,bj->bi", rot, jpos), ipos_anchor=ipos - jpos,
+      inertia_body=irot @ (inertia[:, :, None] * np.transpose(irot, (0, 2, 1))),
+      acc_static=np.einsum("bji,j->bi", prot, -np.asarray(plan.gravity, float)))
+  return dict(derived,
       parent=np.array([b.parent for b in bs], np.int32),
       joint=np.array([max(b.joint, 0) for b in bs], np.int32),
       has=has, hinge=hinge, slide=has & ~hinge,
@@ -263,7 +275,6 @@ def _body_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
   nb = len(plan.bodies)
   C = lambda x: iv.constant(x, dtype)
   zero = lambda *shape: iv.point(jnp.zeros(shape, dtype))
-  minus_g = np.asarray(-plan.gravity, float)
 
   def forward(carry, x):
     w_all, a_all, acc_all = carry
@@ -273,7 +284,7 @@ def _body_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
     # a static parent: at rest, accelerating at -gravity (in its own frame)
     w_p = _where(static, zero(3), _index(w_all, pc))
     a_p = _where(static, zero(3), _index(a_all, pc))
-    acc_p = _where(static, C(x["parent_rot"].T @ minus_g), _index(acc_all, pc))
+    acc_p = _where(static, C(x["acc_static"]), _index(acc_all, pc))
     k = x["joint"]
     hinge, slide = x["hinge"], x["slide"]
     qk = iv.sub(_index(q, k), C(x["qpos0"]))
@@ -285,12 +296,12 @@ def _body_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
     axis, jpos = C(x["jnt_axis"]), C(x["jnt_pos"])
     # parent -> child rotation: body_rot (I + sin th K + (1 - cos th) K^2) (Rodrigues)
     Rb = C(x["body_rot"])
-    R = iv.add(iv.add(Rb, iv.mul(iv.sin(th), C(x["body_rot"] @ x["K"]))),
-               iv.mul(iv.sub(C(1.0), iv.cos(th)), C(x["body_rot"] @ x["K2"])))
+    R = iv.add(iv.add(Rb, iv.mul(iv.sin(th), C(x["rot_K"]))),
+               iv.mul(iv.sub(C(1.0), iv.cos(th)), C(x["rot_K2"])))
     Rt = iv.transpose(R)
     # the anchor A (a slide's: the body origin), in the parent frame, and its motion
-    u_p = C(x["body_rot"] @ x["jnt_axis"])
-    r_A = iv.add(C(x["body_pos"] + x["body_rot"] @ x["jnt_pos"]), iv.mul(u_p, disp))
+    u_p = C(x["axis_p"])
+    r_A = iv.add(C(x["anchor_p"]), iv.mul(u_p, disp))
     acc_A = iv.add(iv.add(acc_p, iv.cross(a_p, r_A)), iv.cross(w_p, iv.cross(w_p, r_A)))
     acc_A = iv.add(iv.add(acc_A, iv.scale(2.0, iv.cross(w_p, iv.mul(u_p, qd_s)))),
                    iv.mul(u_p, qdd_s))
@@ -306,7 +317,7 @@ def _body_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
     # Newton and Euler: com acceleration, inertia about the com in the body frame
     ipos = C(x["ipos"])
     acc_c = iv.add(iv.add(acc_b, iv.cross(a_b, ipos)), iv.cross(w_b, iv.cross(w_b, ipos)))
-    I = C(x["irot"] @ (x["inertia"][:, None] * x["irot"].T))
+    I = C(x["inertia_body"])
     force = iv.mul(C(x["mass"]), acc_c)
     moment = iv.add(iv.add(iv.matvec(I, a_b), iv.cross(w_b, iv.matvec(I, w_b))),
                     iv.cross(ipos, force))           # about the body origin
@@ -377,7 +388,7 @@ def _world_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
     # Rodrigues: R = B0 (I + sin th K + (1 - cos th) K^2) about the joint axis
     R = iv.add(iv.add(B0, iv.mul(iv.sin(th), iv.matmul(B0, C(x["K"])))),
                iv.mul(iv.sub(C(1.0), iv.cos(th)), iv.matmul(B0, C(x["K2"]))))
-    rho = iv.matvec(R, C(x["ipos"] - x["jnt_pos"]))      # c_b - A (hinge anchor A)
+    rho = iv.matvec(R, C(x["ipos_anchor"]))      # c_b - A (hinge anchor A)
     # r = c_b - c_p = R_p (body_pos - ipos_p) + B0 jnt_pos + R (ipos - jnt_pos) + u disp
     r = iv.add(iv.add(iv.matvec(R_p, C(x["base"])), iv.matvec(B0, C(x["jnt_pos"]))),
                iv.add(rho, iv.mul(u, disp)))
