@@ -69,11 +69,12 @@ from jaxsafe.distance import closed_form as cf
 from jaxsafe.distance import capsule_cylinder, convex, polytope
 from jaxsafe.distance import segment_cylinder as segcyl
 from jaxsafe.distance._types import GeomDistance
-from jaxsafe.distance.support import support
+from jaxsafe.distance.support import MeshHull, hull_radius, hull_vertices, support
 from jaxsafe.rounding import distance_rounding_bound
 
 __all__ = [
     "SUPPORTED_GEOM_TYPES",
+    "MeshHull",
     "GeomDistance",
     "geom_distance",
     "geom_clearance",
@@ -212,11 +213,17 @@ def kernel_types(type_a: int, type_b: int) -> tuple[int, int]:
 
   Equal to the pair's own types except that a sphere counts as a capsule
   where its partner is a plane, sphere or capsule (same distance:
-  the capsule's axis has length 0; evaluate with :func:`kernel_sizes`).
+  the capsule's axis has length 0; evaluate with :func:`kernel_sizes`), and
+  that a pair with a mesh (not a plane) is evaluated as mesh-mesh, its
+  primitive given as a ``MeshHull`` with ``params`` (zero vertices and its
+  Minkowski parts, ``jaxsafe.scene.hulls.hull_table``): one compiled kernel
+  for every such pair.
   Batched callers group pairs by these types: fewer distinct kernels to
   compile (a scene of spheres and capsules needs one, not four).
   """
   ta, tb = int(type_a), int(type_b)
+  if _MESH in (ta, tb) and _PLANE not in (ta, tb):
+    return _MESH, _MESH
   if ta == _SPHERE and tb in _SPHERE_AS_CAPSULE_PARTNERS:
     ta = _CAPSULE
   if tb == _SPHERE and ta in _SPHERE_AS_CAPSULE_PARTNERS:
@@ -370,6 +377,17 @@ def geom_clearance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b
                    mat_b, data_a, data_b)
 
 
+def _extent_size(type_id, size, data):
+  """The size whose norm scales a geom's rounding margin: a mesh's is its hull
+  radius (``geom_size`` of a mesh is not a bound of its vertices)."""
+  if int(type_id) == _MESH:
+    if data is None:
+      raise ValueError("a mesh geom needs its hull (data_a / data_b: a MeshHull or (K, 3) "
+                       "vertices in the geom frame)")
+    return hull_radius(data).astype(size.dtype)[None]
+  return size
+
+
 def _evaluate(kernel, swap, type_a, size_a, pos_a, mat_a, type_b, size_b, pos_b, mat_b,
               data_a, data_b) -> GeomDistance:
   """Casts, runs a canonical kernel, subtracts the rounding margin, NaN-guards."""
@@ -387,11 +405,15 @@ def _evaluate(kernel, swap, type_a, size_a, pos_a, mat_a, type_b, size_b, pos_b,
     res = kernel(sb, pb, mb, sa, pa, ma, data_b, data_a).swapped()
   else:
     res = kernel(sa, pa, ma, sb, pb, mb, data_a, data_b)
-  margin = distance_rounding_bound(sa, pa, sb, pb, int(type_a) == _PLANE,
-                                   int(type_b) == _PLANE)
+  margin = distance_rounding_bound(_extent_size(type_a, sa, data_a), pa,
+                                   _extent_size(type_b, sb, data_b), pb,
+                                   int(type_a) == _PLANE, int(type_b) == _PLANE)
   # non-finite inputs must never produce a finite (possibly "safe") distance
   finite = (jnp.all(jnp.isfinite(sa)) & jnp.all(jnp.isfinite(pa))
             & jnp.all(jnp.isfinite(ma)) & jnp.all(jnp.isfinite(sb))
             & jnp.all(jnp.isfinite(pb)) & jnp.all(jnp.isfinite(mb)))
+  for t, data in ((type_a, data_a), (type_b, data_b)):
+    if int(t) == _MESH:
+      finite = finite & jnp.all(jnp.isfinite(hull_vertices(data)))
   dist = jnp.where(finite, res.distance - margin, jnp.nan)
   return res._replace(distance=dist)

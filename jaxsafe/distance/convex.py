@@ -1,7 +1,8 @@
 """Signed distance of general convex pairs from exact support functions.
 
 Used for the pairs without a closed form or a structured kernel: cylinder vs
-box/cylinder and ellipsoid vs sphere/capsule/ellipsoid/cylinder/box
+box/cylinder, ellipsoid vs sphere/capsule/ellipsoid/cylinder/box, and a mesh
+(its convex hull, ``support.MeshHull``) vs every convex primitive and mesh
 (capsule-cylinder: ``capsule_cylinder``, which reuses :func:`circle_search`).
 
 For convex A, B the signed distance (negative = minus the penetration depth,
@@ -21,7 +22,8 @@ Search (fixed iteration counts, no data-dependent Python control flow):
      exact direction; shrunk copies separate in shallow penetration.
   2. Structural candidates: g is smooth except on the great circles
      perpendicular to "kink axes" (box axes, cylinder/capsule axes: the
-     support point jumps there) and at isolated points (cylinder caps). The
+     support point jumps there) and at isolated points (cylinder caps, a
+     hull's face normals: the separating axes of polytopes). The
      maximum is at the intersection of two circles (cross products of axes,
      face normals), on one circle (1-D search: 24 samples + golden section),
      or at a smooth point.
@@ -47,7 +49,7 @@ from jax import lax
 from jaxsafe.distance._types import GeomDistance
 from jaxsafe.distance._util import normalize
 from jaxsafe.distance.simplex import closest_simplex_point
-from jaxsafe.distance.support import support
+from jaxsafe.distance.support import hull_radius, support
 
 Array = jax.Array
 G = mujoco.mjtGeom
@@ -240,22 +242,42 @@ def circle_search(gfun, axis: Array, samples: int = CIRCLE_SAMPLES,
   return circ(best)
 
 
-def _kink_axes(geom_type: int, mat: Array) -> list[Array]:
-  """Axes u such that the support function kinks on the circle n.u = 0."""
-  if geom_type == int(G.mjGEOM_BOX):
+def _generic(geom_type: int, data) -> bool:
+  """A mesh shape with a primitive part (``MeshHull.params``): any convex geom."""
+  return geom_type == int(G.mjGEOM_MESH) and getattr(data, "params", None) is not None
+
+
+def _kink_axes(geom_type: int, mat: Array, data=None) -> list[Array]:
+  """Axes u such that the support function kinks on the circle n.u = 0 (a
+  shape with a primitive part: all three, as a box's)."""
+  if geom_type == int(G.mjGEOM_BOX) or _generic(geom_type, data):
     return [mat[:, 0], mat[:, 1], mat[:, 2]]
   if geom_type in (int(G.mjGEOM_CYLINDER), int(G.mjGEOM_CAPSULE)):
     return [mat[:, 2]]
   return []
 
 
-def _point_directions(geom_type: int, mat: Array) -> list[Array]:
-  """Isolated kinks/structural directions (cylinder caps, ellipsoid axes)."""
+def _point_directions(geom_type: int, mat: Array, data=None) -> list[Array]:
+  """Isolated kinks/structural directions (cylinder caps, ellipsoid axes, a
+  hull's face normals: (F, 3) in one entry)."""
   if geom_type == int(G.mjGEOM_CYLINDER):
     return [mat[:, 2]]
   if geom_type == int(G.mjGEOM_ELLIPSOID):
     return [mat[:, 0], mat[:, 1], mat[:, 2]]
-  return []
+  out = []
+  if _generic(geom_type, data):   # cylinder caps, ellipsoid axes
+    out = [mat[:, 0], mat[:, 1], mat[:, 2]]
+  if geom_type == int(G.mjGEOM_MESH) and hasattr(data, "normals"):
+    nrm = jnp.asarray(data.normals, mat.dtype)
+    out.append(nrm[:, 0:1] * mat[:, 0] + nrm[:, 1:2] * mat[:, 1] + nrm[:, 2:3] * mat[:, 2])
+  return out
+
+
+def _extent(geom_type: int, size: Array, data) -> Array:
+  """A length scale of a geom (its size norm; a mesh's hull radius)."""
+  if geom_type == int(G.mjGEOM_MESH):
+    return hull_radius(data).astype(size.dtype)
+  return jnp.sqrt(jnp.sum(size * size))
 
 
 def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
@@ -280,16 +302,16 @@ def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
   seeds = jax.vmap(lambda u: normalize(u, normalize(c0, z)))(v_all)
   n_gjk = seeds[0]
   # --- structural candidates: kink circles and their intersections
-  kinks = _kink_axes(ta, ma_) + _kink_axes(tb, mb_)
-  points = (_point_directions(ta, ma_) + _point_directions(tb, mb_) + [c0])
+  kinks = _kink_axes(ta, ma_, da) + _kink_axes(tb, mb_, db)
+  points = (_point_directions(ta, ma_, da) + _point_directions(tb, mb_, db) + [c0])
   for i in range(len(kinks)):
     for j in range(i + 1, len(kinks)):
       points.append(jnp.cross(kinks[i], kinks[j]))
-  for u in _kink_axes(ta, ma_)[:1] if ta != int(G.mjGEOM_BOX) else []:
-    points.append(c0 - (c0 @ u) * u)
-  for u in _kink_axes(tb, mb_)[:1] if tb != int(G.mjGEOM_BOX) else []:
-    points.append(c0 - (c0 @ u) * u)
-  P = jnp.stack(points)
+  for t, m_, d_ in ((ta, ma_, da), (tb, mb_, db)):   # c0 seen from a cylinder/capsule axis
+    axes = [m_[:, 2]] if _generic(t, d_) else _kink_axes(t, m_)[:1]
+    for u in axes if t != int(G.mjGEOM_BOX) else []:
+      points.append(c0 - (c0 @ u) * u)
+  P = jnp.concatenate([jnp.reshape(x, (-1, 3)) for x in points])
   P = jax.vmap(lambda d: normalize(d, z))(P)
   cands = [P, -P]
   if kinks:
@@ -312,7 +334,7 @@ def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
   # eps (possible since g <= sd) and take GJK's closest points; moved back,
   # they are the contact pair (also where support sets are not unique:
   # cylinder sides, box faces).
-  size_scale = jnp.sqrt(jnp.sum(sa_ * sa_)) + jnp.sqrt(jnp.sum(sb_ * sb_))
+  size_scale = _extent(ta, sa_, da) + _extent(tb, sb_, db)
   eps = WITNESS_GAP * size_scale
   shift = (jnp.maximum(-g, 0.0) + eps) * n
   xa, xb, _ = gjk(sup_a, lambda d: sup_b(d) + shift, c0 + shift)
@@ -338,3 +360,5 @@ def _kernel(ta, tb):
 _CONVEX = [int(G.mjGEOM_SPHERE), int(G.mjGEOM_CAPSULE), int(G.mjGEOM_ELLIPSOID),
            int(G.mjGEOM_CYLINDER), int(G.mjGEOM_BOX)]
 KERNELS = {(a, b): _kernel(a, b) for a in _CONVEX for b in _CONVEX if a <= b}
+_MESH = int(G.mjGEOM_MESH)
+KERNELS.update({(a, _MESH): _kernel(a, _MESH) for a in _CONVEX + [_MESH]})

@@ -50,6 +50,7 @@ __all__ = ["SceneDistances", "BodyClearances", "is_screened", "pair_values",
            "body_clearances", "obstacle_constraints"]
 
 _BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
+_MESH = int(mujoco.mjtGeom.mjGEOM_MESH)
 _CYLINDER = int(mujoco.mjtGeom.mjGEOM_CYLINDER)
 _SCREEN_ENV = {_CYLINDER, int(mujoco.mjtGeom.mjGEOM_ELLIPSOID)}
 _SCREEN_ROBOT = {int(mujoco.mjtGeom.mjGEOM_CAPSULE), _BOX}
@@ -182,6 +183,13 @@ def _vmapped(kernel, ta, tb):
   return jax.vmap(lambda sa, pa, ma, sb, pb, mb: kernel(ta, sa, pa, ma, tb, sb, pb, mb))
 
 
+def _vmapped_hulls(kernel, ta, tb, has_a, has_b):
+  """:func:`_vmapped` with per-pair mesh hulls (None for a geom that is no mesh)."""
+  def one(sa, pa, ma, sb, pb, mb, da, db):
+    return kernel(ta, sa, pa, ma, tb, sb, pb, mb, data_a=da, data_b=db)
+  return jax.vmap(one, in_axes=(0,) * 6 + (0 if has_a else None, 0 if has_b else None))
+
+
 def _kernel_groups(scene: Scene, clearance: bool, exact_per_group: int | None):
   """Static plan of :func:`pair_values`: (screened env groups, merged groups).
 
@@ -263,8 +271,15 @@ def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
     ra = scene.pair_robot_geom[idx]
     sa = jnp.asarray(size[scene.pairs[idx, 0]], dtype)
     sb = jnp.asarray(size[scene.pairs[idx, 1]], dtype)
-    res = _vmapped(kernel, ka, kb)(sa, gpos[ra], gmat[ra], sb, pose_pos[pose_b[idx]],
-                                   pose_mat[pose_b[idx]])
+    if _MESH in (ka, kb):   # hull rows share the pose table's numbering
+      hull = lambda rows, t: (jax.tree.map(lambda x: jnp.asarray(x[rows], dtype), scene.hulls)
+                              if t == _MESH else None)
+      res = _vmapped_hulls(kernel, ka, kb, hull(ra, ka) is not None, hull(ra, kb) is not None)(
+          sa, gpos[ra], gmat[ra], sb, pose_pos[pose_b[idx]], pose_mat[pose_b[idx]],
+          hull(ra, ka), hull(pose_b[idx], kb))
+    else:
+      res = _vmapped(kernel, ka, kb)(sa, gpos[ra], gmat[ra], sb, pose_pos[pose_b[idx]],
+                                     pose_mat[pose_b[idx]])
     out = jax.tree.map(lambda o, v: o.at[idx].set(v), out, res)
     evaluated = evaluated.at[idx].set(True)
   return out, evaluated

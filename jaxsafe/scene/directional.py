@@ -40,7 +40,8 @@ Environment pairs only (self pairs keep the local bound), and only the
 pairs far away are not the ones that hold a walk back; the rest keep the
 local bound). Support functions come in one closed form for every primitive
 (a Minkowski sum of a ball, a disc, a box and an ellipsoid,
-:func:`support_params`). Rounding:
+:func:`support_params`; a mesh: the box about its origin that contains its
+hull). Rounding:
 ``g`` loses 64 eps of the magnitudes involved (as the distance kernels,
 ``jaxsafe.rounding.distance_rounding_bound``), ``c_k`` the same per radian.
 """
@@ -55,6 +56,8 @@ import mujoco
 import numpy as np
 
 from jaxsafe.distance._util import mat_t_vec, normalize, small_sum
+from jaxsafe.distance.support import primitive_params
+from jaxsafe.scene.hulls import geom_hull
 from jaxsafe.scene.motion import rows_times
 
 __all__ = ["PAIRS_PER_GEOM", "DirectionalPlan", "directional_plan", "support_params",
@@ -110,28 +113,21 @@ class DirectionalPlan(NamedTuple):
   magnitude: np.ndarray
 
 
-def support_params(geom_type: int, size) -> np.ndarray:
-  """(8,) ``(ball radius, disc radius, box half sizes (3), ellipsoid radii (3))``.
-
-  Every primitive is a Minkowski sum of a ball, a disc in the local xy plane,
-  a box and an ellipsoid (sphere: ball; capsule: ball + box (0, 0, h);
-  cylinder: disc + box (0, 0, h); box; ellipsoid), so its support function is
-  the sum of theirs (:func:`support_value`).
+def support_params(geom_type: int, size, hull=None) -> np.ndarray:
+  """(8,) ``(ball radius, disc radius, box half sizes (3), ellipsoid radii (3))``
+  (``jaxsafe.distance.support.primitive_params``: every primitive is such a
+  Minkowski sum, so its support function is the sum of theirs,
+  :func:`support_value`). A mesh (``hull``: its (k, 3) hull vertices in the
+  geom frame) gets the box about the origin containing its hull, a superset:
+  the bound stays valid (g lower, c_k higher), only looser. Planes: zeros.
   """
-  size = np.asarray(size, float)
-  out = np.zeros(8)
-  if geom_type == _G.mjGEOM_SPHERE:
-    out[0] = size[0]
-  elif geom_type == _G.mjGEOM_CAPSULE:
-    out[0], out[4] = size[0], size[1]
-  elif geom_type == _G.mjGEOM_CYLINDER:
-    out[1], out[4] = size[0], size[1]
-  elif geom_type == _G.mjGEOM_BOX:
-    out[2:5] = size[:3]
-  elif geom_type == _G.mjGEOM_ELLIPSOID:
-    out[5:8] = size[:3]
-  elif geom_type != _PLANE:
-    raise ValueError(f"no support function for geom type {geom_type}")
+  if geom_type == _PLANE:
+    return np.zeros(8)
+  out = primitive_params(geom_type, size)
+  if geom_type == _G.mjGEOM_MESH:
+    if hull is None:
+      raise ValueError("a mesh geom needs its hull vertices")
+    out[2:5] = np.max(np.abs(hull), axis=0) * (1 + 1e-12)
   return out
 
 
@@ -154,10 +150,11 @@ def directional_plan(m: mujoco.MjModel, pairs, is_self, robot_geoms, pair_geom, 
   env_pos = env_pose[0][env[:, 1]].reshape(-1, 3)
   env_mat = env_pose[1][env[:, 1]].reshape(-1, 3, 3)
   plane_normal = np.where(is_plane[:, None], -env_mat[:, :, 2], 0.0)
-  env_params = np.array([support_params(t, m.geom_size[g]) for t, g in zip(env_types, env[:, 1])]
-                        ).reshape(-1, 8)
-  robot_params = np.array([support_params(m.geom_type[g], m.geom_size[g]) for g in robot_geoms]
-                          ).reshape(-1, 8)
+  hull = lambda g: geom_hull(m, g)[0] if m.geom_type[g] == _G.mjGEOM_MESH else None
+  env_params = np.array([support_params(t, m.geom_size[g], hull(g))
+                         for t, g in zip(env_types, env[:, 1])]).reshape(-1, 8)
+  robot_params = np.array([support_params(m.geom_type[g], m.geom_size[g], hull(g))
+                           for g in robot_geoms]).reshape(-1, 8)
   moves = np.asarray(geom_ancestor, bool)
   hinge = np.asarray(hinge, bool)
   earlier_hinge = (hinge[None, :, None] & np.asarray(downstream, bool)[None]

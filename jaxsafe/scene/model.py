@@ -35,6 +35,7 @@ from jaxsafe.scene import clearance as scene_clearance
 from jaxsafe.scene.custom import (check_numeric_names, limits_from_model, self_clearance,
                                   self_collision_switch)
 from jaxsafe.scene import directional as scene_directional
+from jaxsafe.scene import hulls as scene_hulls
 from jaxsafe.scene import kinematics as scene_kinematics
 from jaxsafe.scene import motion as scene_motion
 from jaxsafe.scene.pairs import (HINGE, find_pairs, find_self_pairs, joint_moves_body, object_name,
@@ -90,6 +91,10 @@ class Scene:
     directional: static data of the directional bound of the environment
       pairs (``jaxsafe.scene.directional``).
     source: the MJCF file, or None when loaded from a string or an MjModel.
+    hulls: None without mesh geoms in pairs; else ``MeshHull`` ``((G + E, K, 3),
+      (G + E, F, 3))`` of the robot geoms then the environment geoms of the
+      environment pairs (sorted ids), padded (``jaxsafe.scene.hulls.hull_table``):
+      the convex hull MuJoCo collides each mesh through, in its geom frame.
   """
 
   mj_model: mujoco.MjModel
@@ -118,6 +123,7 @@ class Scene:
   local_motion: scene_motion.LocalMotion
   directional: scene_directional.DirectionalPlan
   source: str | None
+  hulls: object
   _limits: JointLimits | None
   _limits_error: str | None
 
@@ -183,6 +189,9 @@ class Scene:
     geom_a = np.searchsorted(robot_geoms, pairs[:, 0])
     geom_b = np.where(is_self, np.searchsorted(robot_geoms, pairs[:, 1]), -1)
     geom_ancestor = ancestor[m.geom_bodyid[robot_geoms]]
+    pose_geoms = np.concatenate([robot_geoms, np.unique(env_pairs[:, 1])]).astype(int)
+    hulls = (scene_hulls.hull_table(m, pose_geoms)
+             if np.any(m.geom_type[pose_geoms] == scene_hulls.MESH) else None)
     L, travel_range = scene_motion.motion_bound(m, joint_ids, robot_geoms, ancestor)
     plane_factor = scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self)
     Lp = scene_motion.pair_motion_bound(L, geom_a, geom_b, geom_ancestor) * plane_factor
@@ -209,7 +218,7 @@ class Scene:
                geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
                self_clearance=self_clearance(m),
                kinematics_plan=plan, directional=directional,
-               source=source, _limits=limits, _limits_error=limits_error)
+               source=source, hulls=hulls, _limits=limits, _limits_error=limits_error)
 
   def __repr__(self) -> str:
     name = (os.path.basename(self.source) if self.source

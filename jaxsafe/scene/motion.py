@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from jaxsafe.distance._util import mat_vec, small_sum
+from jaxsafe.scene.hulls import MESH, enclosing_capsule, geom_hull, geom_radius
 from jaxsafe.scene.pairs import HINGE, SLIDE
 
 __all__ = ["motion_bound", "pair_motion_bound", "plane_pair_factors", "LocalMotion",
@@ -38,7 +39,8 @@ def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> tuple[n
   each of its hinge joints, twice the anchor offset ``|jnt_pos|`` (a rotation
   about an off-origin anchor moves the body origin by at most that much) and,
   for each slide joint, its largest displacement from ``qpos0``; finally
-  ``|geom_pos| + geom_rbound``. For a slide joint j the bound is 1.
+  ``|geom_pos| + geom_rbound`` (a mesh: its hull's largest vertex norm,
+  ``hulls.geom_radius``). For a slide joint j the bound is 1.
   Joints not in the robot are held at qpos0 but treated the same way.
 
   The slide displacements come from the model's ``jnt_range``: the bound holds
@@ -90,7 +92,7 @@ def motion_bound(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor) -> tuple[n
 
   for gi, g in enumerate(robot_geoms):
     b = m.geom_bodyid[g]
-    tail = np.linalg.norm(m.geom_pos[g]) + m.geom_rbound[g]
+    tail = np.linalg.norm(m.geom_pos[g]) + geom_radius(m, g)
     for k, jj in enumerate(joint_ids):
       if not ancestor[b, k]:
         continue
@@ -220,8 +222,10 @@ class LocalMotion(NamedTuple):
     hinge: (n,) bool, robot joint j is a hinge.
     moves: (G, n) bool, robot joint j moves robot geom g.
     offsets: (G, 2, 3) two points in geom g's frame whose convex hull, dilated
-      by ``radius``, contains the geom (a capsule's segment ends; else its centre twice).
-    radius: (G,) that dilation [m] (capsule and sphere radius, else ``geom_rbound``).
+      by ``radius``, contains the geom (a capsule's segment ends; a mesh's
+      enclosing capsule's, ``hulls.enclosing_capsule``; else its centre twice).
+    radius: (G,) that dilation [m] (capsule, sphere and enclosing-capsule
+      radius, else ``geom_rbound``).
     growth: (G, n, n) ``growth[g, j, k] = L[g, k]`` where robot joint k moves g
       and lies after hinge j on g's chain (it can move g's points relative to
       j's axis), else 0.
@@ -288,6 +292,8 @@ def local_motion(m: mujoco.MjModel, joint_ids, robot_geoms, ancestor, L, geom_a,
       radius[i] = m.geom_size[g, 0]
     elif t == sphere:
       radius[i] = m.geom_size[g, 0]
+    elif t == MESH:
+      offsets[i, 0], offsets[i, 1], radius[i] = enclosing_capsule(geom_hull(m, g)[0])
     else:
       radius[i] = m.geom_rbound[g]
   hinge = m.jnt_type[np.asarray(joint_ids)] == HINGE

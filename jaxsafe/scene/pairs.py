@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxsafe.geometry import geom_distance
+from jaxsafe.geometry import MeshHull, geom_distance
 
 __all__ = ["HINGE", "SLIDE", "object_name", "robot_joint_ids", "joint_moves_body",
            "find_pairs", "find_self_pairs", "pair_type_groups"]
@@ -43,8 +43,9 @@ HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
 SLIDE = int(mujoco.mjtJoint.mjJNT_SLIDE)
 BALL = int(mujoco.mjtJoint.mjJNT_BALL)
 _PLANE = int(mujoco.mjtGeom.mjGEOM_PLANE)
-_NO_DATA = {int(mujoco.mjtGeom.mjGEOM_MESH), int(mujoco.mjtGeom.mjGEOM_HFIELD),
-            int(mujoco.mjtGeom.mjGEOM_SDF)}
+_MESH = int(mujoco.mjtGeom.mjGEOM_MESH)
+# geom types no jaxsafe kernel evaluates (a mesh is its convex hull, as in MuJoCo)
+_NO_DATA = {int(mujoco.mjtGeom.mjGEOM_HFIELD), int(mujoco.mjtGeom.mjGEOM_SDF)}
 
 
 def object_name(m: mujoco.MjModel, objtype, i: int) -> str:
@@ -213,7 +214,7 @@ def pair_type_groups(m: mujoco.MjModel, pairs: np.ndarray, self_pairs: bool = Fa
   ``self_pairs``: both geoms are robot geoms (self pairs), else (robot, env).
 
   Raises:
-    ValueError: naming the geom, for a mesh/hfield/sdf collision geom, a plane
+    ValueError: naming the geom, for an hfield/sdf collision geom, a plane
       on the robot, or a pair of types that jaxsafe distances cannot evaluate.
   """
   G = mujoco.mjtObj.mjOBJ_GEOM
@@ -222,8 +223,8 @@ def pair_type_groups(m: mujoco.MjModel, pairs: np.ndarray, self_pairs: bool = Fa
       raise ValueError(
           f"collision geom {object_name(m, G, g)!r} has type "
           f"{mujoco.mjtGeom(m.geom_type[g]).name[7:].lower()}, which jaxsafe scenes do not "
-          "support (use sphere, capsule, box, cylinder, ellipsoid or plane primitives, or "
-          "make it visual with contype=conaffinity=0)")
+          "support (use sphere, capsule, box, cylinder, ellipsoid, plane or mesh geoms -- a "
+          "mesh counts as its convex hull --, or make it visual with contype=conaffinity=0)")
   for ga in np.unique(pairs if self_pairs else pairs[:, 0]):
     if m.geom_type[ga] == _PLANE:
       raise ValueError(f"geom {object_name(m, G, ga)!r}: a plane cannot be a robot geom")
@@ -248,8 +249,10 @@ def _kernel_error(type_a: int, type_b: int) -> str | None:
   kernel table decides at trace time: traced once per type pair and process (a
   trace costs ~0.1 s; a scene load used to repeat it for every group)."""
   z3 = jnp.zeros(3)
+  hull = lambda t: MeshHull(jnp.eye(4, 3), jnp.eye(3)) if t == _MESH else None
   try:
-    jax.eval_shape(lambda: geom_distance(type_a, z3, z3, jnp.eye(3), type_b, z3, z3, jnp.eye(3)))
+    jax.eval_shape(lambda: geom_distance(type_a, z3, z3, jnp.eye(3), type_b, z3, z3, jnp.eye(3),
+                                         data_a=hull(type_a), data_b=hull(type_b)))
   except ValueError as e:
     return str(e)
   return None
