@@ -212,15 +212,15 @@ def test_ball_joint_moving_robot_bodies_is_refused_unless_held_on_purpose():
 def test_unsupported_geom_raises_naming_it():
   xml = """
   <mujoco>
-    <asset><mesh name="tet" vertex="0 0 0 1 0 0 0 1 0 0 0 1"/></asset>
+    <asset><hfield name="ground" nrow="2" ncol="2" size="1 1 0.1 0.1"/></asset>
     <worldbody>
-      <geom name="rock" type="mesh" mesh="tet" pos="1 0 0"/>
+      <geom name="rock" type="hfield" hfield="ground" pos="1 0 0"/>
       <body name="l1"><joint name="a" axis="0 0 1"/>
         <geom name="arm" type="capsule" size="0.05" fromto="0 0 0 0.5 0 0"/></body>
     </worldbody>
   </mujoco>"""
-  with pytest.raises(ValueError, match="rock"):
-    Scene.from_mjcf(xml)
+  with pytest.raises(ValueError, match="rock.*hfield"):
+    Scene.from_mjcf(xml)   # (a mesh is its convex hull: tests/test_mesh.py)
 
 
 def test_missing_limits_raise_on_access(other_arm):

@@ -280,6 +280,49 @@ def _extent(geom_type: int, size: Array, data) -> Array:
   return jnp.sqrt(jnp.sum(size * size))
 
 
+EDGE_ROUNDS = 2
+
+
+def _has_edges(data) -> bool:
+  return getattr(data, "edges", None) is not None
+
+
+def _support_edges(mat: Array, data, n: Array) -> Array:
+  """(D (+3), 3) world edge directions at the support vertex along ``n`` (a shape with
+  a primitive part adds its three axes: a box's edges, a cylinder's axis)."""
+  v = jnp.asarray(data.vertices, n.dtype)
+  loc = mat.T @ n
+  i = jnp.argmax(v[:, 0] * loc[0] + v[:, 1] * loc[1] + v[:, 2] * loc[2])
+  e = jnp.asarray(data.edges, n.dtype)[i]
+  w = e[:, 0:1] * mat[:, 0] + e[:, 1:2] * mat[:, 1] + e[:, 2:3] * mat[:, 2]
+  if getattr(data, "params", None) is not None:
+    w = jnp.concatenate([w, mat.T])
+  return w
+
+
+def _edge_refinement(gfun, n, g, ma, da, mb, db, rounds: int = EDGE_ROUNDS):
+  """Polytope separating axes near ``n``: the cross products of the hull edges at the
+  two support vertices (edge-edge contacts, where g peaks on two kink circles) and
+  ``n`` projected onto each edge's kink circle, kept where g grows. Each round
+  starts from the best so far (a lower bound whatever it returns)."""
+  for _ in range(rounds):
+    ea = _support_edges(ma, da, n) if _has_edges(da) else jnp.zeros((0, 3), n.dtype)
+    eb = _support_edges(mb, db, -n) if _has_edges(db) else jnp.zeros((0, 3), n.dtype)
+    parts = []
+    if ea.shape[0] and eb.shape[0]:
+      parts.append(jnp.cross(ea[:, None, :], eb[None, :, :]).reshape(-1, 3))
+    e = jnp.concatenate([ea, eb])
+    parts.append(n - (e @ n)[:, None] * e / jnp.maximum(jnp.sum(e * e, axis=1), 1e-30)[:, None])
+    P = jax.vmap(lambda d: normalize(d, n))(jnp.concatenate(parts))
+    P = jnp.concatenate([P, -P])
+    gp = jax.vmap(gfun)(P)
+    k = jnp.argmax(gp)
+    better = gp[k] > g
+    n = jnp.where(better, P[k], n)
+    g = jnp.where(better, gp[k], g)
+  return _sg(n), _sg(g)
+
+
 def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
                     ) -> GeomDistance:
   """Signed distance of two convex geoms (see module docstring)."""
@@ -330,6 +373,8 @@ def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
   best = jnp.argmax(gall)
   n = _sg(allc[best])
   g = _sg(gall[best])
+  if _has_edges(da) or _has_edges(db):
+    n, g = _edge_refinement(gfun, n, g, ma_, da, mb_, db)
   # --- witness points: move b out along n until it clears a by a small gap
   # eps (possible since g <= sd) and take GJK's closest points; moved back,
   # they are the contact pair (also where support sets are not unique:

@@ -36,11 +36,15 @@ class MeshHull(NamedTuple):
       Minkowski sum of the hull and that primitive. One shape for every convex
       geom (a primitive: zero vertices and its params; a mesh: its hull and
       zero params), so that one compiled kernel serves every pair with a mesh.
+    edges: None, or (K, D, 3) the hull edges at each vertex (vectors to its
+      neighbours, padded with copies of one; zeros for a primitive): their
+      cross products are the polytopes' edge-edge separating axes.
   """
 
   vertices: Array
   normals: Array
   params: Array | None = None
+  edges: Array | None = None
 
 
 def primitive_params(geom_type: int, size) -> np.ndarray:

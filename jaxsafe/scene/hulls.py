@@ -73,6 +73,23 @@ def geom_hull(m: mujoco.MjModel, g: int) -> tuple[np.ndarray, np.ndarray]:
   return verts, normals
 
 
+def hull_edges(m: mujoco.MjModel, g: int) -> list[np.ndarray]:
+  """Per hull vertex of mesh geom ``g`` (the order of :func:`geom_hull`), the (d, 3)
+  vectors to its neighbours along the hull's edges, in the geom frame [m]."""
+  mesh = int(m.geom_dataid[g])
+  start, count = int(m.mesh_vertadr[mesh]), int(m.mesh_vertnum[mesh])
+  allv = np.asarray(m.mesh_vert[start:start + count], float)
+  ids, faces = _hull_ids(m, mesh)
+  nbr = {int(i): set() for i in ids}
+  for f in faces:
+    for k in range(3):
+      a, b = int(f[k]), int(f[(k + 1) % 3])
+      nbr.setdefault(a, set()).add(b)
+      nbr.setdefault(b, set()).add(a)
+  return [allv[sorted(nbr[int(i)])] - allv[int(i)] if nbr[int(i)] else np.zeros((1, 3))
+          for i in ids]
+
+
 def hull_radius_np(verts: np.ndarray) -> float:
   """Largest vertex norm of a hull (its extent about the geom origin) [m]."""
   return float(np.max(np.linalg.norm(np.asarray(verts, float), axis=1)))
@@ -90,6 +107,9 @@ def hull_table(m: mujoco.MjModel, geoms) -> MeshHull:
   hulls = [geom_hull(m, int(g)) if int(m.geom_type[g]) == MESH else None for g in geoms]
   K = max([1] + [len(h[0]) for h in hulls if h is not None])
   F = max([1] + [len(h[1]) for h in hulls if h is not None])
+  edges = [hull_edges(m, int(g)) if h is not None else None for g, h in zip(geoms, hulls)]
+  D = max([1] + [len(e) for es in edges if es is not None for e in es])
+  E = np.zeros((len(hulls), K, D, 3))
   V = np.zeros((len(hulls), K, 3))
   N = np.zeros((len(hulls), F, 3))
   N[:, :, 2] = 1.0
@@ -102,7 +122,10 @@ def hull_table(m: mujoco.MjModel, geoms) -> MeshHull:
     v, nrm = h
     V[i] = np.concatenate([v, np.repeat(v[:1], K - len(v), axis=0)])
     N[i] = np.concatenate([nrm, np.repeat(nrm[:1], F - len(nrm), axis=0)])
-  return MeshHull(V, N, P)
+    for k in range(K):   # padded vertices repeat vertex 0: its edges
+      e = edges[i][k if k < len(v) else 0]
+      E[i, k] = np.concatenate([e, np.repeat(e[:1], D - len(e), axis=0)])
+  return MeshHull(V, N, P, E)
 
 
 def enclosing_capsule(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
