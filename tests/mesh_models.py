@@ -64,7 +64,7 @@ def mesh_arm_xml(seed=0, links=3, extra=""):
   rock = cloud(rng, 16, (0.08, 0.06, 0.07))
   assets += f'<mesh name="rock" vertex="{vertex_attr(rock)}"/>'
   n = links
-  return f"""<mujoco><option><flag filterparent="disable"/></option>
+  return f"""<mujoco><compiler angle="radian"/><option><flag filterparent="disable"/></option>
   <asset>{assets}</asset>
   <custom><numeric name="jaxsafe/v_max" data="{' '.join(['1.5'] * n)}"/>
     <numeric name="jaxsafe/a_max" data="{' '.join(['4'] * n)}"/></custom>

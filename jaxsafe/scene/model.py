@@ -38,7 +38,7 @@ from jaxsafe.scene import directional as scene_directional
 from jaxsafe.scene import hulls as scene_hulls
 from jaxsafe.scene import kinematics as scene_kinematics
 from jaxsafe.scene import motion as scene_motion
-from jaxsafe.scene.pairs import (HINGE, find_pairs, find_self_pairs, joint_moves_body, object_name,
+from jaxsafe.scene.pairs import (HINGE, check_joint_equalities, find_pairs, find_self_pairs, joint_moves_body, object_name,
                                  pair_type_groups, robot_joint_ids)
 
 __all__ = ["Scene"]
@@ -169,6 +169,7 @@ class Scene:
   def _from_model(cls, m: mujoco.MjModel, joints, source=None, self_collision=None) -> "Scene":
     check_numeric_names(m)
     joint_ids = robot_joint_ids(m, joints)
+    check_joint_equalities(m, joint_ids)
     names = tuple(object_name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joint_ids)
     ancestor = joint_moves_body(m, joint_ids)
     is_robot = ancestor.any(axis=1)

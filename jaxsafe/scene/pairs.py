@@ -36,7 +36,8 @@ import numpy as np
 
 from jaxsafe.geometry import MeshHull, geom_distance
 
-__all__ = ["HINGE", "SLIDE", "object_name", "robot_joint_ids", "joint_moves_body",
+__all__ = ["HINGE", "SLIDE", "object_name", "robot_joint_ids", "check_joint_equalities",
+           "joint_moves_body",
            "find_pairs", "find_self_pairs", "pair_type_groups"]
 
 HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
@@ -93,6 +94,33 @@ def robot_joint_ids(m: mujoco.MjModel, joints) -> np.ndarray:
   if len(set(joint_ids)) != len(joint_ids):
     raise ValueError(f"joints {list(joints)} contain duplicates")
   return np.asarray(sorted(joint_ids), int)
+
+
+def check_joint_equalities(m: mujoco.MjModel, joint_ids) -> None:
+  """Refuses an active ``<equality joint=...>`` coupling that involves a robot joint.
+
+  The stop (32) moves every robot joint on its own; a coupled joint would follow
+  its leader in MuJoCo but not in the check, so such a model is refused by
+  name. A coupling between two held joints (not robot joints, both fixed at
+  ``qpos0``) is kept: e.g. a gripper's fingers, held by naming the arm joints
+  with ``joints=[...]``.
+
+  Raises:
+    ValueError: naming the equality and its joints.
+  """
+  robot = set(int(j) for j in joint_ids)
+  J = mujoco.mjtObj.mjOBJ_JOINT
+  for i in range(m.neq):
+    if m.eq_type[i] != int(mujoco.mjtEq.mjEQ_JOINT) or not m.eq_active0[i]:
+      continue
+    j1, j2 = int(m.eq_obj1id[i]), int(m.eq_obj2id[i])
+    if j1 in robot or (j2 >= 0 and j2 in robot):
+      names = [object_name(m, J, j) for j in (j1, j2) if j >= 0]
+      raise ValueError(
+          f"equality {object_name(m, mujoco.mjtObj.mjOBJ_EQUALITY, i)!r} couples joint(s) "
+          f"{', '.join(repr(n) for n in names)}, and robot joints must move independently in the "
+          "stop: name the robot joints with joints=[...] so that the coupled joints are held at "
+          "qpos0, or remove the coupling")
 
 
 def joint_moves_body(m: mujoco.MjModel, joint_ids: np.ndarray) -> np.ndarray:
