@@ -43,6 +43,12 @@ Pairs and methods (all exact up to rounding unless noted):
   general convex solver (``jaxsafe.distance.convex``): certified lower bound
   max_n g(n) found by GJK + structural search + ascent; measured within 1e-6 m
   (tests). About 100x costlier than the closed forms.
+* mesh (its convex hull, a :class:`MeshHull` as ``data_a``/``data_b``) vs
+  every convex primitive and mesh: the general convex solver, with the hull's
+  face normals and the edge-edge axes at the support vertices as candidates
+  (separated: exact; penetrating: a certified lower bound, exact for
+  mesh-mesh, measured within 1e-3 m otherwise, tests/test_mesh.py). Plane vs
+  mesh: the lowest hull vertex (closed form).
 * :func:`geom_clearance` only, capsule vs cylinder and capsule vs box:
   bisection on the convex, 1-Lipschitz point-solid signed distance along the
   capsule axis (``jaxsafe.distance.segment_cylinder``); exact unless the axis
@@ -51,7 +57,7 @@ Pairs and methods (all exact up to rounding unless noted):
 Rounding (float32 conservativeness): the returned distance is the computed one
 minus ``jaxsafe.rounding.distance_rounding_bound`` = ``64 * eps(dtype) * scale``
 where ``scale`` is the sum of the position norms and size norms of the two geoms
-(plane sizes excluded) plus 1 m; this bounds the floating-point error of the
+(plane sizes excluded; a mesh's size is its hull radius) plus 1 m; this bounds the floating-point error of the
 closed-form kernels, so a float32 distance is never larger than the exact one
 (tested against float64). In float64 the margin is ~1e-13 m.
 """

@@ -198,6 +198,10 @@ def scene_digest(scene: Scene) -> dict[str, str]:
                "geom_pos", "geom_quat", "geom_contype", "geom_conaffinity"):
     a = np.ascontiguousarray(getattr(m, name))
     h.update(name.encode() + a.dtype.str.encode() + str(a.shape).encode() + a.tobytes())
+  if m.nmesh:   # mesh hulls decide distances too (not hashed without meshes: digests unchanged)
+    for name in ("geom_dataid", "mesh_vert", "mesh_vertadr", "mesh_vertnum"):
+      a = np.ascontiguousarray(getattr(m, name))
+      h.update(name.encode() + a.dtype.str.encode() + str(a.shape).encode() + a.tobytes())
   # what decides a cell beyond the model: pairs, bounds and both clearances
   for a in (scene.pairs, scene.pair_is_self, scene.joint_ids, scene.motion_bound,
             scene.joint_travel_range, np.asarray(scene.clearance),
