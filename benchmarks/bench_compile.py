@@ -22,6 +22,12 @@ Examples::
   python benchmarks/bench_compile.py --out benchmarks/results/compile_cpu.json
   python benchmarks/bench_compile.py --xla-flags=--xla_cpu_use_fusion_emitters=false
   python benchmarks/bench_compile.py --only distances:cutterhead --groups
+  python benchmarks/bench_compile.py --scenes cutterhead models/scene_mesh_clutter.xml \
+      --functions distances asb_certified
+
+``--scenes`` takes bundled names or MJCF paths (relative to the repository).
+``--groups`` does not apply to scenes with mesh geoms (their pairs share one
+kernel with per-pair hulls).
 """
 
 from __future__ import annotations
@@ -69,7 +75,6 @@ def measure(function: str, scene_name: str, batch: int, grid: int, groups: bool)
 
   from jaxsafe import asb
   from jaxsafe.limits import JointLimits
-  from jaxsafe.scene import load_bundled_scene
   from jaxsafe.sweep import classify_joint_state
 
   out = {"function": function, "scene": scene_name, "loadavg_1min": os.getloadavg()[0]}
@@ -77,7 +82,7 @@ def measure(function: str, scene_name: str, batch: int, grid: int, groups: bool)
     if scene_name == "experiment1":
       limits = JointLimits.create(-1.0, 1.0, 1.5, 2.0, names=["joint"])
     else:
-      full = load_bundled_scene(scene_name).limits
+      full = _load(scene_name).limits
       limits = JointLimits.create(float(full.q_min[0]), float(full.q_max[0]),
                                   float(full.v_max[0]), float(full.a_max[0]), names=["joint"])
     q = jnp.linspace(float(limits.q_min[0]) - 0.1, float(limits.q_max[0]) + 0.1, grid)
@@ -87,7 +92,7 @@ def measure(function: str, scene_name: str, batch: int, grid: int, groups: bool)
     out.update(_timed_compile(grid_fn, (limits, q, v, jnp.float64(0.002))))
     out["grid"] = [grid, grid]
     return out
-  scene = load_bundled_scene(scene_name)
+  scene = _load(scene_name)
   limits = scene.limits
   out["pairs"] = scene.num_pairs
   if function == "distances":
@@ -105,6 +110,15 @@ def measure(function: str, scene_name: str, batch: int, grid: int, groups: bool)
   out.update(_timed_compile(fn, (limits, q, qdot, jnp.float64(0.002))))
   out["batch"] = batch
   return out
+
+
+def _load(scene_name):
+  """A bundled scene by name, or any MJCF file by path (e.g. models/scene_mesh_clutter.xml)."""
+  from jaxsafe.scene import Scene, load_bundled_scene
+  if scene_name.endswith((".xml", ".urdf")):
+    return Scene.from_mjcf(scene_name if os.path.isabs(scene_name)
+                           else os.path.join(ROOT, scene_name))
+  return load_bundled_scene(scene_name)
 
 
 def _group_times(scene, q0):
@@ -130,7 +144,8 @@ def _group_times(scene, q0):
 
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  p.add_argument("--scenes", nargs="*", default=None, help="default: all bundled scenes")
+  p.add_argument("--scenes", nargs="*", default=None,
+                 help="bundled scene names or MJCF paths; default: all bundled scenes")
   p.add_argument("--functions", nargs="*", default=list(FUNCTIONS), choices=FUNCTIONS)
   p.add_argument("--batch", type=int, default=64, help="ASB candidates")
   p.add_argument("--grid", type=int, default=201, help="sweep_joint grid points per axis")

@@ -89,6 +89,8 @@ __all__ = [
     "kernel_sizes",
     "check_supported",
     "is_supported_pair",
+    "is_polytope_pair",
+    "hull_distance",
 ]
 
 Array = jax.Array
@@ -341,6 +343,34 @@ def geom_distance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b,
   kernel, swap = _pair_kernel(type_a, type_b)
   return _evaluate(kernel, swap, type_a, size_a, pos_a, mat_a, type_b, size_b, pos_b,
                    mat_b, data_a, data_b)
+
+
+_POLYTOPES = frozenset({_SPHERE, _CAPSULE, _BOX, _MESH})
+
+
+def is_polytope_pair(type_a: int, type_b: int) -> bool:
+  """Whether both geoms are polytopes dilated by a ball (sphere: a point, capsule: a
+  segment, box, mesh hull), which :func:`hull_distance` solves with ``polytope=True``."""
+  return int(type_a) in _POLYTOPES and int(type_b) in _POLYTOPES
+
+
+def hull_distance(pos_a, mat_a, hull_a: MeshHull, pos_b, mat_b, hull_b: MeshHull, *,
+                  polytope: bool) -> GeomDistance:
+  """Signed distance of two convex geoms given in hull form (one pair; vmap for batches).
+
+  The scenes' kernel for every pair with a mesh (``jaxsafe.scene.hulls.hull_table``
+  writes any convex geom as a polytope plus a primitive Minkowski part), so one
+  compiled kernel serves all such pairs: ``polytope=True`` (static) where both
+  are dilated polytopes (:func:`is_polytope_pair`; the separating-axis search of
+  ``jaxsafe.distance.convex``), else the general search. Value, witnesses,
+  rounding margin and NaN guard as :func:`geom_distance` (also for
+  :func:`geom_clearance`: no faster kernel applies to these pairs).
+  """
+  kernel = lambda sa, pa, ma, sb, pb, mb, da, db: convex.convex_distance(
+      _MESH, sa, pa, ma, _MESH, sb, pb, mb, da, db, polytope=polytope)
+  z = jnp.zeros(3, jnp.result_type(jnp.asarray(pos_a), jnp.asarray(pos_b)))
+  return _evaluate(kernel, False, _MESH, z, pos_a, mat_a, _MESH, z, pos_b, mat_b, hull_a,
+                   hull_b)
 
 
 def geom_clearance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b,

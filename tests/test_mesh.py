@@ -83,32 +83,42 @@ def cases():
 
 @pytest.fixture(scope="module")
 def kernel(cases):
-  """The scene path's kernels, jitted once: (MESH, MESH) for every partner but the
-  plane, (PLANE, MESH) for the plane, with hull_table rows as data."""
+  """The scene path's kernels, jitted once each: ``hull_distance`` (polytope search for
+  sphere, capsule, box and mesh partners, the general one for cylinder and ellipsoid)
+  on ``hull_table`` rows, and the plane's closed form."""
   m, _ = cases
   table = hulls.hull_table(m, np.arange(m.ngeom))
+  row = lambda i, dt: jax.tree.map(lambda x: jnp.asarray(x)[i].astype(dt), table)
 
-  def one(ga, gb, pa, ma, pb, mb, sb, plane):
-    row = lambda i: jax.tree.map(lambda x: jnp.asarray(x)[i].astype(pa.dtype), table)
-    sa = jnp.asarray(m.geom_size, pa.dtype)[ga]
-    generic = geometry.geom_distance(MESH, sa, pa, ma, MESH, sb, pb, mb,
-                                     data_a=row(ga), data_b=row(gb)).distance
-    flat = geometry.geom_distance(PLANE, sb, pb, mb, MESH, sa, pa, ma,
-                                  data_b=row(ga)).distance
-    return jnp.where(plane, flat, generic)
+  def pairs(polytope):
+    def one(gb, pa, ma, pb, mb):
+      return geometry.hull_distance(pa, ma, row(0, pa.dtype), pb, mb, row(gb, pa.dtype),
+                                    polytope=polytope).distance
+    return jax.jit(jax.vmap(one))
 
-  f = jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0, 0, 0, 0, 0)))
+  def plane(gb, pa, ma, pb, mb):
+    return geometry.geom_distance(PLANE, jnp.ones(3, pa.dtype), pb, mb, MESH, jnp.zeros(3, pa.dtype),
+                                  pa, ma, data_b=row(0, pa.dtype)).distance
+  fns = {"polytope": pairs(True), "general": pairs(False), "plane": jax.jit(jax.vmap(plane))}
+
+  def kind(name):
+    if name == "plane":
+      return "plane"
+    return "polytope" if geometry.is_polytope_pair(MESH, int(m.geom_type[NAMES.index(name) + 1])) \
+        else "general"
 
   def run(rows, dtype):
-    k = np.array([r[0] for r in rows])
-    pa = np.stack([r[2][0] for r in rows])
-    ma = np.stack([r[3][0] for r in rows])
-    pb = np.stack([r[2][r[0] + 1] for r in rows])
-    mb = np.stack([r[3][r[0] + 1] for r in rows])
-    sb = m.geom_size[k + 1]
-    cast = lambda x: jnp.asarray(x, dtype)
-    return np.asarray(f(0, jnp.asarray(k + 1), cast(pa), cast(ma), cast(pb), cast(mb), cast(sb),
-                        jnp.asarray(NAMES_ARR[k] == "plane")), float)
+    out = np.zeros(len(rows))
+    kinds = np.array([kind(NAMES[r[0]]) for r in rows])
+    for k, f in fns.items():
+      sel = np.flatnonzero(kinds == k)
+      cast = lambda x: jnp.asarray(np.stack(x), dtype)
+      gb = jnp.asarray([rows[i][0] + 1 for i in sel])
+      out[sel] = np.asarray(f(gb, cast([rows[i][2][0] for i in sel]),
+                              cast([rows[i][3][0] for i in sel]),
+                              cast([rows[i][2][rows[i][0] + 1] for i in sel]),
+                              cast([rows[i][3][rows[i][0] + 1] for i in sel])), float)
+    return out
 
   return run
 
@@ -426,3 +436,63 @@ def test_unsupported_features_refused_by_name():
   with pytest.raises(ValueError):
     Scene.from_mjcf(base.format(asset=flat, env='<geom name="sheet" type="mesh" mesh="flat" '
                                 'pos="2 0 0"/>', eq=""))
+
+
+def _bundled_mesh_scene():
+  from jaxsafe.scene import models_dir
+  return Scene.from_mjcf(os.path.join(models_dir(), "scene_mesh_clutter.xml"))
+
+
+def test_bundled_mesh_arm_loads():
+  """models/scene_mesh_clutter.xml: the 7-DOF mesh arm, every robot geom a mesh, a pair
+  of each obstacle type, clear of everything at q = 0 (MuJoCo C)."""
+  scene = _bundled_mesh_scene()
+  m = scene.mj_model
+  assert scene.n == 7 and np.all(m.geom_type[scene.robot_geoms] == MESH)
+  assert {int(m.geom_type[g]) for g in scene.pairs[:, 1]} == {0, 2, 3, 4, 5, 6, 7}
+  assert np.all(_mj_pairs(scene, np.zeros(7)) > scene.clearance)
+
+
+@pytest.mark.slow
+def test_bundled_mesh_arm_distances_match_mujoco():
+  scene = _bundled_mesh_scene()
+  f = jax.jit(jax.vmap(scene.pair_distance_values))
+  rng = np.random.default_rng(1)
+  qs = rng.uniform(np.asarray(scene.limits.q_min), np.asarray(scene.limits.q_max), (4, 7))
+  for q, o in zip(qs, np.asarray(f(jnp.asarray(qs)))):
+    ref = _mj_pairs(scene, q)
+    sep = ref > 1e-6
+    np.testing.assert_allclose(o[sep], ref[sep], atol=1e-6)
+    assert np.all(o[~sep] <= ref[~sep] + 1e-9)
+
+
+def test_urdf_arm_with_stl_collision_mesh_loads(tmp_path):
+  """MuJoCo compiles the URDF itself (Scene.from_mjcf on the .urdf path): collision meshes
+  become mesh geoms whose hulls are the STL's points; limits come from the URDF's range."""
+  rng = np.random.default_rng(9)
+  link = cloud(rng, 12, (0.03, 0.03, 0.12), (0, 0, 0.12))
+  write_stl(tmp_path / "link.stl", link)
+  (tmp_path / "arm.urdf").write_text("""<robot name="arm">
+  <mujoco><compiler discardvisual="true" strippath="false"/></mujoco>
+  <link name="base"><collision><geometry><box size="0.2 0.2 0.05"/></geometry></collision>
+    <inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="upper"><collision><geometry><mesh filename="link.stl"/></geometry></collision>
+    <inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="fore"><collision><geometry><cylinder radius="0.03" length="0.2"/></geometry></collision>
+    <inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="upper"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-1.5" upper="1.5" velocity="2" effort="10"/></joint>
+  <joint name="elbow" type="revolute"><parent link="upper"/><child link="fore"/>
+    <origin xyz="0 0 0.3"/><axis xyz="0 1 0"/><limit lower="-2" upper="2" velocity="2" effort="10"/></joint>
+</robot>""")
+  m = mujoco.MjModel.from_xml_path(os.fspath(tmp_path / "arm.urdf"))
+  meshes = np.flatnonzero(m.geom_type == MESH)
+  assert len(meshes) == 1
+  # the robot is the URDF; a fixed base link is environment (merged into the world)
+  scene = Scene.from_mjcf(os.fspath(tmp_path / "arm.urdf"), self_collision=True)
+  assert scene.joint_names == ("shoulder", "elbow")
+  np.testing.assert_allclose(m.jnt_range, [[-1.5, 1.5], [-2, 2]])
+  assert int(meshes[0]) in scene.robot_geoms and scene.hulls is not None
+  v = hulls.geom_hull(m, int(meshes[0]))[0]
+  want = np.asarray(link, np.float32).astype(float)
+  assert len(v) == len(ConvexHull(want).vertices)

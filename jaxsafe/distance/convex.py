@@ -281,33 +281,35 @@ def _extent(geom_type: int, size: Array, data) -> Array:
 
 
 EDGE_ROUNDS = 2
+POLYTOPE_EDGE_ROUNDS = 3
+POLYTOPE_STARTS = 4
 
 
 def _has_edges(data) -> bool:
   return getattr(data, "edges", None) is not None
 
 
-def _support_edges(mat: Array, data, n: Array) -> Array:
-  """(D (+3), 3) world edge directions at the support vertex along ``n`` (a shape with
-  a primitive part adds its three axes: a box's edges, a cylinder's axis)."""
+def _support_edges(mat: Array, data, n: Array, axes: bool = True) -> Array:
+  """(D (+3), 3) world edge directions at the support vertex along ``n`` (``axes``: a
+  shape with a primitive part adds its three axes, e.g. a cylinder's)."""
   v = jnp.asarray(data.vertices, n.dtype)
   loc = mat.T @ n
   i = jnp.argmax(v[:, 0] * loc[0] + v[:, 1] * loc[1] + v[:, 2] * loc[2])
   e = jnp.asarray(data.edges, n.dtype)[i]
   w = e[:, 0:1] * mat[:, 0] + e[:, 1:2] * mat[:, 1] + e[:, 2:3] * mat[:, 2]
-  if getattr(data, "params", None) is not None:
+  if axes and getattr(data, "params", None) is not None:
     w = jnp.concatenate([w, mat.T])
   return w
 
 
-def _edge_refinement(gfun, n, g, ma, da, mb, db, rounds: int = EDGE_ROUNDS):
+def _edge_refinement(gfun, n, g, ma, da, mb, db, rounds: int = EDGE_ROUNDS, axes: bool = True):
   """Polytope separating axes near ``n``: the cross products of the hull edges at the
   two support vertices (edge-edge contacts, where g peaks on two kink circles) and
   ``n`` projected onto each edge's kink circle, kept where g grows. Each round
   starts from the best so far (a lower bound whatever it returns)."""
   for _ in range(rounds):
-    ea = _support_edges(ma, da, n) if _has_edges(da) else jnp.zeros((0, 3), n.dtype)
-    eb = _support_edges(mb, db, -n) if _has_edges(db) else jnp.zeros((0, 3), n.dtype)
+    ea = _support_edges(ma, da, n, axes) if _has_edges(da) else jnp.zeros((0, 3), n.dtype)
+    eb = _support_edges(mb, db, -n, axes) if _has_edges(db) else jnp.zeros((0, 3), n.dtype)
     parts = []
     if ea.shape[0] and eb.shape[0]:
       parts.append(jnp.cross(ea[:, None, :], eb[None, :, :]).reshape(-1, 3))
@@ -323,9 +325,17 @@ def _edge_refinement(gfun, n, g, ma, da, mb, db, rounds: int = EDGE_ROUNDS):
   return _sg(n), _sg(g)
 
 
-def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
-                    ) -> GeomDistance:
-  """Signed distance of two convex geoms (see module docstring)."""
+def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None,
+                    polytope: bool = False) -> GeomDistance:
+  """Signed distance of two convex geoms (see module docstring).
+
+  ``polytope`` (static; meshes given as ``MeshHull`` with a ball radius as their
+  only primitive part, ``params[0]``): each shape is a polytope dilated by a
+  ball, so the signed distance is a polytope pair's minus the radii: GJK on
+  the cores (exact when they are apart), their face normals and edge-edge
+  axes when they overlap (separating-axis theorem); no kink circles, no
+  ascent.
+  """
   dt = pa.dtype
   z = jnp.array([0.0, 0.0, 1.0], dt)
   # search on constants (no gradient through the search)
@@ -333,17 +343,36 @@ def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
   sup_a = lambda d: support(ta, sa_, pa_, ma_, d, da)
   sup_b = lambda d: support(tb, sb_, pb_, mb_, d, db)
   gfun = lambda n: _separation(sup_a, sup_b, n)[0]
-  # --- GJK on the geoms and on copies shrunk about their centres: the
-  # shrunk copies separate in shallow penetration and give the direction
+  # --- GJK on the geoms (polytope: their cores) and on copies shrunk about
+  # their centres: the shrunk copies separate in shallow penetration and give
+  # the direction
   c0 = pb_ - pa_
+  core = lambda d_: d_._replace(params=None) if polytope else d_
+  gjk_a = lambda d: support(ta, sa_, pa_, ma_, d, core(da))
+  gjk_b = lambda d: support(tb, sb_, pb_, mb_, d, core(db))
   def gjk_scaled(f):
-    sa_f = lambda d: pa_ + f * (sup_a(d) - pa_)
-    sb_f = lambda d: pb_ + f * (sup_b(d) - pb_)
+    sa_f = lambda d: pa_ + f * (gjk_a(d) - pa_)
+    sb_f = lambda d: pb_ + f * (gjk_b(d) - pb_)
     return gjk(sa_f, sb_f, c0)
   factors = jnp.asarray(SHRINK_FACTORS, dt)
   _, _, v_all = jax.vmap(gjk_scaled)(factors)
   seeds = jax.vmap(lambda u: normalize(u, normalize(c0, z)))(v_all)
-  n_gjk = seeds[0]
+  if polytope:
+    P = jnp.concatenate([_point_directions(ta, ma_, core(da))[-1],
+                         _point_directions(tb, mb_, core(db))[-1], c0[None]])
+    P = jax.vmap(lambda d: normalize(d, z))(P)
+    C = jnp.concatenate([P, -P, seeds])
+    gc = jax.vmap(gfun)(C)
+    # refine from the few best candidates (a deep edge-edge contact need not have
+    # its edges at the support vertices of the best face normal)
+    top = jnp.argsort(-gc)[:POLYTOPE_STARTS]
+    ns, gs = jax.vmap(lambda n0, g0: _edge_refinement(
+        gfun, n0, g0, ma_, da, mb_, db, rounds=POLYTOPE_EDGE_ROUNDS, axes=False))(
+            _sg(C[top]), _sg(gc[top]))
+    k = jnp.argmax(gs)
+    n, g = ns[k], gs[k]
+    return _witness(sup_a, sup_b, ta, tb, sa_, pa_, ma_, sb_, pb_, mb_, da, db, c0, n, g,
+                    pa, ma, pb, mb)
   # --- structural candidates: kink circles and their intersections
   kinks = _kink_axes(ta, ma_, da) + _kink_axes(tb, mb_, db)
   points = (_point_directions(ta, ma_, da) + _point_directions(tb, mb_, db) + [c0])
@@ -375,6 +404,13 @@ def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
   g = _sg(gall[best])
   if _has_edges(da) or _has_edges(db):
     n, g = _edge_refinement(gfun, n, g, ma_, da, mb_, db)
+  return _witness(sup_a, sup_b, ta, tb, sa_, pa_, ma_, sb_, pb_, mb_, da, db, c0, n, g,
+                  pa, ma, pb, mb)
+
+
+def _witness(sup_a, sup_b, ta, tb, sa_, pa_, ma_, sb_, pb_, mb_, da, db, c0, n, g,
+             pa, ma, pb, mb) -> GeomDistance:
+  """The result for the best direction ``n`` and its value ``g``: witnesses, gradient."""
   # --- witness points: move b out along n until it clears a by a small gap
   # eps (possible since g <= sd) and take GJK's closest points; moved back,
   # they are the contact pair (also where support sets are not unique:

@@ -35,8 +35,9 @@ import numpy as np
 from jaxsafe import validation
 from jaxsafe.constraints import ControlConstraints
 from jaxsafe.distance._util import mat_t_vec
-from jaxsafe.geometry import (GeomDistance, geom_clearance, geom_distance, is_fast_clearance_pair,
-                              kernel_sizes, kernel_types)
+from jaxsafe.geometry import (GeomDistance, geom_clearance, geom_distance, hull_distance,
+                              is_fast_clearance_pair, is_polytope_pair, kernel_sizes,
+                              kernel_types)
 from jaxsafe.scene import directional, kinematics, motion
 
 if TYPE_CHECKING:
@@ -204,11 +205,18 @@ def _kernel_groups(scene: Scene, clearance: bool, exact_per_group: int | None):
         and exact_per_group < len(idx)):
       screened.append((ta, tb, idx))
     else:
-      merged.setdefault(kernel_types(ta, tb), []).append(np.asarray(idx))
+      merged.setdefault(_kernel_key(ta, tb), []).append(np.asarray(idx))
   for ta, tb, idx in scene.self_pair_groups:
-    merged.setdefault(kernel_types(ta, tb), []).append(np.asarray(idx))
-  return screened, [(ka, kb, np.sort(np.concatenate(parts)))
-                    for (ka, kb), parts in sorted(merged.items())]
+    merged.setdefault(_kernel_key(ta, tb), []).append(np.asarray(idx))
+  return screened, [(key, np.sort(np.concatenate(parts)))
+                    for key, parts in sorted(merged.items())]
+
+
+def _kernel_key(ta, tb):
+  """(kernel type a, kernel type b, polytope): pairs with a mesh split into the
+  dilated-polytope pairs and the others (``geometry.hull_distance``)."""
+  ka, kb = kernel_types(ta, tb)
+  return ka, kb, bool(ka == kb == _MESH and is_polytope_pair(ta, tb))
 
 
 def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
@@ -267,16 +275,21 @@ def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
   pose_mat = jnp.concatenate([gmat, jnp.asarray(env_mat[env_geoms], dtype)])
   pose_b = np.where(scene.pair_is_self, scene.pair_robot_geom_b,
                     gpos.shape[0] + np.searchsorted(env_geoms, scene.pairs[:, 1]))
-  for ka, kb, idx in merged:
+  for (ka, kb, polytope), idx in merged:
     ra = scene.pair_robot_geom[idx]
     sa = jnp.asarray(size[scene.pairs[idx, 0]], dtype)
     sb = jnp.asarray(size[scene.pairs[idx, 1]], dtype)
-    if _MESH in (ka, kb):   # hull rows share the pose table's numbering
-      hull = lambda rows, t: (jax.tree.map(lambda x: jnp.asarray(x[rows], dtype), scene.hulls)
-                              if t == _MESH else None)
-      res = _vmapped_hulls(kernel, ka, kb, hull(ra, ka) is not None, hull(ra, kb) is not None)(
+    # hull rows share the pose table's numbering
+    hull = lambda rows: jax.tree.map(lambda x: jnp.asarray(x[rows], dtype), scene.hulls)
+    if ka == kb == _MESH:
+      one = lambda pa, ma, da, pb, mb, db: hull_distance(pa, ma, da, pb, mb, db,
+                                                         polytope=polytope)
+      res = jax.vmap(one)(gpos[ra], gmat[ra], hull(ra), pose_pos[pose_b[idx]],
+                          pose_mat[pose_b[idx]], hull(pose_b[idx]))
+    elif _MESH in (ka, kb):   # plane-mesh: closed form on the hull's vertices
+      res = _vmapped_hulls(kernel, ka, kb, ka == _MESH, kb == _MESH)(
           sa, gpos[ra], gmat[ra], sb, pose_pos[pose_b[idx]], pose_mat[pose_b[idx]],
-          hull(ra, ka), hull(pose_b[idx], kb))
+          hull(ra) if ka == _MESH else None, hull(pose_b[idx]) if kb == _MESH else None)
     else:
       res = _vmapped(kernel, ka, kb)(sa, gpos[ra], gmat[ra], sb, pose_pos[pose_b[idx]],
                                      pose_mat[pose_b[idx]])

@@ -7,9 +7,10 @@ already in the geom frame. The hull is MuJoCo's own (``mesh_graph``: the
 hull's vertex ids and faces, computed by qhull when the model compiles); a mesh
 without one (no graph stored) gets scipy's hull of the same vertices.
 
-:func:`hull_table` pads every hull of a scene to a common vertex and face count
-with copies of a hull vertex / face normal, which leaves support functions
-unchanged (``jaxsafe.distance.support``), so one vmapped kernel serves all.
+:func:`hull_table` writes every geom of a scene's mesh pairs in one form (a
+polytope plus a primitive Minkowski part), padded to common counts with copies
+of a vertex / face normal, which leaves support functions unchanged
+(``jaxsafe.distance.support``), so one vmapped kernel serves each kind of pair.
 """
 
 from __future__ import annotations
@@ -19,10 +20,14 @@ import numpy as np
 
 from jaxsafe.distance.support import MeshHull, primitive_params
 
-__all__ = ["geom_hull", "hull_table", "hull_radius_np", "MESH"]
+__all__ = ["geom_hull", "hull_edges", "hull_table", "hull_radius_np", "enclosing_capsule", "geom_radius",
+           "MESH"]
 
 MESH = int(mujoco.mjtGeom.mjGEOM_MESH)
 PLANE = int(mujoco.mjtGeom.mjGEOM_PLANE)
+BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
+CAPSULE = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
+CYLINDER = int(mujoco.mjtGeom.mjGEOM_CYLINDER)
 
 
 def _hull_ids(m: mujoco.MjModel, mesh: int):
@@ -95,36 +100,64 @@ def hull_radius_np(verts: np.ndarray) -> float:
   return float(np.max(np.linalg.norm(np.asarray(verts, float), axis=1)))
 
 
-def hull_table(m: mujoco.MjModel, geoms) -> MeshHull:
-  """Padded hulls of ``geoms``: ``MeshHull((N, K, 3), (N, F, 3))`` (numpy).
+def _primitive_core(geom_type: int, size) -> tuple[np.ndarray, np.ndarray, list]:
+  """(vertices, normals, edges per vertex) of a primitive's polytope core: the geom is
+  that polytope plus the Minkowski part ``params`` of :func:`hull_table`."""
+  size = np.asarray(size, float)
+  z = np.array([[0.0, 0.0, 1.0]])
+  if geom_type == BOX:
+    corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+    verts = corners * size[:3]
+    edges = [np.stack([-2 * verts[k, i] * np.eye(3)[i] for i in range(3)]) for k in range(8)]
+    return verts, np.concatenate([np.eye(3), -np.eye(3)]), edges
+  if geom_type in (CAPSULE, CYLINDER):   # the axis segment
+    verts = np.array([[0.0, 0.0, -size[1]], [0.0, 0.0, size[1]]])
+    return verts, np.concatenate([z, -z]), [verts[1:] - verts[:1], verts[:1] - verts[1:]]
+  return np.zeros((1, 3)), z, [np.zeros((1, 3))]   # sphere, ellipsoid: a point
 
-  Row i holds geom ``geoms[i]``'s hull (:func:`geom_hull`), padded with copies
-  of its first vertex / normal, and zero ``params``; a convex primitive gets
-  zero vertices and its ``support.primitive_params`` (the same shape, for the
-  mesh-mesh kernel of ``geometry.kernel_types``); a plane zeros (never read).
-  K, F >= 1.
+
+def _primitive_part(geom_type: int, size) -> np.ndarray:
+  """The :func:`~jaxsafe.distance.support.primitive_params` left after the core of
+  :func:`_primitive_core` (a box: none; capsule, sphere: the ball; cylinder: the disc)."""
+  p = primitive_params(geom_type, size)
+  p[2:5] = 0.0   # box half sizes / capsule and cylinder half-lengths: in the core
+  return p
+
+
+def hull_table(m: mujoco.MjModel, geoms) -> MeshHull:
+  """Every geom of ``geoms`` as one kind of shape: ``MeshHull((N, K, 3), (N, F, 3),
+  (N, 8), (N, K, D, 3))`` (numpy), a polytope (vertices, outward face normals, edges
+  at each vertex) plus a primitive Minkowski part ``params``.
+
+  A mesh: its hull (:func:`geom_hull`), zero params. A box: its 8 corners. A
+  capsule / cylinder: the axis segment plus a ball / a disc; a sphere: a point
+  plus a ball; an ellipsoid: a point plus the ellipsoid. So sphere, capsule, box
+  and mesh are dilated polytopes (``geometry.is_polytope_pair``). Rows are padded
+  with copies of their first vertex / normal / edge (support functions
+  unchanged). A plane gets zeros (never read). K, F, D >= 1.
   """
-  hulls = [geom_hull(m, int(g)) if int(m.geom_type[g]) == MESH else None for g in geoms]
-  K = max([1] + [len(h[0]) for h in hulls if h is not None])
-  F = max([1] + [len(h[1]) for h in hulls if h is not None])
-  edges = [hull_edges(m, int(g)) if h is not None else None for g, h in zip(geoms, hulls)]
-  D = max([1] + [len(e) for es in edges if es is not None for e in es])
-  E = np.zeros((len(hulls), K, D, 3))
-  V = np.zeros((len(hulls), K, 3))
-  N = np.zeros((len(hulls), F, 3))
-  N[:, :, 2] = 1.0
-  P = np.zeros((len(hulls), 8))
-  for i, h in enumerate(hulls):
-    if h is None:
-      if int(m.geom_type[geoms[i]]) != PLANE:
-        P[i] = primitive_params(int(m.geom_type[geoms[i]]), m.geom_size[geoms[i]])
-      continue
-    v, nrm = h
-    V[i] = np.concatenate([v, np.repeat(v[:1], K - len(v), axis=0)])
-    N[i] = np.concatenate([nrm, np.repeat(nrm[:1], F - len(nrm), axis=0)])
+  rows = []
+  for g in geoms:
+    t = int(m.geom_type[g])
+    if t == MESH:
+      v, nrm = geom_hull(m, int(g))
+      rows.append((v, nrm, hull_edges(m, int(g)), np.zeros(8)))
+    elif t == PLANE:
+      rows.append((np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), [np.zeros((1, 3))], np.zeros(8)))
+    else:
+      rows.append(_primitive_core(t, m.geom_size[g]) + (_primitive_part(t, m.geom_size[g]),))
+  K = max(len(r[0]) for r in rows) if rows else 1
+  F = max(len(r[1]) for r in rows) if rows else 1
+  D = max((len(e) for r in rows for e in r[2]), default=1)
+  V = np.zeros((len(rows), K, 3))
+  N = np.zeros((len(rows), F, 3))
+  E = np.zeros((len(rows), K, D, 3))
+  P = np.zeros((len(rows), 8))
+  pad = lambda x, n: np.concatenate([x, np.repeat(x[:1], n - len(x), axis=0)])
+  for i, (v, nrm, edges, params) in enumerate(rows):
+    V[i], N[i], P[i] = pad(v, K), pad(nrm, F), params
     for k in range(K):   # padded vertices repeat vertex 0: its edges
-      e = edges[i][k if k < len(v) else 0]
-      E[i, k] = np.concatenate([e, np.repeat(e[:1], D - len(e), axis=0)])
+      E[i, k] = pad(edges[k if k < len(v) else 0], D)
   return MeshHull(V, N, P, E)
 
 
