@@ -107,10 +107,11 @@ def kernel(cases):
     return "polytope" if geometry.is_polytope_pair(MESH, int(m.geom_type[NAMES.index(name) + 1])) \
         else "general"
 
-  def run(rows, dtype):
-    out = np.zeros(len(rows))
+  def run(rows, dtype, only=tuple(fns)):
+    out = np.full(len(rows), np.nan)
     kinds = np.array([kind(NAMES[r[0]]) for r in rows])
-    for k, f in fns.items():
+    for k in only:
+      f = fns[k]
       sel = np.flatnonzero(kinds == k)
       cast = lambda x: jnp.asarray(np.stack(x), dtype)
       gb = jnp.asarray([rows[i][0] + 1 for i in sel])
@@ -209,14 +210,15 @@ def test_hull_is_mujocos_and_in_the_geom_frame(cases):
   # outward: every vertex on the inner side of every face plane
   offs = np.einsum("fi,fi->f", nrm, v[[np.argmax(v @ n) for n in nrm]])
   assert np.all(v @ nrm.T <= offs + 1e-12)
-  # geom frames: a vertex far out along a direction is where MuJoCo puts it
+  # geom frame: the hull placed by geom_xpos / geom_xmat is where MuJoCo collides it
   d = mujoco.MjData(m)
+  d.mocap_pos[:] = m.body_pos[1:]
+  d.mocap_quat[0] = np.array([0.8, 0.2, -0.3, 0.1]) / np.linalg.norm([0.8, 0.2, -0.3, 0.1])
   mujoco.mj_kinematics(m, d)
   ft = np.zeros(6)
-  far = mujoco.mj_geomDistance(m, d, 0, 1, 10.0, ft)  # hull vs sphere at (2, 0, 0)
+  far = mujoco.mj_geomDistance(m, d, 0, 1, 10.0, ft)  # hull vs the sphere at (2, 0, 0)
   A = _world(v, d.geom_xpos[0], d.geom_xmat[0].reshape(3, 3))
-  assert far == pytest.approx(np.min(np.linalg.norm(A - d.geom_xpos[1], axis=1)) - 0.12, abs=1e-6) \
-      or far <= np.min(np.linalg.norm(A - d.geom_xpos[1], axis=1)) - 0.12
+  assert far == pytest.approx(_qp_distance(A, d.geom_xpos[1][None]) - 0.12, abs=1e-6)
 
 
 def test_mesh_distances_vs_mujoco_and_independent(cases, kernel):
@@ -245,21 +247,26 @@ def test_mesh_distances_vs_mujoco_and_independent(cases, kernel):
       assert out[i] >= ind - 1e-3, (names[i], out[i], ind)
 
 
-def test_mesh_distances_float32_never_optimistic(cases, kernel):
+@pytest.mark.parametrize("kinds", [("polytope", "plane"),
+                                   pytest.param(("general",), marks=pytest.mark.slow)])
+def test_mesh_distances_float32_never_optimistic(cases, kernel, kinds):
+  """float32 never above the float64 value (rounding margin), and close to it."""
   m, rows = cases
   ref = kernel(rows, jnp.float64)
-  out = kernel(rows, jnp.float32)
-  assert np.all(out <= ref + 1e-9)
-  assert np.max(ref - out) < 2e-4
+  out = kernel(rows, jnp.float32, kinds)
+  sel = ~np.isnan(out)
+  assert sel.sum() >= 24
+  assert np.all(out[sel] <= ref[sel] + 1e-9)
+  assert np.max(ref[sel] - out[sel]) < 2e-4
 
 
-def test_nonfinite_pose_gives_nan():
-  v = jnp.asarray(np.eye(4, 3))
-  h = geometry.MeshHull(v, jnp.asarray(np.eye(3)))
-  r = geometry.geom_distance(MESH, jnp.zeros(3), jnp.array([jnp.nan, 0, 0]), jnp.eye(3),
-                             int(mujoco.mjtGeom.mjGEOM_SPHERE), jnp.ones(3) * 0.1,
-                             jnp.ones(3), jnp.eye(3), data_a=h)
-  assert np.isnan(float(r.distance))
+def test_nonfinite_pose_or_hull_gives_nan():
+  v = np.eye(4, 3)
+  for pos, verts in ((jnp.array([jnp.nan, 0, 0]), v), (jnp.zeros(3), np.where(v > 0, np.inf, v))):
+    h = geometry.MeshHull(jnp.asarray(verts), jnp.asarray(np.eye(3)))
+    r = geometry.geom_distance(PLANE, jnp.ones(3), jnp.zeros(3), jnp.eye(3), MESH, jnp.zeros(3),
+                               pos, jnp.eye(3), data_b=h)
+    assert np.isnan(float(r.distance))
   with pytest.raises(ValueError, match="hull"):
     geometry.geom_distance(MESH, jnp.zeros(3), jnp.zeros(3), jnp.eye(3), MESH, jnp.zeros(3),
                            jnp.ones(3), jnp.eye(3))
@@ -400,14 +407,12 @@ def test_menagerie_style_mjcf_with_include_meshdir_obj_stl(tmp_path):
   v = hulls.geom_hull(m, g)[0]
   # the STL's float32 points, recentred by MuJoCo (geom_pos holds the offset)
   want = np.asarray(rock, np.float32).astype(float)
-  got = v @ m.geom_xmat_world if hasattr(m, "geom_xmat_world") else None
   d = mujoco.MjData(m)
   mujoco.mj_kinematics(m, d)
   world = _world(v, d.geom_xpos[g], d.geom_xmat[g].reshape(3, 3)) - np.array([0.3, 0.1, 0.4])
   hull_pts = want[ConvexHull(want).vertices]
   dist = np.linalg.norm(world[:, None] - hull_pts[None], axis=2)
   assert np.all(dist.min(axis=1) < 1e-5) and len(world) == len(hull_pts)
-  del got
   q = np.array([0.4, 0.7])
   out = np.asarray(jax.jit(scene.pair_distance_values)(jnp.asarray(q)))
   np.testing.assert_allclose(out, _mj_pairs(scene, q), atol=1e-6)

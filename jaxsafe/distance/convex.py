@@ -281,8 +281,8 @@ def _extent(geom_type: int, size: Array, data) -> Array:
 
 
 EDGE_ROUNDS = 2
-POLYTOPE_EDGE_ROUNDS = 3
-POLYTOPE_STARTS = 4
+POLYTOPE_EDGE_ROUNDS = 2
+POLYTOPE_STARTS = 3
 
 
 def _has_edges(data) -> bool:
@@ -302,19 +302,21 @@ def _support_edges(mat: Array, data, n: Array, axes: bool = True) -> Array:
   return w
 
 
-def _edge_refinement(gfun, n, g, ma, da, mb, db, rounds: int = EDGE_ROUNDS, axes: bool = True):
+def _edge_refinement(gfun, n, g, ma, da, mb, db, rounds: int = EDGE_ROUNDS, axes: bool = True,
+                     project: bool = True):
   """Polytope separating axes near ``n``: the cross products of the hull edges at the
   two support vertices (edge-edge contacts, where g peaks on two kink circles) and
-  ``n`` projected onto each edge's kink circle, kept where g grows. Each round
-  starts from the best so far (a lower bound whatever it returns)."""
+  (``project``) ``n`` projected onto each edge's kink circle, kept where g grows.
+  Each round starts from the best so far (a lower bound whatever it returns)."""
   for _ in range(rounds):
     ea = _support_edges(ma, da, n, axes) if _has_edges(da) else jnp.zeros((0, 3), n.dtype)
     eb = _support_edges(mb, db, -n, axes) if _has_edges(db) else jnp.zeros((0, 3), n.dtype)
     parts = []
     if ea.shape[0] and eb.shape[0]:
       parts.append(jnp.cross(ea[:, None, :], eb[None, :, :]).reshape(-1, 3))
-    e = jnp.concatenate([ea, eb])
-    parts.append(n - (e @ n)[:, None] * e / jnp.maximum(jnp.sum(e * e, axis=1), 1e-30)[:, None])
+    if project:
+      e = jnp.concatenate([ea, eb])
+      parts.append(n - (e @ n)[:, None] * e / jnp.maximum(jnp.sum(e * e, axis=1), 1e-30)[:, None])
     P = jax.vmap(lambda d: normalize(d, n))(jnp.concatenate(parts))
     P = jnp.concatenate([P, -P])
     gp = jax.vmap(gfun)(P)
@@ -367,7 +369,8 @@ def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None,
     # its edges at the support vertices of the best face normal)
     top = jnp.argsort(-gc)[:POLYTOPE_STARTS]
     ns, gs = jax.vmap(lambda n0, g0: _edge_refinement(
-        gfun, n0, g0, ma_, da, mb_, db, rounds=POLYTOPE_EDGE_ROUNDS, axes=False))(
+        gfun, n0, g0, ma_, da, mb_, db, rounds=POLYTOPE_EDGE_ROUNDS, axes=False,
+        project=False))(
             _sg(C[top]), _sg(gc[top]))
     k = jnp.argmax(gs)
     n, g = ns[k], gs[k]
