@@ -44,11 +44,14 @@ Pairs and methods (all exact up to rounding unless noted):
   max_n g(n) found by GJK + structural search + ascent; measured within 1e-6 m
   (tests). About 100x costlier than the closed forms.
 * mesh (its convex hull, a :class:`MeshHull` as ``data_a``/``data_b``) vs
-  every convex primitive and mesh: the general convex solver, with the hull's
-  face normals and the edge-edge axes at the support vertices as candidates
-  (separated: exact; penetrating: a certified lower bound, exact for
-  mesh-mesh, measured within 1e-3 m otherwise, tests/test_mesh.py). Plane vs
-  mesh: the lowest hull vertex (closed form).
+  every convex primitive and mesh: the convex solver with the hull's face
+  normals and the edge-edge axes at the support vertices as candidates. The
+  scenes call :func:`hull_distance` (every geom in hull form): a sphere,
+  capsule, box or mesh partner is a dilated polytope, solved by GJK on the
+  cores and the separating-axis theorem; a cylinder or ellipsoid partner by
+  the general search. Separated: exact; penetrating: a certified lower bound,
+  measured exact for mesh-mesh and within 1e-3 m otherwise
+  (tests/test_mesh.py). Plane vs mesh: the lowest hull vertex (closed form).
 * :func:`geom_clearance` only, capsule vs cylinder and capsule vs box:
   bisection on the convex, 1-Lipschitz point-solid signed distance along the
   capsule axis (``jaxsafe.distance.segment_cylinder``); exact unless the axis
@@ -57,8 +60,8 @@ Pairs and methods (all exact up to rounding unless noted):
 Rounding (float32 conservativeness): the returned distance is the computed one
 minus ``jaxsafe.rounding.distance_rounding_bound`` = ``64 * eps(dtype) * scale``
 where ``scale`` is the sum of the position norms and size norms of the two geoms
-(plane sizes excluded; a mesh's size is its hull radius) plus 1 m; this bounds the floating-point error of the
-closed-form kernels, so a float32 distance is never larger than the exact one
+(plane sizes excluded; a mesh's size is its hull radius) plus 1 m; this
+bounds the floating-point error of the closed-form kernels, so a float32 distance is never larger than the exact one
 (tested against float64). In float64 the margin is ~1e-13 m.
 """
 
@@ -222,10 +225,9 @@ def kernel_types(type_a: int, type_b: int) -> tuple[int, int]:
   Equal to the pair's own types except that a sphere counts as a capsule
   where its partner is a plane, sphere or capsule (same distance:
   the capsule's axis has length 0; evaluate with :func:`kernel_sizes`), and
-  that a pair with a mesh (not a plane) is evaluated as mesh-mesh, its
-  primitive given as a ``MeshHull`` with ``params`` (zero vertices and its
-  Minkowski parts, ``jaxsafe.scene.hulls.hull_table``): one compiled kernel
-  for every such pair.
+  that a pair with a mesh (not a plane) is mesh-mesh: both geoms in hull form
+  (``jaxsafe.scene.hulls.hull_table``), evaluated by :func:`hull_distance`
+  (one compiled kernel for the dilated-polytope pairs, one for the others).
   Batched callers group pairs by these types: fewer distinct kernels to
   compile (a scene of spheres and capsules needs one, not four).
   """

@@ -6,18 +6,19 @@ any surface point is returned (finite, no NaN).
 
 A mesh geom is its convex hull (as MuJoCo collides it), given as a
 :class:`MeshHull` in the geom frame; its support point is the hull vertex
-with the largest ``direction . v``. Vertex lists padded with copies of a hull
-vertex (to a common count for batching) have the same support function.
+with the largest ``direction . v`` (plus the support point of the primitive
+part, if any). Vertex lists padded with copies of a hull vertex (to a common
+count for batching) have the same support function.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from typing import NamedTuple
+
 import mujoco
 import numpy as np
-
-from typing import NamedTuple
 
 from jaxsafe.distance._util import normalize
 
@@ -33,12 +34,13 @@ class MeshHull(NamedTuple):
     normals: (F, 3) outward unit face normals of the hull (padding: copies of
       one), candidate separating directions for penetrating pairs.
     params: None, or (8,) :func:`primitive_params`: the geom is then the
-      Minkowski sum of the hull and that primitive. One shape for every convex
-      geom (a primitive: zero vertices and its params; a mesh: its hull and
-      zero params), so that one compiled kernel serves every pair with a mesh.
-    edges: None, or (K, D, 3) the hull edges at each vertex (vectors to its
-      neighbours, padded with copies of one; zeros for a primitive): their
-      cross products are the polytopes' edge-edge separating axes.
+      Minkowski sum of the polytope and that primitive part. One form for
+      every convex geom (``jaxsafe.scene.hulls.hull_table``: a mesh is its
+      hull with zero params, a box its corners, a capsule its axis segment
+      plus a ball), so that one compiled kernel serves every pair with a mesh.
+    edges: None, or (K, D, 3) the polytope's edges at each vertex (vectors to
+      its neighbours, padded with copies of one): their cross products are the
+      polytopes' edge-edge separating axes.
   """
 
   vertices: Array

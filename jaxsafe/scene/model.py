@@ -38,8 +38,9 @@ from jaxsafe.scene import directional as scene_directional
 from jaxsafe.scene import hulls as scene_hulls
 from jaxsafe.scene import kinematics as scene_kinematics
 from jaxsafe.scene import motion as scene_motion
-from jaxsafe.scene.pairs import (HINGE, check_joint_equalities, find_pairs, find_self_pairs, joint_moves_body, object_name,
-                                 pair_type_groups, robot_joint_ids)
+from jaxsafe.scene.pairs import (HINGE, check_joint_equalities, find_pairs, find_self_pairs,
+                                 joint_moves_body, object_name, pair_type_groups,
+                                 robot_joint_ids)
 
 __all__ = ["Scene"]
 
@@ -91,10 +92,10 @@ class Scene:
     directional: static data of the directional bound of the environment
       pairs (``jaxsafe.scene.directional``).
     source: the MJCF file, or None when loaded from a string or an MjModel.
-    hulls: None without mesh geoms in pairs; else ``MeshHull`` ``((G + E, K, 3),
-      (G + E, F, 3))`` of the robot geoms then the environment geoms of the
-      environment pairs (sorted ids), padded (``jaxsafe.scene.hulls.hull_table``):
-      the convex hull MuJoCo collides each mesh through, in its geom frame.
+    hulls: None without mesh geoms in pairs; else the robot geoms then the
+      environment geoms of the environment pairs (sorted ids) in hull form
+      (``jaxsafe.scene.hulls.hull_table``: a mesh is the convex hull MuJoCo
+      collides it through, in its geom frame), for the pairs with a mesh.
   """
 
   mj_model: mujoco.MjModel
@@ -134,8 +135,11 @@ class Scene:
     """Loads a scene from an MJCF file path, an XML string or an ``MjModel``.
 
     Args:
-      path_or_xml: path to an ``.xml`` file, an MJCF string (starting with
-        ``<``), or a ``mujoco.MjModel``.
+      path_or_xml: path to an ``.xml`` (or ``.urdf``) file, an MJCF string
+        (starting with ``<``), or a ``mujoco.MjModel``. Give a path when the
+        model has ``<include>``, ``meshdir``/``assetdir`` or mesh files: MuJoCo
+        resolves them relative to it. Mesh geoms count as their convex hull
+        (as MuJoCo collides them, ``jaxsafe.scene.hulls``).
       joints: names of the robot joints (hinge or slide). Default: all hinge
         and slide joints of the model.
       assets: optional assets dict for ``MjModel.from_xml_string``.
@@ -145,8 +149,10 @@ class Scene:
 
     Raises:
       ValueError: unknown or unsupported joint, no robot joint, a collision
-        geom of an unsupported type or pair of types (naming the geom), a
-        plane on a robot body, or bad ``jaxsafe/*`` custom numerics.
+        geom of an unsupported type (hfield, sdf) or pair of types (naming the
+        geom), a mesh without a convex hull of volume, a plane on a robot
+        body, an active ``<equality joint>`` coupling a robot joint (naming it:
+        ``pairs.check_joint_equalities``), or bad ``jaxsafe/*`` custom numerics.
     """
     source = None
     if isinstance(path_or_xml, mujoco.MjModel):
