@@ -173,16 +173,22 @@ def _sat(A, B):
   return float(np.max((B @ D.T).min(0) - (A @ D.T).max(0)))
 
 
+def _mesh_points(m, g):
+  """Every vertex of mesh geom g as MuJoCo stores it (geom frame), not only the hull's."""
+  mesh = m.geom_dataid[g]
+  return m.mesh_vert[m.mesh_vertadr[mesh]:m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]].astype(float)
+
+
 def _independent(m, row):
   """Signed distance of the hull to a polytope partner or a dilated point/segment core
   (scipy only), or None for the smooth partners without one (cylinder, ellipsoid, plane)."""
   k, _, pos, mat = row
   name, g = NAMES[k], k + 1
-  A = _world(hulls.geom_hull(m, 0)[0], pos[0], mat[0])
+  A = _world(_mesh_points(m, 0), pos[0], mat[0])   # all vertices: scipy finds the hull
   size = m.geom_size[g]
   radius = 0.0
   if name == "mesh":
-    B = _world(hulls.geom_hull(m, g)[0], pos[g], mat[g])
+    B = _world(_mesh_points(m, g), pos[g], mat[g])
   elif name == "box":
     corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * size
     B = _world(corners, pos[g], mat[g])
