@@ -15,9 +15,10 @@ the one batched loop over the pairs grouped by kernel
   ``jaxsafe.geometry.geom_clearance``).
 
 Screening (:func:`is_screened`, the one place of the policy): pairs that would
-need the iterative convex solver may get a box lower bound instead, exact
-values only for the few closest of their type group (environment pairs only;
-self pairs are always evaluated).
+need the iterative convex solver may get a lower bound instead (boxes around
+a cylinder/ellipsoid, capsules around the geoms of a mesh pair), exact values
+only for the few closest of their type group (environment pairs only; self
+pairs are always evaluated).
 
 Self pairs (two robot geoms) get their own F_O rows after the per-body rows:
 ``normal^T (J_A - J_B) qdot <= d / dt`` (both witness points move).
@@ -34,7 +35,7 @@ import numpy as np
 
 from jaxsafe import validation
 from jaxsafe.constraints import ControlConstraints
-from jaxsafe.distance._util import mat_t_vec
+from jaxsafe.distance._util import mat_t_vec, mat_vec
 from jaxsafe.geometry import (GeomDistance, geom_clearance, geom_distance, hull_distance,
                               is_fast_clearance_pair, is_polytope_pair, kernel_sizes,
                               kernel_types)
@@ -52,6 +53,8 @@ __all__ = ["SceneDistances", "BodyClearances", "is_screened", "pair_values",
 
 _BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
 _MESH = int(mujoco.mjtGeom.mjGEOM_MESH)
+_PLANE = int(mujoco.mjtGeom.mjGEOM_PLANE)
+_CAPSULE = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
 _CYLINDER = int(mujoco.mjtGeom.mjGEOM_CYLINDER)
 _SCREEN_ENV = {_CYLINDER, int(mujoco.mjtGeom.mjGEOM_ELLIPSOID)}
 _SCREEN_ROBOT = {int(mujoco.mjtGeom.mjGEOM_CAPSULE), _BOX}
@@ -151,13 +154,17 @@ class BodyClearances(NamedTuple):
 
 
 def is_screened(type_a: int, type_b: int, clearance: bool) -> bool:
-  """Whether pairs of these types may be screened by a box lower bound.
+  """Whether pairs of these types may be screened by a lower bound.
 
   A robot capsule or box with an environment cylinder or ellipsoid, when the
   kernel of the path (exact: ``geom_distance``; ``clearance``:
   ``geom_clearance``) is iterative (the convex solver, or the capsule-cylinder
-  searches of ``jaxsafe.distance.capsule_cylinder``).
+  searches of ``jaxsafe.distance.capsule_cylinder``): box bounds. A mesh with
+  any geom but a plane (always the convex solver): capsule bounds
+  (:func:`_mesh_screen`).
   """
+  if _MESH in (type_a, type_b):
+    return _PLANE not in (type_a, type_b)
   return (type_a in _SCREEN_ROBOT and type_b in _SCREEN_ENV
           and not (clearance and is_fast_clearance_pair(type_a, type_b)))
 
@@ -204,12 +211,49 @@ def _kernel_groups(scene: Scene, clearance: bool, exact_per_group: int | None):
     if (exact_per_group is not None and is_screened(ta, tb, clearance)
         and exact_per_group < len(idx)):
       screened.append((ta, tb, idx))
+      if _MESH in (ta, tb):   # its closest few join the kernel's one call
+        merged.setdefault(_kernel_key(ta, tb), [])
     else:
       merged.setdefault(_kernel_key(ta, tb), []).append(np.asarray(idx))
   for ta, tb, idx in scene.self_pair_groups:
     merged.setdefault(_kernel_key(ta, tb), []).append(np.asarray(idx))
-  return screened, [(key, np.sort(np.concatenate(parts)))
+  return screened, [(key, np.sort(np.concatenate(parts)) if parts else np.zeros(0, int))
                     for key, parts in sorted(merged.items())]
+
+
+def _mesh_screen(scene: Scene, groups, pose_pos, pose_mat, pose_b, exact_per_group, dtype):
+  """Capsule lower bounds of the screened mesh groups' pairs, and the closest few.
+
+  Each geom lies in its capsule (``jaxsafe.scene.hulls.bounding_capsules``), so
+  the capsules' signed distance (closed form, rounding margin included) is a
+  lower bound of the pair's.
+
+  Returns:
+    ``((indices (Q,), GeomDistance (Q,)), picks)``: the bounds of all Q pairs of
+    ``groups`` (their witnesses: the capsules'), and per group the traced
+    indices of its ``exact_per_group`` pairs with the smallest bounds.
+  """
+  caps = scene.hulls
+  idx = np.concatenate([np.asarray(i) for _, _, i in groups])
+  ra, rb = scene.pair_robot_geom[idx], pose_b[idx]
+
+  def capsule(rows, pos, mat):
+    c = pos[rows] + mat_vec(mat[rows], jnp.asarray(caps.capsule_pos[rows], dtype))
+    return c, mat[rows] @ jnp.asarray(caps.capsule_rot[rows], dtype)
+
+  ca, Ra = capsule(ra, pose_pos, pose_mat)
+  cb, Rb = capsule(rb, pose_pos, pose_mat)
+  res = jax.vmap(lambda sa, pa, ma, sb, pb, mb: geom_distance(_CAPSULE, sa, pa, ma, _CAPSULE, sb,
+                                                              pb, mb))(
+      jnp.asarray(caps.capsule_size[ra], dtype), ca, Ra,
+      jnp.asarray(caps.capsule_size[rb], dtype), cb, Rb)
+  picks, start = [], 0
+  for _, _, i in groups:
+    part = res.distance[start:start + len(i)]
+    _, top = jax.lax.top_k(-part, exact_per_group)
+    picks.append(jnp.asarray(i, jnp.int32)[top])
+    start += len(i)
+  return (idx, res), picks
 
 
 def _kernel_key(ta, tb):
@@ -229,9 +273,10 @@ def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
     clearance: use ``geom_clearance`` (True) or ``geom_distance`` (static).
     exact_per_group: None: every pair evaluated. Else, in each type group that
       :func:`is_screened`, only the ``exact_per_group`` pairs with the smallest
-      box lower bounds are evaluated; the others keep the bound (the larger of
+      lower bounds are evaluated; the others keep the bound (the larger of
       the distances to the cylinder's/ellipsoid's bounding box and to the same
-      box turned 45 degrees about its axis) with that box's witnesses (static).
+      box turned 45 degrees about its axis; for a mesh pair the distance of
+      the two geoms' bounding capsules) with its witnesses (static).
 
   Returns:
     (GeomDistance with (P,) / (P, 3) fields, evaluated (P,) bool).
@@ -246,7 +291,24 @@ def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
   evaluated = jnp.zeros((P,), bool)
   env_pos, env_mat = scene.kinematics_plan.env_pose
   screened, merged = _kernel_groups(scene, clearance, exact_per_group)
+  # geom b's pose: the robot's (self pairs) or the static environment's, one
+  # table of the robot geoms and the environment geoms that are in pairs
+  env_geoms = np.unique(scene.pairs[~scene.pair_is_self, 1])
+  pose_pos = jnp.concatenate([gpos, jnp.asarray(env_pos[env_geoms], dtype)])
+  pose_mat = jnp.concatenate([gmat, jnp.asarray(env_mat[env_geoms], dtype)])
+  pose_b = np.where(scene.pair_is_self, scene.pair_robot_geom_b,
+                    gpos.shape[0] + np.searchsorted(env_geoms, scene.pairs[:, 1]))
+  mesh_picked = {}   # kernel key -> traced indices of screened pairs to evaluate
+  mesh_groups = [(ta, tb, idx) for ta, tb, idx in screened if _MESH in (ta, tb)]
+  if mesh_groups:
+    bound, picks = _mesh_screen(scene, mesh_groups, pose_pos, pose_mat, pose_b,
+                                exact_per_group, dtype)
+    out = jax.tree.map(lambda o, v: o.at[bound[0]].set(v), out, bound[1])
+    for (ta, tb, _), sel in zip(mesh_groups, picks):
+      mesh_picked.setdefault(_kernel_key(ta, tb), []).append(sel)
   for ta, tb, idx in screened:
+    if _MESH in (ta, tb):
+      continue
     ra = scene.pair_robot_geom[idx]
     gb = scene.pairs[idx, 1]
     sa = jnp.asarray(size[scene.pairs[idx, 0]], dtype)
@@ -268,24 +330,21 @@ def pair_values(scene: Scene, gpos, gmat, clearance: bool = False,
     sel = jnp.asarray(idx)[top]
     out = jax.tree.map(lambda o, v: o.at[sel].set(v), out, res)
     evaluated = evaluated.at[sel].set(True)
-  # geom b's pose: the robot's (self pairs) or the static environment's, one
-  # table of the robot geoms and the environment geoms that are in pairs
-  env_geoms = np.unique(scene.pairs[~scene.pair_is_self, 1])
-  pose_pos = jnp.concatenate([gpos, jnp.asarray(env_pos[env_geoms], dtype)])
-  pose_mat = jnp.concatenate([gmat, jnp.asarray(env_mat[env_geoms], dtype)])
-  pose_b = np.where(scene.pair_is_self, scene.pair_robot_geom_b,
-                    gpos.shape[0] + np.searchsorted(env_geoms, scene.pairs[:, 1]))
   for (ka, kb, polytope), idx in merged:
     ra = scene.pair_robot_geom[idx]
     sa = jnp.asarray(size[scene.pairs[idx, 0]], dtype)
     sb = jnp.asarray(size[scene.pairs[idx, 1]], dtype)
     # hull rows share the pose table's numbering
-    hull = lambda rows: jax.tree.map(lambda x: jnp.asarray(x[rows], dtype), scene.hulls)
+    hull = lambda rows: jax.tree.map(lambda x: jnp.asarray(x, dtype)[rows], scene.hulls.shapes)
     if ka == kb == _MESH:
+      # the unscreened pairs and the closest few of each screened group: one call
+      idx = jnp.concatenate([jnp.asarray(idx, jnp.int32)]
+                            + mesh_picked.get((ka, kb, polytope), []))
+      ra = jnp.asarray(scene.pair_robot_geom)[idx]
+      rb = jnp.asarray(pose_b)[idx]
       one = lambda pa, ma, da, pb, mb, db: hull_distance(pa, ma, da, pb, mb, db,
                                                          polytope=polytope)
-      res = jax.vmap(one)(gpos[ra], gmat[ra], hull(ra), pose_pos[pose_b[idx]],
-                          pose_mat[pose_b[idx]], hull(pose_b[idx]))
+      res = jax.vmap(one)(gpos[ra], gmat[ra], hull(ra), pose_pos[rb], pose_mat[rb], hull(rb))
     elif _MESH in (ka, kb):   # plane-mesh: closed form on the hull's vertices
       res = _vmapped_hulls(kernel, ka, kb, ka == _MESH, kb == _MESH)(
           sa, gpos[ra], gmat[ra], sb, pose_pos[pose_b[idx]], pose_mat[pose_b[idx]],

@@ -15,13 +15,15 @@ of a vertex / face normal, which leaves support functions unchanged
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import mujoco
 import numpy as np
 
 from jaxsafe.distance.support import MeshHull, primitive_params
 
 __all__ = ["geom_hull", "hull_edges", "hull_table", "hull_radius_np", "enclosing_capsule", "geom_radius",
-           "MESH"]
+           "SceneHulls", "bounding_capsules", "scene_hulls", "MESH"]
 
 MESH = int(mujoco.mjtGeom.mjGEOM_MESH)
 PLANE = int(mujoco.mjtGeom.mjGEOM_PLANE)
@@ -194,3 +196,53 @@ def geom_radius(m: mujoco.MjModel, g: int) -> float:
   if int(m.geom_type[g]) == MESH:
     return hull_radius_np(geom_hull(m, g)[0]) * (1 + 1e-12)
   return float(m.geom_rbound[g])
+
+
+class SceneHulls(NamedTuple):
+  """A scene's geoms of its mesh pairs in hull form, with a capsule around each.
+
+  Attributes:
+    shapes: :func:`hull_table` rows.
+    capsule_pos, capsule_rot, capsule_size: (N, 3), (N, 3, 3), (N, 3) a capsule
+      containing each geom, in its geom frame (centre, rotation whose z is the
+      capsule axis, MuJoCo capsule size (radius, half-length, 0)):
+      :func:`bounding_capsules`. Their distance bounds the geoms' from below.
+  """
+
+  shapes: MeshHull
+  capsule_pos: np.ndarray
+  capsule_rot: np.ndarray
+  capsule_size: np.ndarray
+
+
+def bounding_capsules(m: mujoco.MjModel, geoms):
+  """(pos (N, 3), rot (N, 3, 3), size (N, 3)): a capsule containing each geom, in its
+  frame. A sphere / capsule is its own; a cylinder: its axis segment with its
+  radius; a box: its longest axis with the radius of its cross-section's corner;
+  an ellipsoid: the ball of its largest radius; a mesh: :func:`enclosing_capsule`;
+  a plane: zeros (never read). Radii padded by 1e-12 relative."""
+  N = len(geoms)
+  pos, rot, size = np.zeros((N, 3)), np.tile(np.eye(3), (N, 1, 1)), np.zeros((N, 3))
+  cyclic = [np.eye(3)[:, [1, 2, 0]], np.eye(3)[:, [2, 0, 1]], np.eye(3)]   # z -> x, y, z
+  for i, g in enumerate(geoms):
+    t, s = int(m.geom_type[g]), np.asarray(m.geom_size[g], float)
+    if t in (CAPSULE, CYLINDER):
+      size[i, :2] = s[0], s[1]
+    elif t == BOX:
+      ax = int(np.argmax(s))
+      others = [k for k in range(3) if k != ax]
+      size[i, :2] = np.linalg.norm(s[others]), s[ax]
+      rot[i] = cyclic[ax]
+    elif t in (int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_ELLIPSOID)):
+      size[i, 0] = np.max(s)
+    elif t == MESH:
+      p0, p1, r = enclosing_capsule(geom_hull(m, int(g))[0])
+      ax = int(np.argmax(np.abs(p1 - p0))) if np.any(p1 != p0) else 2
+      pos[i], size[i, :2], rot[i] = 0.5 * (p0 + p1), (r, 0.5 * abs(p1[ax] - p0[ax])), cyclic[ax]
+    size[i, 0] *= 1 + 1e-12
+  return pos, rot, size
+
+
+def scene_hulls(m: mujoco.MjModel, geoms) -> SceneHulls:
+  """The :class:`SceneHulls` of ``geoms``."""
+  return SceneHulls(hull_table(m, geoms), *bounding_capsules(m, geoms))

@@ -94,7 +94,7 @@ class Scene:
     source: the MJCF file, or None when loaded from a string or an MjModel.
     hulls: None without mesh geoms in pairs; else the robot geoms then the
       environment geoms of the environment pairs (sorted ids) in hull form
-      (``jaxsafe.scene.hulls.hull_table``: a mesh is the convex hull MuJoCo
+      (``jaxsafe.scene.hulls.SceneHulls``: a mesh is the convex hull MuJoCo
       collides it through, in its geom frame), for the pairs with a mesh.
   """
 
@@ -197,7 +197,7 @@ class Scene:
     geom_b = np.where(is_self, np.searchsorted(robot_geoms, pairs[:, 1]), -1)
     geom_ancestor = ancestor[m.geom_bodyid[robot_geoms]]
     pose_geoms = np.concatenate([robot_geoms, np.unique(env_pairs[:, 1])]).astype(int)
-    hulls = (scene_hulls.hull_table(m, pose_geoms)
+    hulls = (scene_hulls.scene_hulls(m, pose_geoms)
              if np.any(m.geom_type[pose_geoms] == scene_hulls.MESH) else None)
     L, travel_range = scene_motion.motion_bound(m, joint_ids, robot_geoms, ancestor)
     plane_factor = scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self)
@@ -373,8 +373,9 @@ class Scene:
     enters the cylinder / box, which get a negative upper bound of it (so a value below a
     clearance ``>= 0`` is always a real violation). Pairs that would still need
     the iterative convex kernel (a robot capsule/box with an environment
-    ellipsoid, a robot box with an environment cylinder) are screened as in
-    :meth:`screened_distance_values`; in the bundled scenes there are none.
+    ellipsoid, a robot box with an environment cylinder, any pair with a mesh
+    but a plane: capsule bounds) are screened as in
+    :meth:`screened_distance_values`; in the bundled arm6 scenes there are none.
 
     Args:
       q: (n,) robot joint positions.
