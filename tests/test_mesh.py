@@ -315,10 +315,16 @@ def test_mesh_arm_scene_distances_match_mujoco(arm, arm_distances):
 
 
 def test_mesh_arm_body_clearances_and_rows(arm):
+  """body_clearances (the controller's and the ASB's path): screened mesh pairs get a
+  capsule lower bound, the evaluated ones MuJoCo's distance; the F_O row of the closest
+  pair is -d distance / dq."""
   q = jnp.array([0.3, 0.5, -0.7])
   bc = jax.jit(arm.body_clearances)(q)
   ref = _mj_pairs(arm, np.asarray(q))
-  assert np.all(np.asarray(bc.pair_distance) <= ref + 1e-9)
+  d, ev = np.asarray(bc.pair_distance), np.asarray(bc.pair_evaluated)
+  assert np.all(d <= ref + 1e-9)
+  assert 0 < np.sum(~ev) and np.all(ev[arm.pair_is_self])
+  np.testing.assert_allclose(d[ev & (ref > 0)], ref[ev & (ref > 0)], atol=1e-6)
   # F_O row = -d distance / dq (finite differences of MuJoCo's distance of the pair)
   p = int(bc.pair[0])
   h = 1e-6

@@ -10,6 +10,8 @@ Modules (one pipeline stage each):
   directional: the directional bound (a fixed separating direction moved to
     first order) of the environment pairs.
   custom: the ``jaxsafe/*`` MJCF numerics (limits, clearances, self-collision switch).
+  hulls: mesh geoms' convex hulls (as MuJoCo collides them) and the hull form
+    of every geom of a mesh pair, with bounding capsules for screening.
   clearance: the batched pair loop (exact distances, screened distances,
     clearance values), the closest pair per body, and the F_O rows.
 """
