@@ -43,6 +43,15 @@ Pairs and methods (all exact up to rounding unless noted):
   general convex solver (``jaxsafe.distance.convex``): certified lower bound
   max_n g(n) found by GJK + structural search + ascent; measured within 1e-6 m
   (tests). About 100x costlier than the closed forms.
+* mesh (its convex hull, a :class:`MeshHull` as ``data_a``/``data_b``) vs
+  every convex primitive and mesh: the convex solver with the hull's face
+  normals and the edge-edge axes at the support vertices as candidates. The
+  scenes call :func:`hull_distance` (every geom in hull form): a sphere,
+  capsule, box or mesh partner is a dilated polytope, solved by GJK on the
+  cores and the separating-axis theorem; a cylinder or ellipsoid partner by
+  the general search. Separated: exact; penetrating: a certified lower bound,
+  measured exact for mesh-mesh and within 1e-3 m otherwise
+  (tests/test_mesh.py). Plane vs mesh: the lowest hull vertex (closed form).
 * :func:`geom_clearance` only, capsule vs cylinder and capsule vs box:
   bisection on the convex, 1-Lipschitz point-solid signed distance along the
   capsule axis (``jaxsafe.distance.segment_cylinder``); exact unless the axis
@@ -51,8 +60,8 @@ Pairs and methods (all exact up to rounding unless noted):
 Rounding (float32 conservativeness): the returned distance is the computed one
 minus ``jaxsafe.rounding.distance_rounding_bound`` = ``64 * eps(dtype) * scale``
 where ``scale`` is the sum of the position norms and size norms of the two geoms
-(plane sizes excluded) plus 1 m; this bounds the floating-point error of the
-closed-form kernels, so a float32 distance is never larger than the exact one
+(plane sizes excluded; a mesh's size is its hull radius) plus 1 m; this
+bounds the floating-point error of the closed-form kernels, so a float32 distance is never larger than the exact one
 (tested against float64). In float64 the margin is ~1e-13 m.
 """
 
@@ -69,11 +78,12 @@ from jaxsafe.distance import closed_form as cf
 from jaxsafe.distance import capsule_cylinder, convex, polytope
 from jaxsafe.distance import segment_cylinder as segcyl
 from jaxsafe.distance._types import GeomDistance
-from jaxsafe.distance.support import support
+from jaxsafe.distance.support import MeshHull, hull_radius, hull_vertices, support
 from jaxsafe.rounding import distance_rounding_bound
 
 __all__ = [
     "SUPPORTED_GEOM_TYPES",
+    "MeshHull",
     "GeomDistance",
     "geom_distance",
     "geom_clearance",
@@ -82,6 +92,8 @@ __all__ = [
     "kernel_sizes",
     "check_supported",
     "is_supported_pair",
+    "is_polytope_pair",
+    "hull_distance",
 ]
 
 Array = jax.Array
@@ -212,11 +224,16 @@ def kernel_types(type_a: int, type_b: int) -> tuple[int, int]:
 
   Equal to the pair's own types except that a sphere counts as a capsule
   where its partner is a plane, sphere or capsule (same distance:
-  the capsule's axis has length 0; evaluate with :func:`kernel_sizes`).
+  the capsule's axis has length 0; evaluate with :func:`kernel_sizes`), and
+  that a pair with a mesh (not a plane) is mesh-mesh: both geoms in hull form
+  (``jaxsafe.scene.hulls.hull_table``), evaluated by :func:`hull_distance`
+  (one compiled kernel for the dilated-polytope pairs, one for the others).
   Batched callers group pairs by these types: fewer distinct kernels to
   compile (a scene of spheres and capsules needs one, not four).
   """
   ta, tb = int(type_a), int(type_b)
+  if _MESH in (ta, tb) and _PLANE not in (ta, tb):
+    return _MESH, _MESH
   if ta == _SPHERE and tb in _SPHERE_AS_CAPSULE_PARTNERS:
     ta = _CAPSULE
   if tb == _SPHERE and ta in _SPHERE_AS_CAPSULE_PARTNERS:
@@ -330,6 +347,34 @@ def geom_distance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b,
                    mat_b, data_a, data_b)
 
 
+_POLYTOPES = frozenset({_SPHERE, _CAPSULE, _BOX, _MESH})
+
+
+def is_polytope_pair(type_a: int, type_b: int) -> bool:
+  """Whether both geoms are polytopes dilated by a ball (sphere: a point, capsule: a
+  segment, box, mesh hull), which :func:`hull_distance` solves with ``polytope=True``."""
+  return int(type_a) in _POLYTOPES and int(type_b) in _POLYTOPES
+
+
+def hull_distance(pos_a, mat_a, hull_a: MeshHull, pos_b, mat_b, hull_b: MeshHull, *,
+                  polytope: bool) -> GeomDistance:
+  """Signed distance of two convex geoms given in hull form (one pair; vmap for batches).
+
+  The scenes' kernel for every pair with a mesh (``jaxsafe.scene.hulls.hull_table``
+  writes any convex geom as a polytope plus a primitive Minkowski part), so one
+  compiled kernel serves all such pairs: ``polytope=True`` (static) where both
+  are dilated polytopes (:func:`is_polytope_pair`; the separating-axis search of
+  ``jaxsafe.distance.convex``), else the general search. Value, witnesses,
+  rounding margin and NaN guard as :func:`geom_distance` (also for
+  :func:`geom_clearance`: no faster kernel applies to these pairs).
+  """
+  kernel = lambda sa, pa, ma, sb, pb, mb, da, db: convex.convex_distance(
+      _MESH, sa, pa, ma, _MESH, sb, pb, mb, da, db, polytope=polytope)
+  z = jnp.zeros(3, jnp.result_type(jnp.asarray(pos_a), jnp.asarray(pos_b)))
+  return _evaluate(kernel, False, _MESH, z, pos_a, mat_a, _MESH, z, pos_b, mat_b, hull_a,
+                   hull_b)
+
+
 def geom_clearance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b,
                    mat_b, *, data_a=None, data_b=None) -> GeomDistance:
   """Signed distance for safety checks: exact when separated, fast (one pair).
@@ -370,6 +415,17 @@ def geom_clearance(type_a: int, size_a, pos_a, mat_a, type_b: int, size_b, pos_b
                    mat_b, data_a, data_b)
 
 
+def _extent_size(type_id, size, data):
+  """The size whose norm scales a geom's rounding margin: a mesh's is its hull
+  radius (``geom_size`` of a mesh is not a bound of its vertices)."""
+  if int(type_id) == _MESH:
+    if data is None:
+      raise ValueError("a mesh geom needs its hull (data_a / data_b: a MeshHull or (K, 3) "
+                       "vertices in the geom frame)")
+    return hull_radius(data).astype(size.dtype)[None]
+  return size
+
+
 def _evaluate(kernel, swap, type_a, size_a, pos_a, mat_a, type_b, size_b, pos_b, mat_b,
               data_a, data_b) -> GeomDistance:
   """Casts, runs a canonical kernel, subtracts the rounding margin, NaN-guards."""
@@ -387,11 +443,15 @@ def _evaluate(kernel, swap, type_a, size_a, pos_a, mat_a, type_b, size_b, pos_b,
     res = kernel(sb, pb, mb, sa, pa, ma, data_b, data_a).swapped()
   else:
     res = kernel(sa, pa, ma, sb, pb, mb, data_a, data_b)
-  margin = distance_rounding_bound(sa, pa, sb, pb, int(type_a) == _PLANE,
-                                   int(type_b) == _PLANE)
+  margin = distance_rounding_bound(_extent_size(type_a, sa, data_a), pa,
+                                   _extent_size(type_b, sb, data_b), pb,
+                                   int(type_a) == _PLANE, int(type_b) == _PLANE)
   # non-finite inputs must never produce a finite (possibly "safe") distance
   finite = (jnp.all(jnp.isfinite(sa)) & jnp.all(jnp.isfinite(pa))
             & jnp.all(jnp.isfinite(ma)) & jnp.all(jnp.isfinite(sb))
             & jnp.all(jnp.isfinite(pb)) & jnp.all(jnp.isfinite(mb)))
+  for t, data in ((type_a, data_a), (type_b, data_b)):
+    if int(t) == _MESH:
+      finite = finite & jnp.all(jnp.isfinite(hull_vertices(data)))
   dist = jnp.where(finite, res.distance - margin, jnp.nan)
   return res._replace(distance=dist)

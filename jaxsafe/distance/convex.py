@@ -1,7 +1,8 @@
 """Signed distance of general convex pairs from exact support functions.
 
 Used for the pairs without a closed form or a structured kernel: cylinder vs
-box/cylinder and ellipsoid vs sphere/capsule/ellipsoid/cylinder/box
+box/cylinder, ellipsoid vs sphere/capsule/ellipsoid/cylinder/box, and a mesh
+(its convex hull, ``support.MeshHull``) vs every convex primitive and mesh
 (capsule-cylinder: ``capsule_cylinder``, which reuses :func:`circle_search`).
 
 For convex A, B the signed distance (negative = minus the penetration depth,
@@ -21,7 +22,8 @@ Search (fixed iteration counts, no data-dependent Python control flow):
      exact direction; shrunk copies separate in shallow penetration.
   2. Structural candidates: g is smooth except on the great circles
      perpendicular to "kink axes" (box axes, cylinder/capsule axes: the
-     support point jumps there) and at isolated points (cylinder caps). The
+     support point jumps there) and at isolated points (cylinder caps, a
+     hull's face normals: the separating axes of polytopes). The
      maximum is at the intersection of two circles (cross products of axes,
      face normals), on one circle (1-D search: 24 samples + golden section),
      or at a smooth point.
@@ -48,7 +50,7 @@ from jaxsafe._loops import fixed_loop
 from jaxsafe.distance._types import GeomDistance
 from jaxsafe.distance._util import normalize
 from jaxsafe.distance.simplex import closest_simplex_point
-from jaxsafe.distance.support import support
+from jaxsafe.distance.support import hull_radius, support
 
 Array = jax.Array
 G = mujoco.mjtGeom
@@ -241,27 +243,102 @@ def circle_search(gfun, axis: Array, samples: int = CIRCLE_SAMPLES,
   return circ(best)
 
 
-def _kink_axes(geom_type: int, mat: Array) -> list[Array]:
-  """Axes u such that the support function kinks on the circle n.u = 0."""
-  if geom_type == int(G.mjGEOM_BOX):
+def _generic(geom_type: int, data) -> bool:
+  """A mesh shape with a primitive part (``MeshHull.params``): any convex geom."""
+  return geom_type == int(G.mjGEOM_MESH) and getattr(data, "params", None) is not None
+
+
+def _kink_axes(geom_type: int, mat: Array, data=None) -> list[Array]:
+  """Axes u such that the support function kinks on the circle n.u = 0 (a
+  shape with a primitive part: all three, as a box's)."""
+  if geom_type == int(G.mjGEOM_BOX) or _generic(geom_type, data):
     return [mat[:, 0], mat[:, 1], mat[:, 2]]
   if geom_type in (int(G.mjGEOM_CYLINDER), int(G.mjGEOM_CAPSULE)):
     return [mat[:, 2]]
   return []
 
 
-def _point_directions(geom_type: int, mat: Array) -> list[Array]:
-  """Isolated kinks/structural directions (cylinder caps, ellipsoid axes)."""
+def _point_directions(geom_type: int, mat: Array, data=None) -> list[Array]:
+  """Isolated kinks/structural directions (cylinder caps, ellipsoid axes, a
+  hull's face normals: (F, 3) in one entry)."""
   if geom_type == int(G.mjGEOM_CYLINDER):
     return [mat[:, 2]]
   if geom_type == int(G.mjGEOM_ELLIPSOID):
     return [mat[:, 0], mat[:, 1], mat[:, 2]]
-  return []
+  out = []
+  if _generic(geom_type, data):   # cylinder caps, ellipsoid axes
+    out = [mat[:, 0], mat[:, 1], mat[:, 2]]
+  if geom_type == int(G.mjGEOM_MESH) and hasattr(data, "normals"):
+    nrm = jnp.asarray(data.normals, mat.dtype)
+    out.append(nrm[:, 0:1] * mat[:, 0] + nrm[:, 1:2] * mat[:, 1] + nrm[:, 2:3] * mat[:, 2])
+  return out
 
 
-def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
-                    ) -> GeomDistance:
-  """Signed distance of two convex geoms (see module docstring)."""
+def _extent(geom_type: int, size: Array, data) -> Array:
+  """A length scale of a geom (its size norm; a mesh's hull radius)."""
+  if geom_type == int(G.mjGEOM_MESH):
+    return hull_radius(data).astype(size.dtype)
+  return jnp.sqrt(jnp.sum(size * size))
+
+
+EDGE_ROUNDS = 2
+POLYTOPE_EDGE_ROUNDS = 2
+POLYTOPE_STARTS = 3
+
+
+def _has_edges(data) -> bool:
+  return getattr(data, "edges", None) is not None
+
+
+def _support_edges(mat: Array, data, n: Array, axes: bool = True) -> Array:
+  """(D (+3), 3) world edge directions at the support vertex along ``n`` (``axes``: a
+  shape with a primitive part adds its three axes, e.g. a cylinder's)."""
+  v = jnp.asarray(data.vertices, n.dtype)
+  loc = mat.T @ n
+  i = jnp.argmax(v[:, 0] * loc[0] + v[:, 1] * loc[1] + v[:, 2] * loc[2])
+  e = jnp.asarray(data.edges, n.dtype)[i]
+  w = e[:, 0:1] * mat[:, 0] + e[:, 1:2] * mat[:, 1] + e[:, 2:3] * mat[:, 2]
+  if axes and getattr(data, "params", None) is not None:
+    w = jnp.concatenate([w, mat.T])
+  return w
+
+
+def _edge_refinement(gfun, n, g, ma, da, mb, db, rounds: int = EDGE_ROUNDS, axes: bool = True,
+                     project: bool = True):
+  """Polytope separating axes near ``n``: the cross products of the hull edges at the
+  two support vertices (edge-edge contacts, where g peaks on two kink circles) and
+  (``project``) ``n`` projected onto each edge's kink circle, kept where g grows.
+  Each round starts from the best so far (a lower bound whatever it returns)."""
+  for _ in range(rounds):
+    ea = _support_edges(ma, da, n, axes) if _has_edges(da) else jnp.zeros((0, 3), n.dtype)
+    eb = _support_edges(mb, db, -n, axes) if _has_edges(db) else jnp.zeros((0, 3), n.dtype)
+    parts = []
+    if ea.shape[0] and eb.shape[0]:
+      parts.append(jnp.cross(ea[:, None, :], eb[None, :, :]).reshape(-1, 3))
+    if project:
+      e = jnp.concatenate([ea, eb])
+      parts.append(n - (e @ n)[:, None] * e / jnp.maximum(jnp.sum(e * e, axis=1), 1e-30)[:, None])
+    P = jax.vmap(lambda d: normalize(d, n))(jnp.concatenate(parts))
+    P = jnp.concatenate([P, -P])
+    gp = jax.vmap(gfun)(P)
+    k = jnp.argmax(gp)
+    better = gp[k] > g
+    n = jnp.where(better, P[k], n)
+    g = jnp.where(better, gp[k], g)
+  return _sg(n), _sg(g)
+
+
+def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None,
+                    polytope: bool = False) -> GeomDistance:
+  """Signed distance of two convex geoms (see module docstring).
+
+  ``polytope`` (static; meshes given as ``MeshHull`` with a ball radius as their
+  only primitive part, ``params[0]``): each shape is a polytope dilated by a
+  ball, so the signed distance is a polytope pair's minus the radii: GJK on
+  the cores (exact when they are apart), their face normals and edge-edge
+  axes when they overlap (separating-axis theorem); no kink circles, no
+  ascent.
+  """
   dt = pa.dtype
   z = jnp.array([0.0, 0.0, 1.0], dt)
   # search on constants (no gradient through the search)
@@ -269,28 +346,48 @@ def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
   sup_a = lambda d: support(ta, sa_, pa_, ma_, d, da)
   sup_b = lambda d: support(tb, sb_, pb_, mb_, d, db)
   gfun = lambda n: _separation(sup_a, sup_b, n)[0]
-  # --- GJK on the geoms and on copies shrunk about their centres: the
-  # shrunk copies separate in shallow penetration and give the direction
+  # --- GJK on the geoms (polytope: their cores) and on copies shrunk about
+  # their centres: the shrunk copies separate in shallow penetration and give
+  # the direction
   c0 = pb_ - pa_
+  core = lambda d_: d_._replace(params=None) if polytope else d_
+  gjk_a = lambda d: support(ta, sa_, pa_, ma_, d, core(da))
+  gjk_b = lambda d: support(tb, sb_, pb_, mb_, d, core(db))
   def gjk_scaled(f):
-    sa_f = lambda d: pa_ + f * (sup_a(d) - pa_)
-    sb_f = lambda d: pb_ + f * (sup_b(d) - pb_)
+    sa_f = lambda d: pa_ + f * (gjk_a(d) - pa_)
+    sb_f = lambda d: pb_ + f * (gjk_b(d) - pb_)
     return gjk(sa_f, sb_f, c0)
   factors = jnp.asarray(SHRINK_FACTORS, dt)
   _, _, v_all = jax.vmap(gjk_scaled)(factors)
   seeds = jax.vmap(lambda u: normalize(u, normalize(c0, z)))(v_all)
-  n_gjk = seeds[0]
+  if polytope:
+    P = jnp.concatenate([_point_directions(ta, ma_, core(da))[-1],
+                         _point_directions(tb, mb_, core(db))[-1], c0[None]])
+    P = jax.vmap(lambda d: normalize(d, z))(P)
+    C = jnp.concatenate([P, -P, seeds])
+    gc = jax.vmap(gfun)(C)
+    # refine from the few best candidates (a deep edge-edge contact need not have
+    # its edges at the support vertices of the best face normal)
+    top = jnp.argsort(-gc)[:POLYTOPE_STARTS]
+    ns, gs = jax.vmap(lambda n0, g0: _edge_refinement(
+        gfun, n0, g0, ma_, da, mb_, db, rounds=POLYTOPE_EDGE_ROUNDS, axes=False,
+        project=False))(
+            _sg(C[top]), _sg(gc[top]))
+    k = jnp.argmax(gs)
+    n, g = ns[k], gs[k]
+    return _witness(sup_a, sup_b, ta, tb, sa_, pa_, ma_, sb_, pb_, mb_, da, db, c0, n, g,
+                    pa, ma, pb, mb)
   # --- structural candidates: kink circles and their intersections
-  kinks = _kink_axes(ta, ma_) + _kink_axes(tb, mb_)
-  points = (_point_directions(ta, ma_) + _point_directions(tb, mb_) + [c0])
+  kinks = _kink_axes(ta, ma_, da) + _kink_axes(tb, mb_, db)
+  points = (_point_directions(ta, ma_, da) + _point_directions(tb, mb_, db) + [c0])
   for i in range(len(kinks)):
     for j in range(i + 1, len(kinks)):
       points.append(jnp.cross(kinks[i], kinks[j]))
-  for u in _kink_axes(ta, ma_)[:1] if ta != int(G.mjGEOM_BOX) else []:
-    points.append(c0 - (c0 @ u) * u)
-  for u in _kink_axes(tb, mb_)[:1] if tb != int(G.mjGEOM_BOX) else []:
-    points.append(c0 - (c0 @ u) * u)
-  P = jnp.stack(points)
+  for t, m_, d_ in ((ta, ma_, da), (tb, mb_, db)):   # c0 seen from a cylinder/capsule axis
+    axes = [m_[:, 2]] if _generic(t, d_) else _kink_axes(t, m_)[:1]
+    for u in axes if t != int(G.mjGEOM_BOX) else []:
+      points.append(c0 - (c0 @ u) * u)
+  P = jnp.concatenate([jnp.reshape(x, (-1, 3)) for x in points])
   P = jax.vmap(lambda d: normalize(d, z))(P)
   cands = [P, -P]
   if kinks:
@@ -309,11 +406,20 @@ def convex_distance(ta: int, sa, pa, ma, tb: int, sb, pb, mb, da=None, db=None
   best = jnp.argmax(gall)
   n = _sg(allc[best])
   g = _sg(gall[best])
+  if _has_edges(da) or _has_edges(db):
+    n, g = _edge_refinement(gfun, n, g, ma_, da, mb_, db)
+  return _witness(sup_a, sup_b, ta, tb, sa_, pa_, ma_, sb_, pb_, mb_, da, db, c0, n, g,
+                  pa, ma, pb, mb)
+
+
+def _witness(sup_a, sup_b, ta, tb, sa_, pa_, ma_, sb_, pb_, mb_, da, db, c0, n, g,
+             pa, ma, pb, mb) -> GeomDistance:
+  """The result for the best direction ``n`` and its value ``g``: witnesses, gradient."""
   # --- witness points: move b out along n until it clears a by a small gap
   # eps (possible since g <= sd) and take GJK's closest points; moved back,
   # they are the contact pair (also where support sets are not unique:
   # cylinder sides, box faces).
-  size_scale = jnp.sqrt(jnp.sum(sa_ * sa_)) + jnp.sqrt(jnp.sum(sb_ * sb_))
+  size_scale = _extent(ta, sa_, da) + _extent(tb, sb_, db)
   eps = WITNESS_GAP * size_scale
   shift = (jnp.maximum(-g, 0.0) + eps) * n
   xa, xb, _ = gjk(sup_a, lambda d: sup_b(d) + shift, c0 + shift)
@@ -339,3 +445,5 @@ def _kernel(ta, tb):
 _CONVEX = [int(G.mjGEOM_SPHERE), int(G.mjGEOM_CAPSULE), int(G.mjGEOM_ELLIPSOID),
            int(G.mjGEOM_CYLINDER), int(G.mjGEOM_BOX)]
 KERNELS = {(a, b): _kernel(a, b) for a in _CONVEX for b in _CONVEX if a <= b}
+_MESH = int(G.mjGEOM_MESH)
+KERNELS.update({(a, _MESH): _kernel(a, _MESH) for a in _CONVEX + [_MESH]})

@@ -35,10 +35,12 @@ from jaxsafe.scene import clearance as scene_clearance
 from jaxsafe.scene.custom import (check_numeric_names, limits_from_model, self_clearance,
                                   self_collision_switch)
 from jaxsafe.scene import directional as scene_directional
+from jaxsafe.scene import hulls as scene_hulls
 from jaxsafe.scene import kinematics as scene_kinematics
 from jaxsafe.scene import motion as scene_motion
-from jaxsafe.scene.pairs import (HINGE, find_pairs, find_self_pairs, joint_moves_body, object_name,
-                                 pair_type_groups, robot_joint_ids)
+from jaxsafe.scene.pairs import (HINGE, check_joint_equalities, find_pairs, find_self_pairs,
+                                 joint_moves_body, object_name, pair_type_groups,
+                                 robot_joint_ids)
 
 __all__ = ["Scene"]
 
@@ -90,6 +92,10 @@ class Scene:
     directional: static data of the directional bound of the environment
       pairs (``jaxsafe.scene.directional``).
     source: the MJCF file, or None when loaded from a string or an MjModel.
+    hulls: None without mesh geoms in pairs; else the robot geoms then the
+      environment geoms of the environment pairs (sorted ids) in hull form
+      (``jaxsafe.scene.hulls.SceneHulls``: a mesh is the convex hull MuJoCo
+      collides it through, in its geom frame), for the pairs with a mesh.
   """
 
   mj_model: mujoco.MjModel
@@ -118,6 +124,7 @@ class Scene:
   local_motion: scene_motion.LocalMotion
   directional: scene_directional.DirectionalPlan
   source: str | None
+  hulls: object
   _limits: JointLimits | None
   _limits_error: str | None
 
@@ -128,8 +135,11 @@ class Scene:
     """Loads a scene from an MJCF file path, an XML string or an ``MjModel``.
 
     Args:
-      path_or_xml: path to an ``.xml`` file, an MJCF string (starting with
-        ``<``), or a ``mujoco.MjModel``.
+      path_or_xml: path to an ``.xml`` (or ``.urdf``) file, an MJCF string
+        (starting with ``<``), or a ``mujoco.MjModel``. Give a path when the
+        model has ``<include>``, ``meshdir``/``assetdir`` or mesh files: MuJoCo
+        resolves them relative to it. Mesh geoms count as their convex hull
+        (as MuJoCo collides them, ``jaxsafe.scene.hulls``).
       joints: names of the robot joints (hinge or slide). Default: all hinge
         and slide joints of the model.
       assets: optional assets dict for ``MjModel.from_xml_string``.
@@ -139,8 +149,10 @@ class Scene:
 
     Raises:
       ValueError: unknown or unsupported joint, no robot joint, a collision
-        geom of an unsupported type or pair of types (naming the geom), a
-        plane on a robot body, or bad ``jaxsafe/*`` custom numerics.
+        geom of an unsupported type (hfield, sdf) or pair of types (naming the
+        geom), a mesh without a convex hull of volume, a plane on a robot
+        body, an active ``<equality joint>`` coupling a robot joint (naming it:
+        ``pairs.check_joint_equalities``), or bad ``jaxsafe/*`` custom numerics.
     """
     source = None
     if isinstance(path_or_xml, mujoco.MjModel):
@@ -163,6 +175,7 @@ class Scene:
   def _from_model(cls, m: mujoco.MjModel, joints, source=None, self_collision=None) -> "Scene":
     check_numeric_names(m)
     joint_ids = robot_joint_ids(m, joints)
+    check_joint_equalities(m, joint_ids)
     names = tuple(object_name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joint_ids)
     ancestor = joint_moves_body(m, joint_ids)
     is_robot = ancestor.any(axis=1)
@@ -183,6 +196,9 @@ class Scene:
     geom_a = np.searchsorted(robot_geoms, pairs[:, 0])
     geom_b = np.where(is_self, np.searchsorted(robot_geoms, pairs[:, 1]), -1)
     geom_ancestor = ancestor[m.geom_bodyid[robot_geoms]]
+    pose_geoms = np.concatenate([robot_geoms, np.unique(env_pairs[:, 1])]).astype(int)
+    hulls = (scene_hulls.scene_hulls(m, pose_geoms)
+             if np.any(m.geom_type[pose_geoms] == scene_hulls.MESH) else None)
     L, travel_range = scene_motion.motion_bound(m, joint_ids, robot_geoms, ancestor)
     plane_factor = scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self)
     Lp = scene_motion.pair_motion_bound(L, geom_a, geom_b, geom_ancestor) * plane_factor
@@ -209,7 +225,7 @@ class Scene:
                geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
                self_clearance=self_clearance(m),
                kinematics_plan=plan, directional=directional,
-               source=source, _limits=limits, _limits_error=limits_error)
+               source=source, hulls=hulls, _limits=limits, _limits_error=limits_error)
 
   def __repr__(self) -> str:
     name = (os.path.basename(self.source) if self.source
@@ -357,8 +373,9 @@ class Scene:
     enters the cylinder / box, which get a negative upper bound of it (so a value below a
     clearance ``>= 0`` is always a real violation). Pairs that would still need
     the iterative convex kernel (a robot capsule/box with an environment
-    ellipsoid, a robot box with an environment cylinder) are screened as in
-    :meth:`screened_distance_values`; in the bundled scenes there are none.
+    ellipsoid, a robot box with an environment cylinder, any pair with a mesh
+    but a plane: capsule bounds) are screened as in
+    :meth:`screened_distance_values`; in the bundled arm6 scenes there are none.
 
     Args:
       q: (n,) robot joint positions.
