@@ -126,7 +126,7 @@ def _group_times(scene, q0):
   import jax
   import jax.numpy as jnp
   import numpy as np
-  from jaxsafe.geometry import geom_distance
+  from jaxsafe.distance.geometry import geom_distance
   m = scene.mj_model
   env_pos, env_mat = scene.kinematics_plan.env_pose
   gpos, gmat, *_ = scene.robot_kinematics(q0)

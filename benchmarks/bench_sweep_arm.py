@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 
 from jaxsafe.scene import load_bundled_scene  # noqa: E402
 from jaxsafe.sweep.arm import slice_axes, sweep_arm  # noqa: E402
-from jaxsafe.sweep.arm_slice import joint_phase_slice  # noqa: E402
+from jaxsafe.sweep.arm.slices import joint_phase_slice  # noqa: E402
 
 
 def main(argv=None):

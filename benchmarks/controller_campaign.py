@@ -3,8 +3,8 @@
 Batched closed loops in exact execution (``closed_loop_batch``), joint-velocity
 commands from a policy to guard: random (uniform, 3x the velocity limit) or
 adversarial (a constant 3x push), a NaN at one random step of each episode,
-random viable starts (:func:`jaxsafe.controller.campaign.viable_starts`).
-Counts per mode (:func:`jaxsafe.controller.campaign.campaign_counts`):
+random viable starts (:func:`jaxsafe.paper.campaign.viable_starts`).
+Counts per mode (:func:`jaxsafe.paper.campaign.campaign_counts`):
 joint-limit violations, executed segments (and their stops) not certified
 clear of e_c by the continuous-time ASB check, and steps not OK that sent
 anything but the stop (32). The naive mode runs in the same harness and must
@@ -30,7 +30,7 @@ from tqdm import tqdm
 jax.config.update("jax_enable_x64", True)
 
 from jaxsafe.controller import ControllerConfig, closed_loop_batch, make_controller  # noqa: E402
-from jaxsafe.controller.campaign import (campaign_command, campaign_counts,  # noqa: E402
+from jaxsafe.paper.campaign import (campaign_command, campaign_counts,  # noqa: E402
                                          campaign_params, make_segment_certifier, viable_starts)
 from jaxsafe.limits import JointLimits  # noqa: E402
 from jaxsafe.scene import load_bundled_scene  # noqa: E402

@@ -30,10 +30,10 @@ _SUBMODULE_NAMES = {
     "jaxsafe.deceleration": (
         "StopProfile", "max_deceleration_command", "stop_profile", "stop_steps", "stop_state",
         "stop_trajectory", "continuous_stop_distance", "discrete_stop_distance"),
-    "jaxsafe.fallback": ("command_or_stop",),
-    "jaxsafe.joint_loop": ("JointLoopTrace", "joint_closed_loop", "push_toward_limit"),
+    "jaxsafe.controller.fallback": ("command_or_stop",),
+    "jaxsafe.controller.joint_loop": ("JointLoopTrace", "joint_closed_loop", "push_toward_limit"),
     # geometry and scenes
-    "jaxsafe.geometry": ("SUPPORTED_GEOM_TYPES", "GeomDistance", "check_supported",
+    "jaxsafe.distance.geometry": ("SUPPORTED_GEOM_TYPES", "GeomDistance", "check_supported",
                          "geom_distance"),
     "jaxsafe.scene": ("BUNDLED_SCENES", "Scene", "SceneDistances", "BodyClearances",
                       "load_bundled_scene"),
@@ -44,7 +44,7 @@ _SUBMODULE_NAMES = {
         "summarize_results"),
     # the QP layer and the control law (2)-(3)
     "jaxsafe.qp": ("QPSolution", "QPStatus", "solve_qp", "solve_least_squares"),
-    "jaxsafe.control_law": ("CommandResult", "CommandStatus", "project_command"),
+    "jaxsafe.controller.control_law": ("CommandResult", "CommandStatus", "project_command"),
     # the safe controller (Algorithms 1 and 2)
     "jaxsafe.controller": ("ControllerConfig", "ControllerParams", "Controller", "StepReason",
                            "make_controller",

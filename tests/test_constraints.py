@@ -12,7 +12,7 @@ from jaxsafe.constraints import (acceleration_bounds, compatible_position_bounds
                                  naive_position_bounds, reduced_position_limits,
                                  joint_command_bounds)
 from jaxsafe.deceleration import max_deceleration_command, stop_profile
-from jaxsafe.joint_loop import joint_closed_loop, push_toward_limit
+from jaxsafe.controller.joint_loop import joint_closed_loop, push_toward_limit
 from jaxsafe.limits import JointLimits
 
 EXP1 = dict(q_min=-1.0, q_max=1.0, v_max=1.5, a_max=2.0)  # Experiment 1 (Sect. 5.2)

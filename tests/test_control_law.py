@@ -9,7 +9,7 @@ import optax
 import quadprog
 
 from jaxsafe.constraints import joint_command_bounds
-from jaxsafe.control_law import (CommandStatus, command_solved, project_command,
+from jaxsafe.controller.control_law import (CommandStatus, command_solved, project_command,
                                  smooth_rows_for_step)
 from jaxsafe.deceleration import max_deceleration_command
 from jaxsafe.limits import JointLimits

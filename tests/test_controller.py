@@ -17,10 +17,10 @@ import pytest
 
 from jaxsafe.controller import (ControllerConfig, StepReason, closed_loop_batch,
                                 make_controller, segment_and_stop_check)
-from jaxsafe.control_law import CommandStatus
-from jaxsafe.controller.campaign import (campaign_command, campaign_counts, campaign_params,
+from jaxsafe.controller.control_law import CommandStatus
+from jaxsafe.paper.campaign import (campaign_command, campaign_counts, campaign_params,
                                          viable_starts)
-from jaxsafe.controller.experiments import experiment, run_experiment, trace_metrics
+from jaxsafe.paper.experiments import experiment, run_experiment, trace_metrics
 from jaxsafe.deceleration import max_deceleration_command
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import load_bundled_scene
@@ -40,7 +40,7 @@ def _scene():
 
 
 def _harness(mode, batch=8):
-  """The campaign's commands and starts (:mod:`jaxsafe.controller.campaign`), checked
+  """The campaign's commands and starts (:mod:`jaxsafe.paper.campaign`), checked
   here by the test's own verdicts (the campaign's counts are tested against them)."""
   scene, limits = _scene()
   config = ControllerConfig(mode=mode, dt=DT, task="joint", clearance=E_C, damping=1e-6,

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from jaxsafe.controller import StepReason
-from jaxsafe.controller.experiments import experiment, run_experiment_mjx, trace_metrics
+from jaxsafe.paper.experiments import experiment, run_experiment_mjx, trace_metrics
 from jaxsafe.controller.servo import predicted_clearance_envelope, predicted_joint_envelope
 
 TAU = 0.02       # servo time constant [s]

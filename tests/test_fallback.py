@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsafe.constraints import is_incompatible, joint_command_bounds
-from jaxsafe.control_law import CommandStatus, project_command
+from jaxsafe.controller.control_law import CommandStatus, project_command
 from jaxsafe.deceleration import max_deceleration_command
-from jaxsafe.fallback import command_or_stop
-from jaxsafe.joint_loop import joint_closed_loop
+from jaxsafe.controller.fallback import command_or_stop
+from jaxsafe.controller.joint_loop import joint_closed_loop
 from jaxsafe.limits import JointLimits
 
 DT = 0.01

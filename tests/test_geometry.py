@@ -1,4 +1,4 @@
-"""Tests of jaxsafe.geometry against MuJoCo C and an independent brute force.
+"""Tests of jaxsafe.distance.geometry against MuJoCo C and an independent brute force.
 
 References:
   * MuJoCo C ``mujoco.mj_geomDistance`` on a model with the two geoms on mocap
@@ -24,8 +24,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from jaxsafe import geometry
-from jaxsafe.geometry import GeomDistance, SUPPORTED_GEOM_TYPES, check_supported, geom_distance
+from jaxsafe.distance import geometry
+from jaxsafe.distance.geometry import GeomDistance, SUPPORTED_GEOM_TYPES, check_supported, geom_distance
 
 jax.config.update("jax_enable_x64", True)
 

@@ -10,7 +10,7 @@ import subprocess
 import sys
 
 MODULES = ("jaxsafe", "jaxsafe.cli", "jaxsafe.controller", "jaxsafe.sweep.arm",
-           "jaxsafe.plotting_arm", "jaxsafe.qp", "jaxsafe.controller.experiments")
+           "jaxsafe.plotting.arm", "jaxsafe.qp", "jaxsafe.paper.experiments")
 
 
 def _run_fresh(code: str) -> None:
@@ -53,3 +53,14 @@ def test_import_is_lazy_and_every_public_name_resolves():
       "  raise AssertionError('no AttributeError')",
   ])
   _run_fresh(code)
+
+
+def test_every_package_folder_is_installed():
+  """pyproject.toml names every package folder of jaxsafe/ (a wheel would miss one it omits)."""
+  import pathlib
+  import tomllib
+  root = pathlib.Path(__file__).resolve().parents[1]
+  listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+  found = {".".join(p.parent.relative_to(root).parts)
+           for p in (root / "jaxsafe").rglob("__init__.py") if "__pycache__" not in p.parts}
+  assert found <= listed, sorted(found - listed)

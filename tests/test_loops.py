@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from jaxsafe import _loops, asb, geometry
+from jaxsafe import _loops, asb
+from jaxsafe.distance import geometry
 from jaxsafe._loops import fixed_loop, forced_unroll, loop_unroll
 from jaxsafe.scene import load_bundled_scene
 

@@ -22,7 +22,7 @@ import pytest
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull
 
-from jaxsafe import geometry
+from jaxsafe.distance import geometry
 from jaxsafe.scene import Scene
 from jaxsafe.scene import hulls, motion
 from mesh_models import cloud, mesh_arm_xml, vertex_attr, write_obj, write_stl

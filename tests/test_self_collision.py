@@ -414,7 +414,7 @@ def test_arm_map_refuses_a_checkpoint_of_another_self_clearance(tmp_path):
   and reported cells 5 cm from each other as certified under e_s = 8 cm)."""
   from jaxsafe.sweep import CheckpointMismatch
   from jaxsafe.sweep.arm import scene_digest, slice_axes, sweep_arm
-  from jaxsafe.sweep.arm_slice import joint_phase_slice
+  from jaxsafe.sweep.arm.slices import joint_phase_slice
   a, b = _self_clearance_arm(0.0), _self_clearance_arm(0.08)
   assert scene_digest(a) != scene_digest(b)
   limits = _limits(a)

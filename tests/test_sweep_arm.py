@@ -23,10 +23,10 @@ from jaxsafe.scene import Scene, load_bundled_scene, models_dir
 from jaxsafe.sweep import CheckpointMismatch, Region, ivs_boundaries, sweep_joint
 from jaxsafe.sweep import arm as arm_module
 from jaxsafe.sweep.arm import rows_for_process, slice_axes, sweep_arm, sweep_arm_output_bytes
-from jaxsafe.sweep.arm_boundaries import region_contours
-from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, CERTIFIED_LABELS, VIOLATING_LABELS,
+from jaxsafe.sweep.arm.boundaries import region_contours
+from jaxsafe.sweep.arm.labels import (ARM_LABEL_NAMES, CERTIFIED_LABELS, VIOLATING_LABELS,
                                       ArmRegion, with_asb2_verdict)
-from jaxsafe.sweep.arm_slice import (affine_slice, direction_speed_slice, joint_pair_slice,
+from jaxsafe.sweep.arm.slices import (affine_slice, direction_speed_slice, joint_pair_slice,
                                      joint_phase_slice)
 
 DT = 0.002
@@ -317,7 +317,7 @@ def test_four_devices_give_the_single_device_labels(empty_map, tmp_path):
       jax.config.update("jax_enable_x64", True)
       assert jax.device_count() == 4, jax.devices()
       from jaxsafe.sweep.arm import sweep_arm, slice_axes
-      from jaxsafe.sweep.arm_slice import joint_phase_slice
+      from jaxsafe.sweep.arm.slices import joint_phase_slice
       from jaxsafe.scene import load_bundled_scene
       scene = load_bundled_scene("empty", self_collision=False)
       sl = joint_phase_slice(np.zeros(scene.n), 0, names=scene.joint_names)
@@ -399,7 +399,7 @@ def test_cli_writes_npz_summary_figure_and_skips_a_render_without_gl(empty_map, 
 @pytest.mark.slow   # a child process starts OpenGL (seconds)
 def test_render_writes_a_png_or_says_why_not(tmp_path):
   """On this machine as it is: with OpenGL an image, without one a one-line reason."""
-  from jaxsafe.plotting_arm import render_arm_state
+  from jaxsafe.plotting.arm import render_arm_state
   path = tmp_path / "arm.png"
   why = render_arm_state(load_bundled_scene("empty"), np.zeros(6), path, title="q = 0",
                          width=160, height=120)

@@ -435,7 +435,7 @@ def test_torque_margin_figure_has_units_legend_and_the_margin(slide):
   import matplotlib
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
-  from jaxsafe.plotting_torque import plot_stop_torques
+  from jaxsafe.plotting.torque import plot_stop_torques
   limits = slide.limits
   tl = T.scene_torque_limits(slide)
   fig = plot_stop_torques(slide, limits, tl, [0.1, 0.2], [0.4, -1.2], DT)

@@ -291,7 +291,7 @@ def test_describe_result_checks_the_scene_the_index_and_the_type(scene):
 
 def test_slice_helpers_name_bad_joint_indices_and_arrays():
   """F16: 1.5 / True / a name without names, a short qdot, an overflowing direction."""
-  from jaxsafe.sweep import arm_slice
+  from jaxsafe.sweep.arm import slices as arm_slice
   names = ("a", "b", "c")
   for i in (1.5, True, "b"):
     with pytest.raises(ValueError, match="joint_phase_slice: joint i must be an integer"):

@@ -71,14 +71,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from jaxsafe.constraints import is_incompatible, joint_command_bounds
-from jaxsafe.joint_loop import joint_closed_loop
+from jaxsafe.controller.joint_loop import joint_closed_loop
 from jaxsafe.limits import JointLimits
 from jaxsafe.plotting import plot_sweep
-from jaxsafe.plotting_arm import plot_arm_map
+from jaxsafe.plotting.arm import plot_arm_map
 from jaxsafe.sweep import Region, ivs_boundaries, sweep_joint
 from jaxsafe.sweep.arm import slice_axes, sweep_arm
-from jaxsafe.sweep.arm_labels import CERTIFIED_LABELS, VIOLATING_LABELS, ArmRegion
-from jaxsafe.sweep.arm_slice import joint_pair_slice, joint_phase_slice
+from jaxsafe.sweep.arm.labels import CERTIFIED_LABELS, VIOLATING_LABELS, ArmRegion
+from jaxsafe.sweep.arm.slices import joint_pair_slice, joint_phase_slice
 
 DT = 0.002  # control period [s]"""),
     ("md", "## 1. One joint (Experiment 1): the closed form"),
@@ -173,7 +173,7 @@ for rule, trace in runs.items():
 `asb1_reason` holds the ASB's `Reason` per cell; `region_contours` gives the borders drawn above
 as arrays (polylines in slice coordinates)."""),
     ("code", """from jaxsafe.asb import Reason
-from jaxsafe.sweep.arm_boundaries import region_contours
+from jaxsafe.sweep.arm.boundaries import region_contours
 print({Reason(r).name: int((rock_map.asb1_reason == r).sum()) for r in np.unique(rock_map.asb1_reason)})
 [line.shape for line in region_contours(rock_map.axes, rock_map.label)["certified"]]"""),
 ]

@@ -19,8 +19,8 @@ runs them at full length). Each run gives the counterparts of Figs. 10, 11 and 1
 code("""import jax
 jax.config.update("jax_enable_x64", True)
 import matplotlib.pyplot as plt
-from jaxsafe.controller.experiments import experiment, run_experiment, trace_metrics
-from jaxsafe.controller.figures import plot_run
+from jaxsafe.paper.experiments import experiment, run_experiment, trace_metrics
+from jaxsafe.plotting.controller import plot_run
 
 rows = {}
 def run(number, mode, duration, smooth_policy="relax"):

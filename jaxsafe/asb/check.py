@@ -196,7 +196,7 @@ def asb_check(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
     tolerance: extra distance margin [m] covering forward-kinematics rounding
       (default 0 in float64, 1e-5 m in float32).
     exact_per_group: distances come from :meth:`Scene.clearance_values`
-      (``jaxsafe.geometry.geom_clearance``: capsule-cylinder and capsule-box
+      (``jaxsafe.distance.geometry.geom_clearance``: capsule-cylinder and capsule-box
       pairs use a fast kernel, exact when separated). Pairs that still need the iterative
       convex kernel (a robot capsule/box with an environment ellipsoid, a
       robot box with an environment cylinder) are bounded below by boxes; this

@@ -75,7 +75,7 @@ class AsbResult(NamedTuple):
       the continuous minimum, which is >= the smallest clearance whenever
       ``safe``: see ``min_margin`` for the margin to each pair's own; a
       negative value may understate the depth of a capsule-cylinder/box
-      penetration, see ``jaxsafe.geometry.geom_clearance``).
+      penetration, see ``jaxsafe.distance.geometry.geom_clearance``).
     min_distance_pair: (B,) int32 pair index of ``min_distance``.
     min_margin: (B,) smallest margin ``d_p - c_p`` evaluated along the stop
       [m], ``c_p`` the pair's clearance (e_c, or ``scene.self_clearance``

@@ -83,10 +83,10 @@ def run(args) -> int:
   import matplotlib.pyplot as plt
   import numpy as np
 
-  from jaxsafe.controller.experiments import (experiment, run_experiment, run_experiment_mjx,
+  from jaxsafe.paper.experiments import (experiment, run_experiment, run_experiment_mjx,
                                               trace_metrics)
   from jaxsafe.controller.servo import predicted_clearance_envelope, predicted_joint_envelope
-  from jaxsafe.controller.figures import plot_run
+  from jaxsafe.plotting.controller import plot_run
 
   # every setting refused (--dt vs --duration) before any run or output
   experiments = {mode: experiment(args.experiment, mode, dt=args.dt, duration=args.duration,

@@ -98,7 +98,7 @@ def _vector(name, value, n, default=0.0):
 
 def build_slice(scene, spec, q, qdot, direction):
   """The :class:`EStateSlice` of a ``--slice`` specification."""
-  from jaxsafe.sweep.arm_slice import direction_speed_slice, joint_pair_slice, joint_phase_slice
+  from jaxsafe.sweep.arm.slices import direction_speed_slice, joint_pair_slice, joint_phase_slice
   kind, _, rest = spec.partition(":")
   q = _vector("q", q, scene.n)
   qdot = _vector("qdot", qdot, scene.n)
@@ -121,8 +121,8 @@ def build_slice(scene, spec, q, qdot, direction):
 
 def _render_cell(scene, slice_, res, cell, out) -> dict:
   """Renders the arm at one grid cell; a machine without OpenGL gets a one-line message."""
-  from jaxsafe.plotting_arm import render_arm_state
-  from jaxsafe.sweep.arm_labels import ARM_LABEL_NAMES
+  from jaxsafe.plotting.arm import render_arm_state
+  from jaxsafe.sweep.arm.labels import ARM_LABEL_NAMES
   i, j = cell
   q, qdot = slice_.states(res.axes[0][i], res.axes[1][j])
   path = os.path.join(out, f"arm_cell_{i}_{j}.png")
@@ -166,10 +166,10 @@ def run(args) -> int:
   import numpy as np
 
   from jaxsafe.scene import BUNDLED_SCENES, Scene, load_bundled_scene
-  from jaxsafe.plotting_arm import INNER_APPROXIMATION_NOTE, plot_arm_map
+  from jaxsafe.plotting.arm import INNER_APPROXIMATION_NOTE, plot_arm_map
   from jaxsafe.sweep.arm import slice_axes, sweep_arm, sweep_arm_output_bytes
-  from jaxsafe.sweep.arm_boundaries import region_contours
-  from jaxsafe.sweep.arm_labels import ARM_LABEL_NAMES, ArmRegion
+  from jaxsafe.sweep.arm.boundaries import region_contours
+  from jaxsafe.sweep.arm.labels import ARM_LABEL_NAMES, ArmRegion
 
   # memory estimate before the scene is loaded: the result arrays, the borders, the plot
   dtype = jnp.float32 if args.float32 else jnp.float64

@@ -6,8 +6,12 @@ Modules:
   step: the optax-style ``init`` / ``step`` pair (:func:`make_controller`).
   loop: exact-execution closed loops (``lax.scan``) and the batched safety filter.
   servo: closed loops in MJX dynamics on joint velocity servos; the envelope they need.
-  campaign: the safety campaign's harness (random / adversarial commands, verdicts).
-  experiments: the three experiments of Sect. 5 and their metrics.
+  control_law: one step of the control law (2)-(3) (joint box, F_O and F_C rows, QP).
+  fallback: the one rule "no admissible command -> send (32)".
+  joint_loop: the joint-space closed loop of Experiment 1.
+
+The paper's experiments and the safety campaign are in :mod:`jaxsafe.paper`; the
+controller's figures in :mod:`jaxsafe.plotting.controller`.
 """
 
 from jaxsafe.controller.config import MODES, ControllerConfig

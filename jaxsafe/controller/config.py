@@ -19,7 +19,7 @@ import numpy as np
 
 from jaxsafe import validation
 from jaxsafe.asb.certified import MOTION_BOUNDS
-from jaxsafe.control_law import SMOOTH_POLICIES
+from jaxsafe.controller.control_law import SMOOTH_POLICIES
 
 __all__ = ["MODES", "ControllerConfig", "SAT_SECURITY_OFFSET", "SAT_INFLUENCE_OFFSET"]
 
@@ -64,7 +64,7 @@ class ControllerConfig:
     smooth_policy: what Algorithm 2 does with F_C when the maximum-deceleration
       command violates it: ``"drop"`` the rows for the step (the paper), or
       ``"relax"`` them just enough to stay compatible
-      (:func:`jaxsafe.control_law.smooth_rows_for_step`; experiment 3).
+      (:func:`jaxsafe.controller.control_law.smooth_rows_for_step`; experiment 3).
     position: override of the position rule (None: ``naive`` for the naive
       mode, ``compatible`` otherwise).
     past_limit: see :func:`jaxsafe.constraints.joint_command_bounds`.

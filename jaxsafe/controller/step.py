@@ -8,7 +8,7 @@ One step (Fig. 4; Algorithms 1 and 2, Sect. 4.5), for the measured state
    Algorithm 2 the SAT rows F_C (35)-(36) on the same distances;
 2. the QP (2)-(3) on F_P' (or naive F_P) ∩ F_V ∩ F_A ∩ F_O (∩ F_C, dropped
    when the maximum-deceleration command (32) violates it):
-   :func:`jaxsafe.control_law.project_command` on the active joints;
+   :func:`jaxsafe.controller.control_law.project_command` on the active joints;
 3. the ASB check of the candidate (Algorithm 1: ASB1; Algorithm 2: ASB1 and
    ASB2 with ``alpha``), certified in continuous time on the executed segment
    and the stop after it (:mod:`jaxsafe.controller.segment`);
@@ -38,7 +38,7 @@ import numpy as np
 
 from jaxsafe import validation
 from jaxsafe.constraints import joint_command_bounds
-from jaxsafe.control_law import CommandStatus, command_solved, project_command
+from jaxsafe.controller.control_law import CommandStatus, command_solved, project_command
 from jaxsafe.controller.config import ControllerConfig
 from jaxsafe.controller.segment import segment_and_stop_check, virtual_predecessor_velocity
 from jaxsafe.deceleration import max_deceleration_command, stop_motion_signs
@@ -74,7 +74,7 @@ class StepInfo(NamedTuple):
     sent_stop: bool, the stop was sent (for any reason).
     reason: int32 :class:`StepReason`.
     qp_status: int32 :class:`jaxsafe.qp.QPStatus` of the control QP.
-    command_status: int32 :class:`jaxsafe.control_law.CommandStatus`.
+    command_status: int32 :class:`jaxsafe.controller.control_law.CommandStatus`.
     active_bounds: (n,) int32, -1 / +1 joint box bound active at the QP
       solution, 0 free (locked joints: 0).
     active_obstacle_rows: (nbody + self pairs,) bool, F_O rows active (bodies, then self pairs).

@@ -1,4 +1,4 @@
-"""Distance kernels between MuJoCo geom primitives (API: ``jaxsafe.geometry``).
+"""Distance kernels between MuJoCo geom primitives (API: ``jaxsafe.distance.geometry``).
 
 Modules:
   closed_form: exact point/segment cores (sphere, capsule) vs sphere, capsule,

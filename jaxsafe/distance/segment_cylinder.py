@@ -26,7 +26,7 @@ float32 rounding margin ``64 eps scale >= 7.6e-6 m`` that is subtracted as
 well; float32 coordinates carry ~1e-7 relative error anyway). In float32 a subgradient whose
 true value is within rounding of 0 may get the wrong sign; then ``f`` at that
 point is within ``|g| * 2L`` (a few eps * L) of its minimum, which the rounding
-margin of ``jaxsafe.geometry`` (64 eps * scale) covers.
+margin of ``jaxsafe.distance.geometry`` (64 eps * scale) covers.
 
 Capsule-cylinder clearance = ``min f - w - capsule radius``:
 

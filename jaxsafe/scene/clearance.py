@@ -3,7 +3,7 @@
 Every query runs the robot forward kinematics once
 (:func:`jaxsafe.scene.kinematics.robot_kinematics`) and then :func:`pair_values`,
 the one batched loop over the pairs grouped by kernel
-(``jaxsafe.geometry.kernel_types``), with one of two kernel families:
+(``jaxsafe.distance.geometry.kernel_types``), with one of two kernel families:
 
 * ``geom_distance`` -- the exact signed distance (:func:`distances`,
   :func:`pair_distance_values`, :func:`obstacle_rows`);
@@ -12,7 +12,7 @@ the one batched loop over the pairs grouped by kernel
   controller): exact when separated; for capsule-cylinder and capsule-box pairs
   whose capsule axis enters the other solid, a negative UPPER bound of the
   signed distance (the true penetration is at least as deep; see
-  ``jaxsafe.geometry.geom_clearance``).
+  ``jaxsafe.distance.geometry.geom_clearance``).
 
 Screening (:func:`is_screened`, the one place of the policy): pairs that would
 need the iterative convex solver may get a lower bound instead (boxes around
@@ -36,7 +36,7 @@ import numpy as np
 from jaxsafe import validation
 from jaxsafe.constraints import ControlConstraints
 from jaxsafe.distance._util import mat_t_vec, mat_vec
-from jaxsafe.geometry import (GeomDistance, geom_clearance, geom_distance, hull_distance,
+from jaxsafe.distance.geometry import (GeomDistance, geom_clearance, geom_distance, hull_distance,
                               is_fast_clearance_pair, is_polytope_pair, kernel_sizes,
                               kernel_types)
 from jaxsafe.scene import directional, kinematics, motion
@@ -201,7 +201,7 @@ def _vmapped_hulls(kernel, ta, tb, has_a, has_b):
 def _kernel_groups(scene: Scene, clearance: bool, exact_per_group: int | None):
   """Static plan of :func:`pair_values`: (screened env groups, merged groups).
 
-  Pairs are evaluated by kernel (``jaxsafe.geometry.kernel_types``), not by
+  Pairs are evaluated by kernel (``jaxsafe.distance.geometry.kernel_types``), not by
   their own types: environment and self pairs of one kernel share one
   vmapped call (one compiled kernel). Screened environment groups keep their
   own path (box bounds, then the closest few exactly).

@@ -368,7 +368,7 @@ class Scene:
   def clearance_values(self, q, exact_per_group: int = 2):
     """Pair values for safety checks (the ASB hot path): fast, never "too safe".
 
-    Every pair gets :func:`jaxsafe.geometry.geom_clearance`: the exact signed
+    Every pair gets :func:`jaxsafe.distance.geometry.geom_clearance`: the exact signed
     distance, except capsule-cylinder / capsule-box pairs whose capsule axis
     enters the cylinder / box, which get a negative upper bound of it (so a value below a
     clearance ``>= 0`` is always a real violation). Pairs that would still need
@@ -435,7 +435,7 @@ class Scene:
     """F_O (22) with the envelope e_c: ``J_AB qdot(k+1) <= (d - e_c) / dt``, per body.
 
     ``d`` is the value of the body's closest pair by
-    :func:`jaxsafe.geometry.geom_clearance` -- the value the ASB checks, so the
+    :func:`jaxsafe.distance.geometry.geom_clearance` -- the value the ASB checks, so the
     controller and the ASB agree on what "too close" means. When separated it
     is the exact distance (never above it, rounding included); when a
     capsule's axis enters a cylinder or box it is a negative UPPER bound of

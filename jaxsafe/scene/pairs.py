@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxsafe.geometry import MeshHull, geom_distance
+from jaxsafe.distance.geometry import MeshHull, geom_distance
 
 __all__ = ["HINGE", "SLIDE", "object_name", "robot_joint_ids", "check_joint_equalities",
            "joint_moves_body",

@@ -10,9 +10,9 @@ proposal is clipped to the box, so the command never leaves it.
 
 The paper applies the stop to the whole robot (Algorithm 1, step 4.2): one
 joint without an admissible command stops every joint (``per_joint=False``,
-the default; :func:`jaxsafe.control_law.project_command`). When the control
+the default; :func:`jaxsafe.controller.control_law.project_command`). When the control
 problem separates joint by joint (joint-only constraints and a diagonal task,
-:func:`jaxsafe.joint_loop.joint_closed_loop`) each joint is its own 1-joint
+:func:`jaxsafe.controller.joint_loop.joint_closed_loop`) each joint is its own 1-joint
 system and only the joints with an empty box stop (``per_joint=True``).
 
 Written for one state of ``n`` joints; ``jax.vmap`` for batches.

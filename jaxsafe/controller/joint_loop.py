@@ -5,7 +5,7 @@ of :func:`jaxsafe.constraints.joint_command_bounds`; for joint-only constraints
 the QP (2)-(3) with a diagonal task is exactly this clip, and it separates per
 joint. Where a joint's box is empty (an incompatibility, (25)) that joint gets
 the maximum deceleration (32) and the step is flagged: the fallback rule of
-:mod:`jaxsafe.fallback` with ``per_joint=True``.
+:mod:`jaxsafe.controller.fallback` with ``per_joint=True``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxsafe.constraints import joint_command_bounds
-from jaxsafe.fallback import command_or_stop
+from jaxsafe.controller.fallback import command_or_stop
 from jaxsafe.limits import JointLimits
 
 __all__ = ["JointLoopTrace", "joint_closed_loop", "push_toward_limit"]

@@ -12,7 +12,7 @@ def plot_run(exp, trace, distance, title: str = "", self_distance=None):
   """Joint positions, velocities, accelerations with limits and envelopes; distance.
 
   Args:
-    exp: the :class:`~jaxsafe.controller.experiments.Experiment`.
+    exp: the :class:`~jaxsafe.paper.experiments.Experiment`.
     trace: its :class:`~jaxsafe.controller.LoopTrace`.
     distance: (T + 1,) distance to the environment at each sample [m]
       (+inf: no environment pair).

@@ -18,7 +18,7 @@ solution the command is the maximum-deceleration command (32), clipped to
 the box; the status says so. The returned command is always inside
 ``[lb, ub]`` unless the box itself is empty (status ``INCOMPATIBLE_BOX``:
 the state is not safe): then every joint gets (32), the fallback rule of
-:mod:`jaxsafe.fallback` as Algorithm 1 applies it.
+:mod:`jaxsafe.controller.fallback` as Algorithm 1 applies it.
 
 Written for ONE state; ``jax.vmap`` it over batches of states.
 """
@@ -37,7 +37,7 @@ import numpy as np
 from jaxsafe import validation
 from jaxsafe.constraints import ControlConstraints, joint_command_bounds
 from jaxsafe.deceleration import max_deceleration_command
-from jaxsafe.fallback import command_or_stop
+from jaxsafe.controller.fallback import command_or_stop
 from jaxsafe.limits import JointLimits
 from jaxsafe.qp import QPSolution, QPStatus, solve_least_squares
 

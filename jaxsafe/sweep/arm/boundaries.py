@@ -5,7 +5,7 @@ from __future__ import annotations
 import contourpy
 import numpy as np
 
-from jaxsafe.sweep.arm_labels import CERTIFIED_LABELS, VIOLATING_LABELS
+from jaxsafe.sweep.arm.labels import CERTIFIED_LABELS, VIOLATING_LABELS
 
 __all__ = ["region_contours", "BOUNDARY_SETS"]
 

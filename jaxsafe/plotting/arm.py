@@ -16,8 +16,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from jaxsafe.sweep.arm import ArmSweepResult
-from jaxsafe.sweep.arm_boundaries import region_contours
-from jaxsafe.sweep.arm_labels import ArmRegion, arm_label_text
+from jaxsafe.sweep.arm.boundaries import region_contours
+from jaxsafe.sweep.arm.labels import ArmRegion, arm_label_text
 
 __all__ = ["plot_arm_map", "render_arm_state", "ARM_REGION_COLORS", "INNER_APPROXIMATION_NOTE"]
 

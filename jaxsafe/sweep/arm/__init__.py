@@ -1,7 +1,7 @@
 """IVS region maps of the whole arm in a scene (Sect. 2.3, Fig. 3), from batched ASB checks.
 
 Every cell of a grid over an affine slice of the e-state space
-(:mod:`jaxsafe.sweep.arm_slice`) is labelled (:class:`ArmRegion`) by the
+(:mod:`jaxsafe.sweep.arm.slices`) is labelled (:class:`ArmRegion`) by the
 certified ASB check :func:`jaxsafe.asb.asb_check` of its maximum-deceleration
 stop (32): violating now (and which constraint), the stop leaves the joint
 limits, the stop collides, undecided, or certified safe (by ASB1; with
@@ -52,9 +52,9 @@ from jaxsafe.asb import Reason, asb_check
 from jaxsafe.asb.check import check_arguments as check_asb_arguments
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
-from jaxsafe.sweep.arm_labels import (ARM_LABEL_NAMES, ArmRegion, initial_collision_label,
+from jaxsafe.sweep.arm.labels import (ARM_LABEL_NAMES, ArmRegion, initial_collision_label,
                                      reason_label_table, with_asb2_verdict)
-from jaxsafe.sweep.arm_slice import EStateSlice
+from jaxsafe.sweep.arm.slices import EStateSlice
 from jaxsafe.sweep.grid import sweep_grid
 from jaxsafe.sweep.sharding import cell_mesh, resolve_devices, shard_cells
 

@@ -99,7 +99,7 @@ def experiment(number: int, mode: str | None = None, dt: float | None = None,
 
   ``smooth_policy`` (experiment 3): what Algorithm 2 does with the SAT rows
   when the maximum deceleration violates them, ``"relax"`` (default) or the
-  paper's ``"drop"`` (:func:`jaxsafe.control_law.smooth_rows_for_step`). With
+  paper's ``"drop"`` (:func:`jaxsafe.controller.control_law.smooth_rows_for_step`). With
   ``"drop"`` the arrival (at 0.5 m/s, faster than the SAT allows) drops F_C
   down to the envelope e_c and the robot then alternates between the task and
   the stop at every step, the chatter the SAT was meant to remove.
