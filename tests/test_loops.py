@@ -71,8 +71,11 @@ def _random_poses(count, seed):
 
 # a convex-kernel pair (GJK, ascent, golden sections), a bisection pair (capsule-box
 # clearance) and a closed form for contrast
-PAIRS = [(G.mjGEOM_ELLIPSOID, [0.1, 0.2, 0.15], G.mjGEOM_BOX, [0.2, 0.1, 0.3]),
-         (G.mjGEOM_CYLINDER, [0.1, 0.2, 0.0], G.mjGEOM_BOX, [0.2, 0.1, 0.3]),
+# (the convex kernel's compile is long: those two in the slow set)
+PAIRS = [pytest.param((G.mjGEOM_ELLIPSOID, [0.1, 0.2, 0.15], G.mjGEOM_BOX, [0.2, 0.1, 0.3]),
+                      marks=pytest.mark.slow),
+         pytest.param((G.mjGEOM_CYLINDER, [0.1, 0.2, 0.0], G.mjGEOM_BOX, [0.2, 0.1, 0.3]),
+                      marks=pytest.mark.slow),
          (G.mjGEOM_CAPSULE, [0.05, 0.3, 0.0], G.mjGEOM_BOX, [0.2, 0.1, 0.3])]
 
 

@@ -300,6 +300,8 @@ def arm_distances(arm):
   return jax.jit(jax.vmap(arm.pair_distance_values))
 
 
+# compile-heavy (the mesh kernels over a whole arm): CI runs it with -m slow
+@pytest.mark.slow
 def test_mesh_arm_scene_distances_match_mujoco(arm, arm_distances):
   """Every pair type with a mesh (each primitive, a mesh obstacle, the floor, self pairs)."""
   types = {tuple(sorted(arm.mj_model.geom_type[p])) for p in arm.pairs}
@@ -314,6 +316,7 @@ def test_mesh_arm_scene_distances_match_mujoco(arm, arm_distances):
     assert np.all(o[~sep] <= ref[~sep] + 1e-9)
 
 
+@pytest.mark.slow
 def test_mesh_arm_body_clearances_and_rows(arm):
   """body_clearances (the controller's and the ASB's path): screened mesh pairs get a
   capsule lower bound, the evaluated ones MuJoCo's distance; the F_O row of the closest

@@ -332,6 +332,7 @@ def test_gravity_free_arm_brakes_within_range():
     assert np.all(res.margin[i] <= ref) and np.all(res.margin[i] > ref - 0.05 * np.asarray(tl.tau_max))
 
 
+@pytest.mark.slow
 def test_float32_is_conservative(slide):
   limits = slide.limits
   tl = T.scene_torque_limits(slide)
