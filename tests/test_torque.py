@@ -267,6 +267,8 @@ def test_bounds_hold_the_dense_reference_slide_and_hinge(slide):
     assert np.max(hi[i] - rhi) < 0.05 * np.abs(rhi).max()
 
 
+# the longest of the set (a 6-joint enclosure over every period of 24 stops): with -m slow
+@pytest.mark.slow
 def test_heavy_payload_constant_a_max_is_not_executable(payload):
   """The certified ASB says safe for stops the motors cannot make; the torque check
   refuses every stop the dense C reference finds infeasible, and accepts those the
