@@ -22,7 +22,7 @@ def _sweep(nq=41, nv=31):
   ivs = ~vs & (np.where(V > 0, 1 - Q, Q + 1) < V**2 / 4)
   label = np.where(vs, Region.VS, np.where(ivs, Region.IVS, Region.VIABLE)).astype(np.int8)
   naive = vs.copy()
-  naive[nq // 2, 0] = True   # one naive-infeasible cell outside VS
+  naive[nq // 2, nv // 2] = True   # one naive-infeasible cell outside VS (q = 0, q̇ = 0)
   return SweepResult(q, v, label, np.zeros_like(Q), naive, ~ivs & (np.abs(Q) <= 1), 0.0, 0.0)
 
 
@@ -41,9 +41,14 @@ def test_sweep_figure_explains_regions_overlays_and_both_boundaries():
   for word in ("VS", "IVS", "viable", "naive", "compatible", "discrete", "continuous",
                "|q̇| dt / 2"):
     assert word in texts
-  assert "1 cells" in texts            # the naive cell outside VS is counted
+  assert "hatched outside VS: 1 cells" in texts     # the naive cell outside VS is counted
   assert fig._suptitle.get_text() == "t"
   assert len(fig.axes[0].child_axes) == 1   # the zoom inset
+  plt.close(fig)
+  # no naive-infeasible cell outside VS: no hatch, so no legend entry for one
+  plain = _sweep()._replace(naive_infeasible=_sweep().label == Region.VS)
+  fig = plot_sweep_figure(plain, bounds, 0.002, title="t")
+  assert "naive" not in " ".join(_legend_texts(fig))
   plt.close(fig)
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from matplotlib.colors import ListedColormap
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.ticker import MaxNLocator
 
 from jaxsafe.asb import REASON_NAMES, AsbResult, Reason, reason_counts
 from jaxsafe.sweep import LABEL_NAMES, Boundaries, Region, SweepResult
@@ -91,9 +92,10 @@ def _draw_map(ax, result: SweepResult, boundaries, show_naive, show_compatible):
     if naive_safe.any():
       ax.contourf(result.q, result.v, naive_safe.T.astype(float), levels=[0.5, 1.5],
                   colors="none", hatches=["////"])
-    handles.append(Patch(facecolor="none", edgecolor="k", hatch="////", label=(
-        f"naive F_P ∩ F_V ∩ F_A empty (25), hatched outside VS: {int(naive_safe.sum())} "
-        f"cells ({int(naive.sum())} in all)")))
+      # a legend entry only for a hatch that is drawn
+      handles.append(Patch(facecolor="none", edgecolor="k", hatch="////", label=(
+          f"naive F_P ∩ F_V ∩ F_A empty (25), hatched outside VS: {int(naive_safe.sum())} "
+          f"cells ({int(naive.sum())} in all)")))
   admissible = np.asarray(result.compatible_admissible, bool)
   if show_compatible and admissible.any() and not admissible.all():
     ax.contour(result.q, result.v, admissible.T.astype(float), levels=[0.5],
@@ -148,6 +150,8 @@ def _zoom_inset(ax, result: SweepResult, boundaries: Boundaries):
   inset.set_xlabel("")
   inset.set_ylabel("")
   inset.tick_params(labelsize=7)
+  inset.xaxis.set_major_locator(MaxNLocator(3))   # readable ticks in a narrow inset
+  inset.yaxis.set_major_locator(MaxNLocator(4))
   inset.set_title(f"zoom: boundaries {g * 1e3:.2g} mrad = |q̇| dt / 2 apart", fontsize=8,
                   backgroundcolor="w")
   ax.indicate_inset_zoom(inset, edgecolor="k", alpha=0.8)
