@@ -15,13 +15,14 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+import jax.numpy as jnp
 import numpy as np
 
 from jaxsafe import validation
 from jaxsafe.asb.certified import MOTION_BOUNDS
 from jaxsafe.controller.control_law import SMOOTH_POLICIES
 
-__all__ = ["MODES", "ControllerConfig", "SAT_SECURITY_OFFSET", "SAT_INFLUENCE_OFFSET"]
+__all__ = ["MODES", "ControllerConfig", "position_deceleration", "SAT_SECURITY_OFFSET", "SAT_INFLUENCE_OFFSET"]
 
 MODES = ("naive", "compatible", "alg1", "alg2")
 Mode = Literal["naive", "compatible", "alg1", "alg2"]
@@ -29,6 +30,16 @@ Mode = Literal["naive", "compatible", "alg1", "alg2"]
 # (Sect. 5.4: e_c = 0.05 m, d_s = 0.07 m, d_i = 0.15 m).
 SAT_SECURITY_OFFSET = 0.02   # d_s - e_c [m]
 SAT_INFLUENCE_OFFSET = 0.10  # d_i - e_c [m]
+
+
+def position_deceleration(mode: str, stop_alpha, alpha):
+  """The deceleration scale F_P' is made compatible with (:attr:`ControllerConfig.position_deceleration`
+  says why): ``min(stop_alpha, alpha)`` in Algorithm 2, else ``stop_alpha``; traced values too."""
+  if mode != "alg2":
+    return stop_alpha
+  if isinstance(stop_alpha, (int, float)) and isinstance(alpha, (int, float)):
+    return min(stop_alpha, alpha)          # the configuration's own numbers stay Python floats
+  return jnp.minimum(stop_alpha, alpha)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,7 +200,7 @@ class ControllerConfig:
     F_O"). Under-estimated capabilities for the control law is Algorithm 2's
     design (Sect. 4.5.2).
     """
-    return min(self.stop_alpha, self.alpha) if self.mode == "alg2" else self.stop_alpha
+    return position_deceleration(self.mode, self.stop_alpha, self.alpha)
 
   @property
   def position_rule(self) -> str:

@@ -39,7 +39,7 @@ import numpy as np
 from jaxsafe import validation
 from jaxsafe.constraints import joint_command_bounds
 from jaxsafe.controller.control_law import CommandStatus, command_solved, project_command
-from jaxsafe.controller.config import ControllerConfig
+from jaxsafe.controller.config import ControllerConfig, position_deceleration
 from jaxsafe.controller.segment import segment_and_stop_check, virtual_predecessor_velocity
 from jaxsafe.deceleration import max_deceleration_command, stop_motion_signs
 from jaxsafe.limits import JointLimits
@@ -266,8 +266,7 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
   n_obstacle_rows = nbody + int(np.sum(scene.pair_is_self)) if config.obstacles else 0
   active = np.arange(n) if config.active_joints is None else np.asarray(config.active_joints)
   locked = np.setdiff1d(np.arange(n), active)
-  sub_limits = jax.tree.map(lambda x: x[active], limits).replace(
-      names=tuple(limits.names[i] for i in active) if limits.names else ())
+  active_names = tuple(limits.names[i] for i in active) if limits.names else ()
   clearance = scene.clearance if config.clearance is None else config.clearance
   config = config.resolved(clearance)     # the SAT's defaults from e_c
   if config.uses_smooth_rows and not config.security_distance > clearance:
@@ -326,7 +325,7 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     p = jax.tree.map(lambda a, b: jnp.where(params_ok, a, b), params, made_with)._replace(
         limits=lim)
     dt_p, clearance_p = p.dt, p.clearance
-    sub_lim = jax.tree.map(lambda x: x[active], lim).replace(names=sub_limits.names)
+    sub_lim = jax.tree.map(lambda x: x[active], lim).replace(names=active_names)
     # NaN in the state would poison every kernel: evaluate at a harmless
     # state and send the stop (the verdict below never trusts these values).
     q_eval = jnp.where(finite_in, q, state.stop_q)
@@ -348,21 +347,20 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     else:
       J = jnp.eye(n, dtype=dtype)
 
-    position_deceleration = (jnp.minimum(p.stop_alpha, p.alpha) if config.mode == "alg2"
-                             else p.stop_alpha)   # ControllerConfig.position_deceleration
+    decel = position_deceleration(config.mode, p.stop_alpha, p.alpha)
     res = project_command(sub_lim, q_eval[active], qdot_eval[active], dt_p, J[:, active],
                           desired_eval, p.damping, (G_o[:, active], h_o),
                           (G_c[:, active], h_c), position=config.position_rule,
                           past_limit=config.past_limit, alpha=p.stop_alpha,
                           max_iter=config.qp_max_iter, smooth_policy=config.smooth_policy,
-                          position_deceleration=position_deceleration)
+                          position_deceleration=decel)
     candidate = jnp.zeros((n,), dtype).at[active].set(res.command)
     solved = command_solved(res.status)
     box_ok = res.status != CommandStatus.INCOMPATIBLE_BOX
     if len(locked):
       lb, ub = joint_command_bounds(lim, q_eval, qdot_eval, dt_p, position=config.position_rule,
                                     past_limit=config.past_limit,
-                                    deceleration=position_deceleration)
+                                    deceleration=decel)
       locked_ok = jnp.all((lb[locked] <= 0) & (ub[locked] >= 0))
     else:
       locked_ok = jnp.asarray(True)

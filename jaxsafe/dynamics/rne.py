@@ -232,6 +232,27 @@ def _set(a: iv.Interval, i, v: iv.Interval) -> iv.Interval:
   return iv.Interval(a.m.at[i].set(v.m), a.r.at[i].set(v.r))
 
 
+def _pass_constants(plan: DynamicsPlan, dtype):
+  """What both Newton-Euler passes start from: the stacked plan in ``dtype``, the
+  body count, and interval constants / zeros of that dtype."""
+  S = {k: jnp.asarray(v) if v.dtype.kind in "bi" else jnp.asarray(v, dtype)
+       for k, v in _stacked(plan).items()}
+  C = lambda x: iv.constant(x, dtype)
+  zero = lambda *shape: iv.point(jnp.zeros(shape, dtype))
+  return S, len(plan.bodies), C, zero
+
+
+def _joint_motion(x, q, qd, qdd, C, z):
+  """One body's joint, split by type: (angle, rate, acceleration) of a hinge and
+  (displacement, rate, acceleration) of a slide, each zero for the other type."""
+  k = x["joint"]
+  hinge, slide = x["hinge"], x["slide"]
+  qk = iv.sub(_index(q, k), C(x["qpos0"]))
+  qdk, qddk = _index(qd, k), _index(qdd, k)
+  return (_where(hinge, qk, z), _where(hinge, qdk, z), _where(hinge, qddk, z),
+          _where(slide, qk, z), _where(slide, qdk, z), _where(slide, qddk, z))
+
+
 def torque_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
                      qdd: iv.Interval) -> iv.Interval:
   """Interval (n,) holding the joint torques of every state of a box.
@@ -270,11 +291,7 @@ def _body_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
   the bodies (one body's code: a short compile).
   """
   dtype = q.m.dtype
-  S = {k: jnp.asarray(v) if v.dtype.kind in "bi" else jnp.asarray(v, dtype)
-       for k, v in _stacked(plan).items()}
-  nb = len(plan.bodies)
-  C = lambda x: iv.constant(x, dtype)
-  zero = lambda *shape: iv.point(jnp.zeros(shape, dtype))
+  S, nb, C, zero = _pass_constants(plan, dtype)
 
   def forward(carry, x):
     w_all, a_all, acc_all = carry
@@ -285,14 +302,7 @@ def _body_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
     w_p = _where(static, zero(3), _index(w_all, pc))
     a_p = _where(static, zero(3), _index(a_all, pc))
     acc_p = _where(static, C(x["acc_static"]), _index(acc_all, pc))
-    k = x["joint"]
-    hinge, slide = x["hinge"], x["slide"]
-    qk = iv.sub(_index(q, k), C(x["qpos0"]))
-    qdk, qddk = _index(qd, k), _index(qdd, k)
-    z = zero()
-    th = _where(hinge, qk, z)
-    qd_h, qdd_h = _where(hinge, qdk, z), _where(hinge, qddk, z)
-    disp, qd_s, qdd_s = _where(slide, qk, z), _where(slide, qdk, z), _where(slide, qddk, z)
+    th, qd_h, qdd_h, disp, qd_s, qdd_s = _joint_motion(x, q, qd, qdd, C, zero())
     axis, jpos = C(x["jnt_axis"]), C(x["jnt_pos"])
     # parent -> child rotation: body_rot (I + sin th K + (1 - cos th) K^2) (Rodrigues)
     Rb = C(x["body_rot"])
@@ -359,11 +369,7 @@ def _world_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
   their width does not grow with the distance from the base.
   """
   dtype = q.m.dtype
-  S = {k: jnp.asarray(v) if v.dtype.kind in "bi" else jnp.asarray(v, dtype)
-       for k, v in _stacked(plan).items()}
-  nb = len(plan.bodies)
-  C = lambda x: iv.constant(x, dtype)
-  zero = lambda *shape: iv.point(jnp.zeros(shape, dtype))
+  S, nb, C, zero = _pass_constants(plan, dtype)
   gravity = C(-np.asarray(plan.gravity, float))
 
   def forward(carry, x):
@@ -375,14 +381,7 @@ def _world_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
     w_p = _where(static, zero(3), _index(w_all, pc))
     a_p = _where(static, zero(3), _index(a_all, pc))
     acc_p = _where(static, gravity, _index(acc_all, pc))
-    k = x["joint"]
-    hinge, slide = x["hinge"], x["slide"]
-    qk = iv.sub(_index(q, k), C(x["qpos0"]))
-    qdk, qddk = _index(qd, k), _index(qdd, k)
-    z = zero()
-    th = _where(hinge, qk, z)
-    qd_h, qdd_h = _where(hinge, qdk, z), _where(hinge, qddk, z)
-    disp, qd_s, qdd_s = _where(slide, qk, z), _where(slide, qdk, z), _where(slide, qddk, z)
+    th, qd_h, qdd_h, disp, qd_s, qdd_s = _joint_motion(x, q, qd, qdd, C, zero())
     B0 = iv.matmul(R_p, C(x["body_rot"]))
     u = iv.matvec(B0, C(x["jnt_axis"]))
     # Rodrigues: R = B0 (I + sin th K + (1 - cos th) K^2) about the joint axis
