@@ -250,9 +250,13 @@ def main(argv=None):
       achieved = ev * report["flops_per_evaluation"] / run_s / 1e12
       report["results"][-1].update(achieved_tflops=achieved, fraction_of_peak=achieved / peak)
     if args.trace:
-      from gpu_trace import count_device_activity, hlo_counts
-      report["results"][-1]["trace"] = count_device_activity(
+      from gpu_trace import count_device_activity, hlo_counts, kernel_table, peak_bandwidth
+      activity = count_device_activity(
           lambda: compiled(limits, qj, vj, args.dt, args.alpha, clearance), repeats=2)
+      report["results"][-1]["kernels"] = kernel_table(
+          activity, compiled, peak_bytes_per_s=peak_bandwidth(jax.devices()[0].device_kind))
+      activity.pop("per_kernel", None)
+      report["results"][-1]["trace"] = activity
       report["results"][-1]["hlo"] = hlo_counts(compiled)
     print(json.dumps(report["results"][-1]), flush=True)
     _write(args.out, report)       # after every batch: a run cut short keeps what it measured

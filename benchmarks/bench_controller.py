@@ -159,7 +159,7 @@ def rollout_fn(scene, limits, ctrl, steps, with_filter):
   return run, mx
 
 
-def bench_filter(mode, batch, steps, repeats):
+def bench_filter(mode, batch, steps, repeats, trace=False):
   scene, limits, ctrl = setup(mode, "joint")
   run, mx = rollout_fn(scene, limits, ctrl, steps, True)
   run_plain, _ = rollout_fn(scene, limits, ctrl, steps, False)
@@ -185,6 +185,14 @@ def bench_filter(mode, batch, steps, repeats):
     t = float(np.median(ts))
     out[name] = {"lower_s": lower_s, "compile_s": compile_s, "run_s": t, "runs_s": ts,
                  "control_steps_per_s": batch * steps / t, "stops_sent": int(stops)}
+    if trace:
+      from gpu_trace import count_device_activity, hlo_counts, kernel_table, peak_bandwidth
+      activity = count_device_activity(lambda: exe(data, states, key), repeats=1)
+      out[name]["kernels"] = kernel_table(
+          activity, exe, peak_bytes_per_s=peak_bandwidth(jax.devices()[0].device_kind))
+      activity.pop("per_kernel", None)
+      out[name]["trace"] = activity
+      out[name]["hlo"] = hlo_counts(exe)
     print(name, json.dumps(out[name]), flush=True)
   out["cost_of_safety_ratio"] = out["filter"]["run_s"] / out["plain"]["run_s"]
   return out
@@ -207,6 +215,9 @@ def main():
   p.add_argument("--rollout-steps", type=int, default=10)
   p.add_argument("--repeats", type=int, default=5)
   p.add_argument("--skip-latency", action="store_true")
+  p.add_argument("--trace", action="store_true",
+                 help="per batch and rollout: kernels, copies, busy time and the costliest "
+                      "kernels with their bytes (benchmarks/gpu_trace.py)")
   p.add_argument("--out", default="bench_controller.json")
   args = p.parse_args()
   dev = jax.devices()[0]
@@ -229,7 +240,8 @@ def main():
     save()
   result["filter"] = []
   for b in args.batches:
-    result["filter"].append(bench_filter(args.mode, b, args.rollout_steps, args.repeats))
+    result["filter"].append(bench_filter(args.mode, b, args.rollout_steps, args.repeats,
+                                         args.trace))
     print(json.dumps(result["filter"][-1], indent=2))
     save()
   save()

@@ -23,10 +23,61 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+import math
+import os
+
 import jax
 import jax.numpy as jnp
 
-__all__ = ["compacted_while", "lockstep_while"]
+__all__ = ["compacted_while", "lockstep_while", "packed_lanes"]
+
+
+_PACKED_ENV = "JAXSAFE_PACKED_LANES"
+
+
+def packed_lanes() -> bool:
+  """Whether :func:`compacted_while` moves lanes as packed rows (:func:`_pack`), decided
+  at trace time: on accelerators, not on the CPU (there the per-leaf gathers fuse
+  with their users: packed rows ran 1.3x slower and compiled 1.5x slower,
+  benchmarks/RESULTS.md). ``JAXSAFE_PACKED_LANES=1`` / ``0`` forces it."""
+  env = os.environ.get(_PACKED_ENV, "auto").strip().lower()
+  if env in ("", "auto"):
+    return jax.default_backend() != "cpu"
+  if env not in ("0", "1"):
+    raise ValueError(f"{_PACKED_ENV} must be 0, 1 or 'auto', got {env!r}")
+  return env == "1"
+
+
+def _pack(tree, rows: int):
+  """A pytree of (rows, ...) arrays as one (rows, width) matrix per dtype, and its layout.
+
+  Gathers and scatters of whole lanes then move one contiguous row per matrix
+  instead of one slice per leaf (on a GPU each leaf's gather was a kernel,
+  with a transpose of the whole batch per round for the leaves laid out
+  minor-axis first).
+  """
+  leaves, treedef = jax.tree_util.tree_flatten(tree)
+  groups: dict = {}
+  layout = []
+  for leaf in leaves:
+    key = jnp.dtype(leaf.dtype)
+    members = groups.setdefault(key, [])
+    offset = sum(math.prod(m.shape[1:]) for m in members)
+    members.append(leaf)
+    layout.append((key, offset, leaf.shape[1:]))
+  mats = {k: jnp.concatenate([m.reshape(rows, math.prod(m.shape[1:])) for m in ms], axis=1)
+          for k, ms in groups.items()}
+  return mats, (treedef, tuple(layout))
+
+
+def _unpack(mats, spec):
+  treedef, layout = spec
+  leaves = []
+  for key, offset, shape in layout:
+    m = mats[key]
+    width = math.prod(shape)
+    leaves.append(m[:, offset:offset + width].reshape((m.shape[0],) + tuple(shape)))
+  return jax.tree_util.tree_unflatten(treedef, leaves)
 
 
 def lockstep_while(step: Callable, done: Callable, init: Callable, operands: Any):
@@ -75,9 +126,15 @@ def compacted_while(step: Callable, done: Callable, init: Callable, operands: An
             else jnp.minimum(jnp.asarray(num_active, jnp.int32), num_lanes))
   refill_at = max(1, int(refill_fraction * slots))
   vstep, vdone, vinit = jax.vmap(step), jax.vmap(done), jax.vmap(init)
+  packed = packed_lanes()
+  if packed:
+    packed_ops, ops_spec = _pack(operands, num_lanes)
 
   def gather(ids):
-    return jax.tree_util.tree_map(lambda a: a[jnp.minimum(ids, num_lanes - 1)], operands)
+    rows = jnp.minimum(ids, num_lanes - 1)
+    if packed:
+      return _unpack({k: m[rows] for k, m in packed_ops.items()}, ops_spec)
+    return jax.tree_util.tree_map(lambda a: a[rows], operands)
 
   def select(mask, new, old):
     return jax.tree_util.tree_map(
@@ -86,8 +143,19 @@ def compacted_while(step: Callable, done: Callable, init: Callable, operands: An
   ids0 = jnp.arange(slots, dtype=jnp.int32)
   ops0 = gather(ids0)
   state0 = vinit(ops0)
-  out0 = jax.tree_util.tree_map(
-      lambda a: jnp.zeros((num_lanes,) + a.shape[1:], a.dtype), state0)
+  if packed:
+    packed0, state_spec = _pack(state0, slots)
+    out0 = {k: jnp.zeros((num_lanes, m.shape[1]), m.dtype) for k, m in packed0.items()}
+  else:
+    out0 = jax.tree_util.tree_map(
+        lambda a: jnp.zeros((num_lanes,) + a.shape[1:], a.dtype), state0)
+
+  def write_out(out, target, state):
+    if packed:
+      rows, _ = _pack(state, slots)
+      return {k: o.at[target].set(rows[k], mode="drop") for k, o in out.items()}
+    return jax.tree_util.tree_map(lambda o, s: o.at[target].set(s, mode="drop"), out, state)
+
   # (next lane to load, lane id per slot, operands per slot, states, slot
   # holds a lane, output states)
   carry0 = (jnp.asarray(slots, jnp.int32), ids0, ops0, state0, ids0 < active, out0)
@@ -105,7 +173,7 @@ def compacted_while(step: Callable, done: Callable, init: Callable, operands: An
     state = jax.lax.while_loop(stepping, lambda st: vstep(ops, st), state)
     finished = live & vdone(state)
     target = jnp.where(finished, ids, num_lanes)    # out of range: dropped
-    out = jax.tree_util.tree_map(lambda o, s: o.at[target].set(s, mode="drop"), out, state)
+    out = write_out(out, target, state)
     free = ~live | finished
     new_ids = jnp.where(free, ptr + jnp.cumsum(free.astype(jnp.int32)) - 1, ids)
     new_ids = new_ids.astype(jnp.int32)
@@ -117,4 +185,4 @@ def compacted_while(step: Callable, done: Callable, init: Callable, operands: An
     return ptr, new_ids, ops, state, live, out
 
   final = jax.lax.while_loop(lambda c: jnp.any(c[4]), round_, carry0)
-  return final[5]
+  return _unpack(final[5], state_spec) if packed else final[5]

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numbers
 import operator
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -40,6 +41,46 @@ def is_concrete(x) -> bool:
 # Integer options (budgets, slots, step counts) become int32 in the graph: a
 # larger one wraps around (10**12 budget -> a negative int32: nothing decided).
 INT32_MAX = int(np.iinfo(np.int32).max)
+
+
+class Range(NamedTuple):
+  """The admissible interval of a number (finite, and ``low <= x <= high`` or open)."""
+
+  low: float | None = None
+  high: float | None = None
+  low_open: bool = False
+  high_open: bool = False
+
+  def contains(self, x):
+    """Elementwise bool: ``x`` finite and in the interval (traced or concrete)."""
+    x = jnp.asarray(x)
+    ok = jnp.isfinite(x)
+    if self.low is not None:
+      ok = ok & ((x > self.low) if self.low_open else (x >= self.low))
+    if self.high is not None:
+      ok = ok & ((x < self.high) if self.high_open else (x <= self.high))
+    return ok
+
+
+# One home for the ranges of the numbers that every layer takes (the API's
+# checks, the CLI's options, the controller's traced parameters read them here).
+RANGES = {
+    "dt": Range(0.0, None, low_open=True),            # control period [s]
+    "alpha": Range(0.0, 1.0, low_open=True),          # deceleration scale of (32)
+    "clearance": Range(0.0),                          # e_c [m]
+    "budget": Range(1),                               # ASB distance evaluations
+    "damping": Range(0.0),                            # lambda of (2)
+    "smooth_gain": Range(0.0),                        # a of (35) [m/s]
+}
+
+
+def in_range(name: str, value, who: str | None = None, *, dtype=None,
+             label: str | None = None) -> None:
+  """:func:`real_scalar` with the range ``RANGES[name]``; ``label`` names the value
+  in the message (a CLI option, ``--dt``), default ``name``."""
+  r = RANGES[name]
+  real_scalar(name if label is None else label, value, who, low=r.low, high=r.high,
+              low_open=r.low_open, high_open=r.high_open, dtype=dtype)
 
 
 def _prefix(who):

@@ -579,19 +579,23 @@ def test_start_evaluation_is_the_first_evaluation():
   q, qdot = asb.random_candidates(scene, lim, 12, 5)
 
   def both(qi, vi):
+    fk = kinematics.robot_kinematics(scene, qi)
     d, ev = scene.clearance_values(qi)
-    lever = motion.local_levers(scene.local_motion, *kinematics.robot_kinematics(scene, qi))
+    start = asb.certifier_start(scene, fk, d, ev)
     plain = asb.asb_check_one(scene, lim, qi, vi, 0.002)
-    given = asb.asb_check_one(scene, lim, qi, vi, 0.002, start=(d, ev, lever))
+    given = asb.asb_check_one(scene, lim, qi, vi, 0.002, start=start)
     # the directional bound, with its terms for the signs of the start velocity
     d2, ev2, lever2, terms = clearance.clearance_values_and_directions(scene, qi, 2,
                                                                        jnp.sign(vi))
     plain_dir = asb.asb_check_one(scene, lim, qi, vi, 0.002, motion_bound="directional")
     given_dir = asb.asb_check_one(scene, lim, qi, vi, 0.002, motion_bound="directional",
-                                  start=(d2, ev2, lever2, terms))
-    return plain, given, plain_dir, given_dir
+                                  start=asb.CertifierStart(d2, ev2, lever2, terms))
+    return plain, given, plain_dir, given_dir, start.lever, motion.local_levers(
+        scene.local_motion, *fk)
 
-  plain, given, plain_dir, given_dir = jax.jit(jax.vmap(both))(jnp.asarray(q), jnp.asarray(qdot))
+  plain, given, plain_dir, given_dir, lever, lever_ref = jax.jit(jax.vmap(both))(
+      jnp.asarray(q), jnp.asarray(qdot))
+  np.testing.assert_array_equal(np.asarray(lever), np.asarray(lever_ref))
   assert len(set(np.asarray(plain.reason).tolist())) >= 2
   for a_res, b_res in ((plain, given), (plain_dir, given_dir)):
     for field, a in a_res._asdict().items():
@@ -599,10 +603,13 @@ def test_start_evaluation_is_the_first_evaluation():
                                     err_msg=field)
   d, ev = scene.clearance_values(jnp.asarray(q[0]))
   with pytest.raises(ValueError, match="start's lever has shape"):
+    asb.asb_check_one(scene, lim, q[0], qdot[0], 0.002,
+                      start=asb.CertifierStart(d, ev, jnp.zeros((2, 2))))
+  with pytest.raises(ValueError, match="CertifierStart"):
     asb.asb_check_one(scene, lim, q[0], qdot[0], 0.002, start=(d, ev, jnp.zeros((2, 2))))
   with pytest.raises(ValueError, match="certified"):
     asb.asb_check_one(scene, lim, q[0], qdot[0], 0.002, mode="sampled", num_steps=4,
-                      start=(d, ev, jnp.zeros((2, 2))))
+                      start=asb.CertifierStart(d, ev, jnp.zeros((2, 2))))
 
 
 # A second certifier (the global bound) to compile: in the slow set (CI: -m slow).

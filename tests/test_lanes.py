@@ -86,3 +86,42 @@ def test_num_active_runs_only_the_first_lanes():
   ref = python_reference(np.asarray(xs))[:, 0]
   np.testing.assert_array_equal(np.asarray(got["steps"])[:4], ref[:4])
   np.testing.assert_array_equal(np.asarray(got["steps"])[4:], 0)   # never loaded
+
+
+@pytest.mark.parametrize("packed", ["0", "1"])
+def test_packed_and_per_leaf_lanes_agree(monkeypatch, packed):
+  """Lanes moved as packed rows per dtype (the accelerator default) or leaf by leaf
+  (the CPU default) give the reference's results, with mixed dtypes, a (k, 2)
+  float leaf, an empty leaf and bool state leaves."""
+  monkeypatch.setenv("JAXSAFE_PACKED_LANES", packed)
+  assert lanes.packed_lanes() == (packed == "1")
+  rng = np.random.default_rng(11)
+  xs = jnp.asarray(rng.integers(1, 4000, 37), jnp.int32)
+  ops = dict(x=xs, w=jnp.asarray(rng.normal(size=(37, 3, 2)), jnp.float32),
+             e=jnp.zeros((37, 0), jnp.float32))
+
+  def init(o):
+    s = collatz_init(o["x"])
+    return dict(s, acc=o["w"] * 0.0, odd=jnp.asarray(False))
+
+  def step(o, s):
+    c = collatz_step(o["x"], {k: s[k] for k in ("v", "steps", "trace")})
+    live = s["v"] != 1
+    return dict(c, acc=jnp.where(live, s["acc"] + o["w"], s["acc"]),
+                odd=jnp.where(live, s["v"] % 2 == 1, s["odd"]))
+
+  got = jax.jit(lambda o: lanes.compacted_while(step, collatz_done, init, o, slots=5))(ops)
+  ref = python_reference(np.asarray(xs))
+  np.testing.assert_array_equal(np.asarray(got["steps"]), ref[:, 0])
+  np.testing.assert_array_equal(np.asarray(got["trace"]), ref[:, 1])
+  np.testing.assert_allclose(np.asarray(got["acc"]),
+                             np.asarray(ops["w"]) * ref[:, 0, None, None], rtol=1e-5)
+  assert got["acc"].shape == (37, 3, 2) and got["odd"].dtype == jnp.bool_
+  # every sequence's last step is 2 -> 1 (from an even value); lanes at 1 never step
+  np.testing.assert_array_equal(np.asarray(got["odd"]), np.zeros(37, bool))
+
+
+def test_packed_lanes_env_is_checked(monkeypatch):
+  monkeypatch.setenv("JAXSAFE_PACKED_LANES", "yes")
+  with pytest.raises(ValueError, match="JAXSAFE_PACKED_LANES"):
+    lanes.packed_lanes()

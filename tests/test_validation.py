@@ -317,3 +317,39 @@ def test_scalar_checks_refuse_bools_and_check_the_cast():
   validation.real_scalar("dt", np.float32(0.002), "x", low=0.0, low_open=True, dtype=jnp.float32)
   assert validation.control_period("x", jnp.asarray(0.002)) is not None
   assert np.isnan(jax.jit(lambda d: validation.control_period("x", d))(-1.0))
+
+
+def test_one_range_per_number_in_api_cli_and_traced_parameters():
+  """dt, alpha and clearance: the API's check (asb.check_arguments' rule), the CLI's
+  option check and the controller's traced ControllerParams.valid accept exactly the
+  same values (jaxsafe.validation.RANGES, one home)."""
+  import jax.numpy as jnp
+  from jaxsafe import validation
+  from jaxsafe.cli.common import InputError, check_range_option
+  probes = {"dt": [-1.0, 0.0, 1e-9, 0.002, 1e3, float("inf"), float("nan")],
+            "alpha": [-0.5, 0.0, 1e-6, 0.5, 1.0, 1.0 + 1e-9, float("nan")],
+            "clearance": [-1e-9, 0.0, 0.05, 10.0, float("inf")]}
+  for name, values in probes.items():
+    for v in values:
+      try:
+        validation.in_range(name, v, "probe")
+        api = True
+      except ValueError:
+        api = False
+      try:
+        check_range_option("--" + name, v, name)
+        cli = True
+      except InputError:
+        cli = False
+      traced = bool(validation.RANGES[name].contains(jnp.asarray(v)))
+      assert api == cli == traced, (name, v, api, cli, traced)
+  # and the controller's step reads the same table
+  from jaxsafe.limits import JointLimits
+  from jaxsafe.controller.step import ControllerParams
+  lim = JointLimits.create(q_min=-1.0, q_max=1.0, v_max=1.0, a_max=1.0)
+  base = ControllerParams(lim, *(jnp.asarray(x) for x in (0.01, 1.0, 0.9, 0.0, 0.1, 0.3, 0.2, 0.1)))
+  assert bool(base.valid(False))
+  assert not bool(base.replace(alpha=1.0 + 1e-6).valid(False))
+  assert not bool(base.replace(dt=0.0).valid(False))
+  assert not bool(base.replace(clearance=-1e-3).valid(False))
+  assert bool(base.replace(clearance=0.0).valid(False))

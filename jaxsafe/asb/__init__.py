@@ -42,7 +42,7 @@ from jaxsafe.asb.certified import default_slots
 from jaxsafe.asb.check import (BothStopsResult, asb1_and_asb2_check, asb_check,
                                asb_check_one, stop_horizon_steps)
 from jaxsafe.asb.report import describe_result, reason_counts, summarize_results
-from jaxsafe.asb.verdict import REASON_NAMES, AsbResult, Reason
+from jaxsafe.asb.verdict import REASON_NAMES, AsbResult, CertifierStart, Reason, certifier_start
 
 __all__ = [
     "Reason",
@@ -51,6 +51,8 @@ __all__ = [
     "BothStopsResult",
     "asb_check",
     "asb_check_one",
+    "CertifierStart",
+    "certifier_start",
     "asb1_and_asb2_check",
     "stop_horizon_steps",
     "default_slots",

@@ -31,8 +31,8 @@ import numpy as np
 
 from jaxsafe import deceleration, lanes
 from jaxsafe._loops import fixed_loop
-from jaxsafe.asb.verdict import (CandidateContext, PairOutcome, Reason, evaluate_pairs,
-                                 judge_pairs)
+from jaxsafe.asb.verdict import (CandidateContext, CertifierStart, PairOutcome, Reason,
+                                 evaluate_pairs, judge_pairs)
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
 from jaxsafe.scene import directional as scene_directional
@@ -314,26 +314,24 @@ class Certifier:
 
 def certify_one(scene: Scene, limits: JointLimits, ctx: CandidateContext, budget: int,
                 advance: float, exact_per_group: int,
-                start=None, bound: str = "local") -> PairOutcome:
+                start: CertifierStart | None = None, bound: str = "local") -> PairOutcome:
   """Certifies the stop of ONE candidate, with the whole ``budget`` of evaluations.
 
-  ``start``: ``(d (P,), evaluated (P,), lever (G, n))`` or, adding the
-  directional terms, ``(d, evaluated, lever, (selected (K,), g (K,), c (K, n)))``: the
-  clearance values at the start ``ctx.q`` (``Scene.clearance_values`` with the
-  same ``exact_per_group``), the local levers there
-  (``scene.motion.local_levers``) and ``jaxsafe.scene.directional.directional_terms``
-  for the signs of ``ctx.qdot``, e.g. from the controller's own evaluation of
-  the current state: they replace the first evaluation (which still counts
-  in ``evaluations``). Without the directional terms the first interval is
-  certified by the local bound alone. None evaluates them here.
+  ``start``: a :class:`~jaxsafe.asb.verdict.CertifierStart` at ``ctx.q`` (e.g.
+  from the controller's own evaluation of the current state): it replaces the
+  first evaluation (which still counts in ``evaluations``). Without its
+  directional terms the first interval is certified by the local bound alone.
+  None evaluates them here.
   """
   cert = Certifier(scene, limits, advance, exact_per_group, budget=budget, bound=bound)
   st = cert.init(ctx)
   if start is not None:
     dirs = None
     if cert.directional:
-      dirs = tuple(start[3]) if len(start) == 4 else cert.no_directions(ctx.q.dtype)
-    st = cert.after_evaluation(ctx, st, ctx.q, judge_pairs(*start[:2], ctx.c_eff, start[2], dirs))
+      dirs = (tuple(start.directions) if start.directions is not None
+              else cert.no_directions(ctx.q.dtype))
+    st = cert.after_evaluation(ctx, st, ctx.q, judge_pairs(start.distance, start.evaluated,
+                                                           ctx.c_eff, start.lever, dirs))
   st = jax.lax.while_loop(lambda s: ~cert.done(s), lambda s: cert.step(ctx, s), st)
   return cert.outcome(ctx, st)
 

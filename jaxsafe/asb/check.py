@@ -18,7 +18,7 @@ import numpy as np
 from jaxsafe import validation
 from jaxsafe.asb.certified import MOTION_BOUNDS, certify_batch, certify_one, default_slots
 from jaxsafe.asb.sampled import check_samples
-from jaxsafe.asb.verdict import AsbResult, finalize_result, prepare_candidate
+from jaxsafe.asb.verdict import AsbResult, CertifierStart, finalize_result, prepare_candidate
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import Scene
 
@@ -62,15 +62,14 @@ def check_arguments(who, scene, limits, q, qdot, dt, alpha, clearance, mode, bud
                      "give at least one state of shape (1, n)")
   # in the limits' dtype too: 1e-50 s is 0 in float32 (as validation.positive_scalar)
   validation.control_period(who, dt, limits.dtype)
-  validation.real_scalar("alpha", alpha, who, low=0.0, high=1.0, low_open=True,
-                         dtype=limits.dtype)
+  validation.in_range("alpha", alpha, who, dtype=limits.dtype)
   if clearance is not None:
-    validation.real_scalar("clearance", clearance, who, low=0.0, dtype=limits.dtype)
+    validation.in_range("clearance", clearance, who, dtype=limits.dtype)
   if tolerance is not None:
     validation.real_scalar("tolerance", tolerance, who, low=0.0)
   _check_mode(mode)
   # int32 in the graph: a larger value would wrap around
-  validation.int32_option("budget", budget, who, low=1)
+  validation.int32_option("budget", budget, who, low=validation.RANGES["budget"].low)
   validation.int32_option("num_steps", num_steps, who, low=1, optional=True)
   validation.int32_option("slots", slots, who, low=1, optional=True)
   validation.int32_option("exact_per_group", exact_per_group, who, low=0)
@@ -84,21 +83,21 @@ def _check_motion_bound(who, motion_bound):
 
 
 def _check_start(scene, start, mode):
-  """``start`` of :func:`asb_check_one`: (d (P,), evaluated (P,), lever (G, n)) and
-  optionally the directional terms ((K,), (K,), (K, n))."""
+  """``start`` of :func:`asb_check_one`: a :class:`CertifierStart` of this scene's shapes."""
   if mode != "certified":
     raise ValueError("asb_check_one: start is for mode='certified' only")
-  if not isinstance(start, (tuple, list)) or len(start) not in (3, 4):
-    raise ValueError("asb_check_one: start must be (d, evaluated, lever) or "
-                     "(d, evaluated, lever, (selected, g, c))")
+  if not isinstance(start, CertifierStart):
+    raise ValueError(f"asb_check_one: start must be a jaxsafe.asb.CertifierStart (see "
+                     f"jaxsafe.asb.certifier_start), got {type(start).__name__}")
   K = scene.directional.num_selected
-  named = [("d", start[0], (scene.num_pairs,)), ("evaluated", start[1], (scene.num_pairs,)),
-           ("lever", start[2], (len(scene.robot_geoms), scene.n))]
-  if len(start) == 4:
-    if not isinstance(start[3], (tuple, list)) or len(start[3]) != 3:
-      raise ValueError("asb_check_one: start's directional terms must be (selected, g, c)")
-    named += [("selected", start[3][0], (K,)), ("g", start[3][1], (K,)),
-              ("c", start[3][2], (K, scene.n))]
+  named = [("distance", start.distance, (scene.num_pairs,)),
+           ("evaluated", start.evaluated, (scene.num_pairs,)),
+           ("lever", start.lever, (len(scene.robot_geoms), scene.n))]
+  if start.directions is not None:
+    if not isinstance(start.directions, (tuple, list)) or len(start.directions) != 3:
+      raise ValueError("asb_check_one: start.directions must be (selected, g, c)")
+    named += [("selected", start.directions[0], (K,)), ("g", start.directions[1], (K,)),
+              ("c", start.directions[2], (K, scene.n))]
   for name, x, shape in named:
     if np.shape(x) != shape:
       raise ValueError(f"asb_check_one: start's {name} has shape {np.shape(x)}, expected {shape}")
@@ -122,9 +121,9 @@ def asb_check_one(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0,
   """ASB check of ONE candidate, ``q``, ``qdot`` of shape (n,) (see :func:`asb_check`).
 
   In certified mode the candidate gets the whole ``budget`` of evaluations.
-  ``start`` (certified mode): the clearance values and local levers already
-  computed at ``q`` (:func:`~jaxsafe.asb.certified.certify_one`), to skip the
-  first evaluation.
+  ``start`` (certified mode): a :class:`~jaxsafe.asb.verdict.CertifierStart`,
+  the clearance values and local levers already computed at ``q``
+  (:func:`~jaxsafe.asb.verdict.certifier_start`), to skip the first evaluation.
   """
   check_arguments("asb_check_one", scene, limits, q, qdot, dt, alpha, clearance, mode, budget,
                    num_steps, advance, tolerance, None, exact_per_group, batched=False)

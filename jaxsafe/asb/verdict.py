@@ -23,12 +23,16 @@ from jaxsafe.limits import JointLimits
 from jaxsafe.rounding import checked_position_limits
 from jaxsafe.scene import Scene
 from jaxsafe.scene import clearance as scene_clearance
+from jaxsafe.scene import directional as scene_directional
+from jaxsafe.scene import motion as scene_motion
 
 __all__ = [
     "Reason",
     "REASON_NAMES",
     "AsbResult",
     "PairEvaluation",
+    "CertifierStart",
+    "certifier_start",
     "evaluate_pairs",
     "judge_pairs",
     "PairOutcome",
@@ -124,6 +128,43 @@ class PairEvaluation(NamedTuple):
   lever: jax.Array | None = None  # (G, n) local motion levers at q (when asked for)
   # (selected (K,), g (K,), c (K, n)): directional terms at q (jaxsafe.scene.directional)
   directions: tuple | None = None
+
+
+class CertifierStart(NamedTuple):
+  """The values at a stop's start ``q(0)`` that the caller already has (a controller
+  step's own clearance pass): they stand for the certifier's first evaluation,
+  which still counts in ``evaluations``. Built by :func:`certifier_start`.
+
+  Attributes:
+    distance: (P,) clearance values at q(0) (``Scene.clearance_values`` with the
+      check's ``exact_per_group``) [m].
+    evaluated: (P,) bool, False where ``distance`` is a screening bound.
+    lever: (G, n) local motion levers at q(0) (``jaxsafe.scene.motion.local_levers``).
+    directions: ``(selected (K,), g (K,), c (K, n))``, the directional terms
+      (``jaxsafe.scene.directional.directional_terms``) for the signs of the
+      stop's start velocity; None: the first interval certified by the local
+      bound alone.
+  """
+
+  distance: jax.Array
+  evaluated: jax.Array
+  lever: jax.Array
+  directions: tuple | None = None
+
+
+def certifier_start(scene: Scene, fk, distance, evaluated, normal=None,
+                    sign=None) -> CertifierStart:
+  """:class:`CertifierStart` from the forward kinematics ``fk``
+  (``jaxsafe.scene.kinematics.RobotKinematics`` at q(0)) and the clearance values
+  there; with ``sign`` (n,) (the signs of the stop's joint motions,
+  ``jaxsafe.deceleration.stop_motion_signs``) and the pairs' ``normal`` (P, 3)
+  also the directional terms."""
+  lever = scene_motion.local_levers(scene.local_motion, *fk)
+  directions = None
+  if sign is not None:
+    directions = tuple(scene_directional.directional_terms(scene.directional, *fk, normal,
+                                                           distance, sign))
+  return CertifierStart(distance, evaluated, lever, directions)
 
 
 def evaluate_pairs(scene: Scene, q, c_eff, exact_per_group, levers: bool = False,

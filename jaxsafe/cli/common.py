@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import os
 import re
 import shlex
@@ -18,7 +17,8 @@ import sys
 
 from jaxsafe._memory import GIB, available_memory_bytes
 
-__all__ = ["InputError", "ArgumentParser", "HelpFormatter", "check_option", "check_stop_options",
+__all__ = ["InputError", "ArgumentParser", "HelpFormatter", "check_option", "check_range_option",
+           "check_stop_options",
            "output_directory", "available_memory_bytes", "default_max_memory_gib",
            "check_memory", "PLOT_BYTES_PER_CELL", "command_line", "CPU_COMPILE_FLAG",
            "prefer_fast_cpu_compile", "signal_handlers", "stop_on_signal", "interrupt_name",
@@ -73,31 +73,34 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 def check_option(option: str, value, *, low=None, high=None, low_open=False,
                  high_open=False) -> None:
   """Raises InputError unless ``value`` is finite and in the given range."""
-  bad = value is None or not math.isfinite(value)
-  if not bad and low is not None:
-    bad = value <= low if low_open else value < low
-  if not bad and high is not None:
-    bad = value >= high if high_open else value > high
-  if bad:
-    parts = []
-    if low is not None:
-      parts.append(f"{'>' if low_open else '>='} {low:g}")
-    if high is not None:
-      parts.append(f"{'<' if high_open else '<='} {high:g}")
-    expected = " ".join(["a finite number"] + [" and ".join(parts)] * bool(parts))
-    raise InputError(f"{option} must be {expected}, got {value}")
+  from jaxsafe import validation   # imports jax: not at `jaxsafe --help`
+  if value is None:
+    raise InputError(f"{option} must be a finite number, got None")
+  try:
+    validation.real_scalar(option, value, low=low, high=high, low_open=low_open,
+                           high_open=high_open)
+  except ValueError as e:
+    raise InputError(str(e)) from None
+
+
+def check_range_option(option: str, value, name: str) -> None:
+  """InputError unless ``value`` is in ``jaxsafe.validation.RANGES[name]`` (the API's range)."""
+  from jaxsafe import validation
+  check_option(option, value, **validation.RANGES[name]._asdict())
 
 
 def check_stop_options(args) -> None:
-  """--dt, --alpha, --clearance and --budget of the commands that check stops
-  (named as options: the API's errors say dt, alpha, budget)."""
-  check_option("--dt", args.dt, low=0.0, low_open=True)
+  """--dt, --alpha, --clearance and --budget of the commands that check stops, in the
+  ranges the API checks (``jaxsafe.validation.RANGES``), named as options."""
+  from jaxsafe import validation
+  check_range_option("--dt", args.dt, "dt")
   if args.alpha is not None:
-    check_option("--alpha", args.alpha, low=0.0, high=1.0, low_open=True)
+    check_range_option("--alpha", args.alpha, "alpha")
   if args.clearance is not None:
-    check_option("--clearance", args.clearance, low=0.0)
-  if args.budget < 1:
-    raise InputError(f"--budget must be an integer >= 1, got {args.budget}")
+    check_range_option("--clearance", args.clearance, "clearance")
+  if args.budget < validation.RANGES["budget"].low:
+    raise InputError(f"--budget must be an integer >= {validation.RANGES['budget'].low}, "
+                     f"got {args.budget}")
 
 
 def output_directory(path: str) -> str:

@@ -6,7 +6,7 @@ import json
 import os
 import time
 
-from jaxsafe.cli.common import InputError, check_option, output_directory
+from jaxsafe.cli.common import InputError, check_option, check_range_option, output_directory
 
 __all__ = ["add_parser", "run"]
 
@@ -53,7 +53,7 @@ _DEFAULT_MODES = {1: ("naive", "compatible"), 2: ("alg1",), 3: ("alg2", "alg1")}
 def _check_options(args, modes):
   """Options refused before any run, each named; none is silently ignored."""
   if args.dt is not None:
-    check_option("--dt", args.dt, low=0.0, low_open=True)
+    check_range_option("--dt", args.dt, "dt")
   if args.duration is not None:
     check_option("--duration", args.duration, low=0.0, low_open=True)
   for option, value in (("--servo-time-constant", args.servo_time_constant),

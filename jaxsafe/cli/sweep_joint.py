@@ -8,7 +8,8 @@ import platform
 import time
 
 from jaxsafe.cli.common import (GIB, PLOT_BYTES_PER_CELL, HelpFormatter, InputError,
-                                check_memory, check_option, default_max_memory_gib,
+                                check_memory, check_option, check_range_option,
+                                default_max_memory_gib,
                                 interrupt_exit_code, output_directory, resumable_sweep)
 
 __all__ = ["add_parser", "run", "CHECKPOINT_CELLS"]
@@ -55,7 +56,7 @@ def _check_options(args):
   nq, nv = args.grid
   if nq < 2 or nv < 2:
     raise InputError(f"--grid needs at least 2 x 2 points, got {nq} x {nv}")
-  check_option("--dt", args.dt, low=0.0, low_open=True)
+  check_range_option("--dt", args.dt, "dt")
   check_option("--max-memory", args.max_memory, low=0.0, low_open=True)
   for option in ("q_min", "q_max", "v_max", "a_max", "v_min", "a_min"):
     value = getattr(args, option)

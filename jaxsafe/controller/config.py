@@ -134,14 +134,14 @@ class ControllerConfig:
       if name != "smooth_avoidance" or self.smooth_avoidance is not None:
         validation.boolean(name, getattr(self, name), who)
     validation.control_period(who, self.dt)
-    for name in ("damping", "influence_distance", "security_distance", "smooth_gain"):
+    # the ranges of jaxsafe.validation.RANGES (ControllerParams.valid reads the same)
+    for name, kind in (("damping", "damping"), ("influence_distance", "clearance"),
+                       ("security_distance", "clearance"), ("smooth_gain", "smooth_gain"),
+                       ("clearance", "clearance"), ("stop_alpha", "alpha"), ("alpha", "alpha")):
       if getattr(self, name) is not None:
-        validation.real_scalar(name, getattr(self, name), who, low=0.0)
-    if self.clearance is not None:
-      validation.real_scalar("clearance", self.clearance, who, low=0.0)
-    for name in ("stop_alpha", "alpha"):
-      validation.real_scalar(name, getattr(self, name), who, low=0.0, high=1.0, low_open=True)
-    validation.int32_option("asb_budget", self.asb_budget, who, low=1)
+        validation.in_range(kind, getattr(self, name), who, label=name)
+    validation.int32_option("asb_budget", self.asb_budget, who,
+                            low=validation.RANGES["budget"].low)
     validation.int32_option("asb_num_steps", self.asb_num_steps, who, low=1, optional=True)
     validation.int32_option("exact_per_group", self.exact_per_group, who, low=0)
     validation.int32_option("qp_max_iter", self.qp_max_iter, who, low=0, optional=True)

@@ -3,8 +3,9 @@
 One step (Fig. 4; Algorithms 1 and 2, Sect. 4.5), for the measured state
 ``(q(k), qdot(k))`` and a desired command:
 
-1. F_O rows (22) with the envelope e_c from the scene's clearance path (one
-   forward kinematics: :meth:`jaxsafe.scene.Scene.body_clearances`); for
+1. F_O rows (22) with the envelope e_c from the scene's clearance path
+   (:func:`jaxsafe.scene.clearance.body_clearances`; the step's one forward
+   kinematics also gives the task Jacobian and the ASB's start values); for
    Algorithm 2 the SAT rows F_C (35)-(36) on the same distances;
 2. the QP (2)-(3) on F_P' (or naive F_P) ∩ F_V ∩ F_A ∩ F_O (∩ F_C, dropped
    when the maximum-deceleration command (32) violates it):
@@ -43,7 +44,9 @@ from jaxsafe.controller.config import ControllerConfig, position_deceleration
 from jaxsafe.controller.segment import segment_and_stop_check, virtual_predecessor_velocity
 from jaxsafe.deceleration import max_deceleration_command, stop_motion_signs
 from jaxsafe.limits import JointLimits
-from jaxsafe.scene import directional, kinematics, motion
+from jaxsafe.asb import certifier_start
+from jaxsafe.scene import clearance as scene_clearance
+from jaxsafe.scene import kinematics
 
 __all__ = ["StepReason", "STEP_REASON_NAMES", "StepInfo", "ControllerState", "ControllerParams",
            "Controller", "make_controller", "site_jacobian", "smooth_avoidance_rows"]
@@ -167,11 +170,12 @@ class ControllerParams(NamedTuple):
 
   def valid(self, uses_smooth_rows: bool) -> jax.Array:
     """bool scalar: every parameter finite and in its range."""
-    ok = self.limits.valid() & jnp.isfinite(self.dt) & (self.dt > 0)
+    ranges = validation.RANGES      # the ranges the API and the CLI check
+    ok = self.limits.valid() & ranges["dt"].contains(self.dt)
     for a in (self.stop_alpha, self.alpha):
-      ok = ok & (a > 0) & (a <= 1)
-    for x in (self.damping, self.clearance, self.smooth_gain):
-      ok = ok & jnp.isfinite(x) & (x >= 0)
+      ok = ok & ranges["alpha"].contains(a)
+    for name in ("damping", "clearance", "smooth_gain"):
+      ok = ok & ranges[name].contains(getattr(self, name))
     if uses_smooth_rows:
       ok = ok & (self.security_distance > self.clearance) & (
           self.influence_distance > self.security_distance) & jnp.isfinite(self.influence_distance)
@@ -332,7 +336,14 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     qdot_eval = jnp.where(finite_in, qdot, state.stop_qdot)
     desired_eval = jnp.where(finite_in, desired, 0.0)
 
-    clear = scene.body_clearances(q_eval, config.exact_per_group)  # one FK (22)
+    # the one forward kinematics of the step: F_O (22), the task Jacobian, the ASB's start
+    if config.task == "site":
+      fk, _, J = kinematics.robot_and_site_kinematics(scene, q_eval, site_id)
+      J = J.astype(dtype)
+    else:
+      fk = kinematics.robot_kinematics(scene, q_eval)
+      J = jnp.eye(n, dtype=dtype)
+    clear = scene_clearance.body_clearances(scene, q_eval, config.exact_per_group, fk=fk)
     if config.obstacles:
       rows = clear.constraints(dt_p, clearance_p, scene.self_clearance)
       G_o, h_o = rows.G, rows.h
@@ -342,10 +353,6 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
       G_c, h_c = smooth_avoidance_rows(clear.jacobian, clear.distance, config, p)
     else:
       G_c, h_c = jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)
-    if config.task == "site":
-      J = site_jacobian(scene, site_id, q_eval)
-    else:
-      J = jnp.eye(n, dtype=dtype)
 
     decel = position_deceleration(config.mode, p.stop_alpha, p.alpha)
     res = project_command(sub_lim, q_eval[active], qdot_eval[active], dt_p, J[:, active],
@@ -372,17 +379,15 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
       options = asb_options
       if config.asb_mode == "certified":
         # both stops start at q(k): the step's own clearance values are their
-        # first evaluation (same kernels and screening), with the levers there
-        fk = kinematics.robot_kinematics(scene, q_eval)
-        start = (clear.pair_distance, clear.pair_evaluated,
-                 motion.local_levers(scene.local_motion, *fk))
+        # first evaluation (same kernels and screening), with the levers there;
+        # the directional terms for the signs of the checked stops' start
+        # velocity (both alphas: the candidate's own signs, segment.py)
+        sign = None
         if config.motion_bound == "directional":
-          # the signs of the checked stops' start velocity (both alphas: the
-          # candidate's own signs, segment.py)
-          w = virtual_predecessor_velocity(lim, candidate, dt_p, p.stop_alpha)
-          start = start + (directional.directional_terms(
-              scene.directional, *fk, clear.pair_normal, clear.pair_distance,
-              stop_motion_signs(w)),)
+          sign = stop_motion_signs(virtual_predecessor_velocity(lim, candidate, dt_p,
+                                                                p.stop_alpha))
+        start = certifier_start(scene, fk, clear.pair_distance, clear.pair_evaluated,
+                                clear.pair_normal, sign)
         options = dict(asb_options, start=start)
       # Algorithm 1: ASB1; Algorithm 2: ASB1 and ASB2, as one check vmapped
       # over the two decelerations (one loop: on CPU the loop overhead is most

@@ -457,9 +457,11 @@ def obstacle_rows(scene: Scene, q):
           jnp.concatenate([body_d, res.distance[scene.pair_is_self]]))
 
 
-def body_clearances(scene: Scene, q, exact_per_group: int = 2) -> BodyClearances:
-  """Clearance values per body and their F_O rows, from one forward kinematics."""
-  gpos, gmat, anchors, axes = kinematics.robot_kinematics(scene, q)
+def body_clearances(scene: Scene, q, exact_per_group: int = 2,
+                    fk: kinematics.RobotKinematics | None = None) -> BodyClearances:
+  """Clearance values per body and their F_O rows, from one forward kinematics
+  (``fk``: that of ``q``, already computed by the caller; None computes it)."""
+  gpos, gmat, anchors, axes = kinematics.robot_kinematics(scene, q) if fk is None else fk
   res, evaluated = pair_values(scene, gpos, gmat, True, exact_per_group)
   body_d, body_p = closest_pair_per_body(scene, res.distance)
   return BodyClearances(body_d, body_p, _line_jacobians(scene, res, body_p, anchors, axes),

@@ -31,7 +31,8 @@ from jaxsafe.scene.pairs import HINGE, object_name
 if TYPE_CHECKING:
   from jaxsafe.scene.model import Scene
 
-__all__ = ["KinematicsPlan", "kinematics_plan", "robot_kinematics", "site_kinematics",
+__all__ = ["KinematicsPlan", "kinematics_plan", "RobotKinematics", "robot_kinematics",
+           "site_kinematics", "robot_and_site_kinematics",
            "mjx_kinematics", "put_mjx_model", "cast_floats", "point_jacobian",
            "point_jacobian_of_geom"]
 
@@ -161,7 +162,17 @@ def _body_poses(scene: Scene, q):
   return pos, rot, anchors, axes
 
 
-def robot_kinematics(scene: Scene, q):
+class RobotKinematics(NamedTuple):
+  """The robot geoms' poses and the robot joints' world axes at one configuration
+  (unpacks as ``gpos, gmat, anchors, axes``)."""
+
+  geom_pos: jax.Array      # (G, 3) of scene.robot_geoms
+  geom_mat: jax.Array      # (G, 3, 3)
+  joint_anchor: jax.Array  # (n, 3) a point of each joint's axis
+  joint_axis: jax.Array    # (n, 3) unit axis (hinge) or direction (slide)
+
+
+def robot_kinematics(scene: Scene, q) -> RobotKinematics:
   """Fast forward kinematics of the robot geoms only (same maths as ``mjx.kinematics``).
 
   Args:
@@ -169,15 +180,17 @@ def robot_kinematics(scene: Scene, q):
     q: (n,) robot joint positions [rad or m].
 
   Returns:
-    (geom_xpos (G, 3), geom_xmat (G, 3, 3), joint_anchor (n, 3), joint_axis (n, 3))
-    for ``scene.robot_geoms`` and the robot joints, in the dtype of ``q``.
+    :class:`RobotKinematics` for ``scene.robot_geoms`` and the robot joints, in
+    the dtype of ``q``.
   """
   q = _as_float(q)
-  dt = q.dtype
-  pos, rot, anchors, axes = _body_poses(scene, q)
+  return _geom_kinematics(scene, *_body_poses(scene, q), q.dtype)
+
+
+def _geom_kinematics(scene, pos, rot, anchors, axes, dt) -> RobotKinematics:
   plan = scene.kinematics_plan
   if not plan.geoms:
-    return jnp.zeros((0, 3), dt), jnp.zeros((0, 3, 3), dt), anchors, axes
+    return RobotKinematics(jnp.zeros((0, 3), dt), jnp.zeros((0, 3, 3), dt), anchors, axes)
   # each geom's body pose gathered from one stack, then one batched product
   bodies = list(pos)
   slot = np.array([bodies.index(b) for b, _, _ in plan.geoms])
@@ -185,7 +198,17 @@ def robot_kinematics(scene: Scene, q):
   brot = jnp.stack([rot[b] for b in bodies])[slot]
   gpos = bpos + mat_vec(brot, jnp.asarray(np.stack([gp for _, gp, _ in plan.geoms]), dt))
   gmat = mat_mat(brot, jnp.asarray(np.stack([gr for _, _, gr in plan.geoms]), dt))
-  return gpos, gmat, anchors, axes
+  return RobotKinematics(gpos, gmat, anchors, axes)
+
+
+def _site_at(scene, site, pos, rot, anchors, axes, dt):
+  sites = scene.kinematics_plan.sites
+  if site not in sites:
+    raise ValueError(f"site {object_name(scene.mj_model, mujoco.mjtObj.mjOBJ_SITE, site)!r} "
+                     "is not on a body that the robot joints move")
+  body, site_pos, moves = sites[site]
+  point = pos[body] + mat_vec(rot[body], jnp.asarray(site_pos, dt))
+  return point, _masked_point_jacobian(scene, anchors, axes, point, jnp.asarray(moves))
 
 
 def site_kinematics(scene: Scene, site: int, q):
@@ -204,15 +227,16 @@ def site_kinematics(scene: Scene, site: int, q):
     site's velocity per unit velocity of robot joint j.
   """
   q = _as_float(q)
-  dt = q.dtype
-  sites = scene.kinematics_plan.sites
-  if site not in sites:
-    raise ValueError(f"site {object_name(scene.mj_model, mujoco.mjtObj.mjOBJ_SITE, site)!r} "
-                     "is not on a body that the robot joints move")
-  body, site_pos, moves = sites[site]
-  pos, rot, anchors, axes = _body_poses(scene, q)
-  point = pos[body] + mat_vec(rot[body], jnp.asarray(site_pos, dt))
-  return point, _masked_point_jacobian(scene, anchors, axes, point, jnp.asarray(moves))
+  return _site_at(scene, site, *_body_poses(scene, q), q.dtype)
+
+
+def robot_and_site_kinematics(scene: Scene, q, site: int):
+  """:func:`robot_kinematics` and :func:`site_kinematics` from ONE pass over the bodies:
+  ``(RobotKinematics, site_xpos (3,), site jacobian (3, n))`` (a controller step's needs)."""
+  q = _as_float(q)
+  poses = _body_poses(scene, q)
+  return (_geom_kinematics(scene, *poses, q.dtype),
+          *_site_at(scene, site, *poses, q.dtype))
 
 
 def put_mjx_model(m: mujoco.MjModel):
