@@ -78,6 +78,12 @@
     </body>
   </worldbody>
 
+  <!-- "home": the arm raised and bent forward, inside the limits (a base for slices and
+       candidate sets: jaxsafe sweep --keyframe home, asb-check --keyframe home) -->
+  <keyframe>
+    <key name="home" qpos="0 -0.3 1.2 0 0.7 0"/>
+  </keyframe>
+
   <contact>
     <exclude body1="base" body2="link1"/>
     <exclude body1="base" body2="link2"/>

@@ -55,4 +55,7 @@
       </body>
     </body>
   </worldbody>
+  <keyframe>
+    <key name="home" qpos="0.0 0.35 0.0 -1.2 0.0 0.85 0.0"/>
+  </keyframe>
 </mujoco>

@@ -28,6 +28,7 @@ LINKS = [("link1", "0 0 1", 0.30, 0.075, 0.065),
 V_MAX = [2.0, 2.0, 2.2, 2.2, 2.6, 2.6, 2.6]
 A_MAX = [8.0, 8.0, 10.0, 10.0, 12.0, 12.0, 12.0]
 RANGE = [2.8, 1.7, 2.8, 2.9, 2.8, 2.9, 2.8]
+HOME = [0.0, 0.35, 0.0, -1.2, 0.0, 0.85, 0.0]   # the "home" keyframe [rad]: elbow bent, in the limits
 GAP = 0.01   # between a link's tip and the next joint (the parent filter skips neighbours)
 
 
@@ -77,6 +78,9 @@ def arm_xml() -> str:
   <worldbody>
     <geom name="base" class="env" type="cylinder" size="0.09 0.025" pos="0 0 0.025"/>
 {body}  </worldbody>
+  <keyframe>
+    <key name="home" qpos="{' '.join(map(str, HOME))}"/>
+  </keyframe>
 </mujoco>
 """
 

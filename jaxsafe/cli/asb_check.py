@@ -38,6 +38,13 @@ def add_parser(sub):
                  help="number of random candidates (ignored with --states)")
   p.add_argument("--states", default=None, metavar="NPZ",
                  help=".npz with arrays q (B, n) and qdot (B, n) instead of random ones")
+  p.add_argument("--keyframe", default=None, metavar="NAME",
+                 help="centre the random candidates on the model's <key name=NAME>: positions "
+                 "within --spread of its q, velocities about its qvel (refused if its q is "
+                 "outside the joint limits)")
+  p.add_argument("--spread", type=float, default=None, metavar="RAD",
+                 help="with --keyframe: half-width of the positions about the key [rad or m] "
+                 "(default 0.1)")
   p.add_argument("--dt", type=float, default=0.002, help="control period [s]")
   p.add_argument("--alpha", type=float, default=1.0,
                  help="acceleration scale in (0, 1] (1: ASB1, < 1: ASB2)")
@@ -90,6 +97,12 @@ def _check_options(args):
     raise InputError("--tau-max and --steps-per-box need --torque")
   if args.steps_per_box < 1:
     raise InputError(f"--steps-per-box must be >= 1, got {args.steps_per_box}")
+  if args.keyframe is not None and args.states is not None:
+    raise InputError("--keyframe centres random candidates; --states gives them: pass one")
+  if args.spread is not None:
+    if args.keyframe is None:
+      raise InputError("--spread needs --keyframe (the centre of the candidates)")
+    check_option("--spread", args.spread, low=0.0)
   if args.seed < 0:
     raise InputError(f"--seed must be an integer >= 0, got {args.seed}")
   if args.states is not None and not os.path.isfile(args.states):
@@ -212,6 +225,12 @@ def run(args) -> int:
   limits = _limits(scene, args)
   if args.states:
     q, qdot = _load_states(args.states, scene)
+  elif args.keyframe is not None:
+    try:
+      q, qdot = asb.random_candidates(scene, limits, args.batch, args.seed, base=args.keyframe,
+                                      spread=0.1 if args.spread is None else args.spread)
+    except ValueError as e:
+      raise InputError(f"--keyframe {args.keyframe!r}: {e}") from e
   else:
     q, qdot = asb.random_candidates(scene, limits, args.batch, args.seed)
   q = jnp.asarray(q, limits.dtype)
@@ -271,7 +290,9 @@ def _write_outputs(args, out_dir, scene, q, qdot, res, clearance, clearance_sour
   from jaxsafe.plotting import plot_asb_summary
 
   summary = asb.summarize_results(res)
-  summary.update(scene=args.scene, mode=args.mode, dt=args.dt, alpha=args.alpha,
+  summary.update(scene=args.scene, keyframe=args.keyframe,
+                 spread=(None if args.keyframe is None else
+                         0.1 if args.spread is None else args.spread), mode=args.mode, dt=args.dt, alpha=args.alpha,
                  clearance=clearance, clearance_source=clearance_source,
                  seconds_including_compile=elapsed)
   extra = {}

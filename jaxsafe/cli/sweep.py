@@ -38,10 +38,14 @@ def add_parser(sub):
   p.add_argument("--q", type=float, nargs="*", default=None,
                  help="the slice's base position, one value per joint, swept joints "
                       "included (a swept joint's value is ignored: its axis spans the grid) "
-                      "[rad] (default 0)")
+                      "[rad] (default: --keyframe's, else 0)")
   p.add_argument("--qdot", type=float, nargs="*", default=None,
                  help="the slice's base velocity, one value per joint (see --q) "
-                      "[rad/s] (default 0)")
+                      "[rad/s] (default: --keyframe's, else 0)")
+  p.add_argument("--keyframe", default=None, metavar="NAME",
+                 help="the slice's base e-state from the model's <key name=NAME> (its qpos "
+                 "and qvel at the robot joints; refused if outside the joint limits); --q or "
+                 "--qdot replace its part")
   p.add_argument("--direction", type=float, nargs="*", default=None,
                  help="speed:J slices: the joint-space direction of the velocity")
   p.add_argument("--grid", type=int, nargs=2, default=(128, 128), metavar=("N0", "N1"),
@@ -96,12 +100,19 @@ def _vector(name, value, n, default=0.0):
   return np.asarray(value, float)
 
 
-def build_slice(scene, spec, q, qdot, direction):
-  """The :class:`EStateSlice` of a ``--slice`` specification."""
+def build_slice(scene, spec, q, qdot, direction, keyframe=None):
+  """The :class:`EStateSlice` of a ``--slice`` specification (base: ``--q``/``--qdot``,
+  else the ``--keyframe``'s, else 0)."""
   from jaxsafe.sweep.arm.slices import direction_speed_slice, joint_pair_slice, joint_phase_slice
   kind, _, rest = spec.partition(":")
-  q = _vector("q", q, scene.n)
-  qdot = _vector("qdot", qdot, scene.n)
+  key_q = key_qdot = 0.0
+  if keyframe is not None:
+    try:
+      key_q, key_qdot = scene.keyframe(keyframe)
+    except ValueError as e:
+      raise InputError(f"--keyframe {keyframe!r}: {e}") from e
+  q = key_q if keyframe is not None and not q else _vector("q", q, scene.n)
+  qdot = key_qdot if keyframe is not None and not qdot else _vector("qdot", qdot, scene.n)
   names = scene.joint_names
   if kind == "phase":
     return joint_phase_slice(q, _joint(scene, rest), qdot, names=names)
@@ -182,7 +193,7 @@ def run(args) -> int:
   limits = scene.limits
   if args.float32:
     limits = limits.astype(jnp.float32)
-  slice_ = build_slice(scene, args.slice, args.q, args.qdot, args.direction)
+  slice_ = build_slice(scene, args.slice, args.q, args.qdot, args.direction, args.keyframe)
   axes = slice_axes(slice_, limits, args.grid)
   checkpoint = os.path.join(out_dir, "sweep.partial.npz")
   rows = args.rows_per_chunk or max(1, 4096 // args.grid[1])
@@ -224,6 +235,7 @@ def run(args) -> int:
       "note": INNER_APPROXIMATION_NOTE,
       "parameters": {
           "scene": args.scene, "scene_file": scene.source, "slice": args.slice,
+          "keyframe": args.keyframe,
           "axis_labels": list(slice_.axis_labels), "fixed": slice_.description,
           "grid": list(args.grid), "dt": args.dt, "alpha": args.alpha,
           "clearance": scene.clearance if args.clearance is None else args.clearance,

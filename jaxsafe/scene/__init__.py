@@ -9,6 +9,7 @@ Modules (one pipeline stage each):
   motion: the motion bounds of the certified ASB check (global and local).
   directional: the directional bound (a fixed separating direction moved to
     first order) of the environment pairs.
+  keyframes: the model's <keyframe> keys as robot e-states (q, qdot).
   custom: the ``jaxsafe/*`` MJCF numerics (limits, clearances, self-collision switch).
   hulls: mesh geoms' convex hulls (as MuJoCo collides them) and the hull form
     of every geom of a mesh pair, with bounding capsules for screening.

@@ -36,6 +36,7 @@ from jaxsafe.scene.custom import (check_numeric_names, limits_from_model, self_c
                                   self_collision_switch)
 from jaxsafe.scene import directional as scene_directional
 from jaxsafe.scene import hulls as scene_hulls
+from jaxsafe.scene import keyframes as scene_keyframes
 from jaxsafe.scene import kinematics as scene_kinematics
 from jaxsafe.scene import motion as scene_motion
 from jaxsafe.scene.pairs import (HINGE, check_joint_equalities, find_pairs, find_self_pairs,
@@ -264,6 +265,29 @@ class Scene:
     G = mujoco.mjtObj.mjOBJ_GEOM
     ga, gb = self.pairs[int(p)]
     return object_name(self.mj_model, G, ga), object_name(self.mj_model, G, gb)
+
+  @property
+  def keyframe_names(self) -> tuple[str, ...]:
+    """Names of the model's ``<keyframe><key>`` entries (an unnamed one as ``<key i>``)."""
+    return scene_keyframes.keyframe_names(self.mj_model)
+
+  def keyframe(self, key) -> tuple[np.ndarray, np.ndarray]:
+    """The robot e-state ``(q (n,), qdot (n,))`` [rad, rad/s] of a model keyframe.
+
+    ``q`` is the key's qpos at the robot joints' qpos addresses, ``qdot`` its
+    qvel at their dof addresses (what ``mujoco.mj_resetDataKeyframe`` writes
+    there); the scene keeps every other joint at ``qpos0``
+    (``jaxsafe.scene.keyframes``). Use it as the base of a slice or the centre
+    of a candidate set (``asb.random_candidates(..., base=name)``).
+
+    Args:
+      key: the key's name, or its index.
+
+    Raises:
+      ValueError: an unknown key (listing :attr:`keyframe_names`), or a key whose
+        robot ``q`` is outside a joint's range (naming the joint).
+    """
+    return scene_keyframes.keyframe_state(self.mj_model, self.joint_ids, self.joint_names, key)
 
   def body_names(self) -> tuple[str, ...]:
     B = mujoco.mjtObj.mjOBJ_BODY
