@@ -116,6 +116,9 @@ def _load_scene(args):
   from jaxsafe.scene import Scene, load_bundled_scene
   if args.scene in BUNDLED:
     return load_bundled_scene(args.scene, joints=args.joints)
+  if args.scene.lower().endswith(".urdf"):   # the URDF's velocity limits; a_max from the options
+    return Scene.from_urdf(args.scene, joints=args.joints, a_max=args.a_max, v_max=args.v_max,
+                           envelope=args.envelope)
   return Scene.from_mjcf(args.scene, joints=args.joints)
 
 
@@ -139,9 +142,9 @@ def _limits(scene, args):
               if unlimited else "or pass --v-max and --a-max")
       raise InputError(f"{e}; {hint}") from e
   try:
-    base = scene.limits
-  except ValueError:
-    base = None
+    base, base_error = scene.limits, None
+  except ValueError as e:
+    base, base_error = None, str(e)
   m, ids = scene.mj_model, scene.joint_ids
   unlimited = [name for name, j in zip(scene.joint_names, ids) if not m.jnt_limited[j]]
   if unlimited:
@@ -151,6 +154,8 @@ def _limits(scene, args):
   def per_joint(option, values, fallback):
     if values is None:
       if fallback is None:
+        if scene.source and scene.source.lower().endswith(".urdf"):
+          raise InputError(f"{base_error} (on the command line: pass {option})")
         raise InputError(f"the model has no <numeric name='jaxsafe/{option[2:].replace('-', '_')}'>: "
                          f"pass {option}")
       return fallback

@@ -39,6 +39,7 @@ from jaxsafe.scene import hulls as scene_hulls
 from jaxsafe.scene import keyframes as scene_keyframes
 from jaxsafe.scene import kinematics as scene_kinematics
 from jaxsafe.scene import motion as scene_motion
+from jaxsafe.scene import urdf as scene_urdf
 from jaxsafe.scene.pairs import (HINGE, check_joint_equalities, find_pairs, find_self_pairs,
                                  joint_moves_body, object_name, pair_type_groups,
                                  robot_joint_ids)
@@ -136,7 +137,8 @@ class Scene:
     """Loads a scene from an MJCF file path, an XML string or an ``MjModel``.
 
     Args:
-      path_or_xml: path to an ``.xml`` (or ``.urdf``) file, an MJCF string
+      path_or_xml: path to an ``.xml`` (or ``.urdf``: :meth:`from_urdf` also reads its
+        velocity limits and adds obstacles) file, an MJCF string
         (starting with ``<``), or a ``mujoco.MjModel``. Give a path when the
         model has ``<include>``, ``meshdir``/``assetdir`` or mesh files: MuJoCo
         resolves them relative to it. Mesh geoms count as their convex hull
@@ -171,6 +173,66 @@ class Scene:
       raise ValueError(f"Scene.from_mjcf: path_or_xml must be a file path (str or os.PathLike), "
                        f"an MJCF string or a mujoco.MjModel, got {type(path_or_xml).__name__}")
     return cls._from_model(m, joints, source, self_collision)
+
+  @classmethod
+  def from_urdf(cls, path, *, a_max=None, v_max=None, envelope=None, obstacles=None,
+                obstacle_assets: dict | None = None, joints: Sequence[str] | None = None,
+                self_collision: bool | None = None) -> "Scene":
+    """Loads a URDF robot through MuJoCo's own URDF compiler, adding what it drops.
+
+    What it adds to ``Scene.from_mjcf(path)`` (``jaxsafe.scene.urdf``):
+
+    * ``v_max`` of :attr:`limits` from each joint's ``<limit velocity>`` read
+      from the URDF XML (MuJoCo has no joint velocity limit and drops it);
+      ``v_min = -v_max``. A joint without one (attribute missing, 0 or not
+      finite) gets no default: :attr:`limits` raises naming it, until
+      ``v_max=`` gives it;
+    * torque limits: each joint's ``<limit effort>`` as its
+      ``actuatorfrcrange = [-effort, effort]``, which
+      ``jaxsafe.asb.torque.scene_torque_limits`` reads (MuJoCo 3.x sets the
+      same; set here so it does not depend on the version). A joint without
+      effort (missing or 0) has no torque limit: the torque check refuses it
+      by name unless ``tau_max`` is given there;
+    * ``obstacles``: an MJCF file or string whose worldbody is attached at the
+      world origin under its own names: its geoms, assets, ``<contact><exclude>``
+      (naming the URDF's links, e.g. ``<exclude body1="world" body2="link1"/>``)
+      and ``jaxsafe/clearance``, ``jaxsafe/self_clearance``, ``jaxsafe/envelope``,
+      ``jaxsafe/tau_max`` numerics;
+    * a check that the compiled model agrees with the URDF: each robot joint
+      a moving URDF joint of the same kind, its ``lower``/``upper`` the
+      compiled range, its effort the compiled ``actuatorfrcrange``.
+
+    What it does not add: a URDF has no acceleration limit, so ``a_max``
+    [rad/s^2 or m/s^2] must be given here (one value or one per robot joint)
+    for :attr:`limits` to exist; no clearance (0 unless the obstacles' MJCF
+    has ``jaxsafe/clearance``); no velocity-dependent or asymmetric limits. A
+    continuous joint has no range: :attr:`limits` names it (give it a range in
+    the URDF). The URDF's visual geometry is skipped as MuJoCo skips it
+    (``contype = conaffinity = 0`` or ``discardvisual``).
+
+    Args:
+      path: the ``.urdf`` file (mesh files resolve relative to it).
+      a_max: acceleration limit(s), required for :attr:`limits`.
+      v_max: velocity limit(s) replacing the URDF's (one value or one per robot joint).
+      envelope: position envelope e_j [rad or m] (default: the obstacles'
+        ``jaxsafe/envelope``, else 0).
+      obstacles: MJCF file path or string (``<mujoco>...``) of the environment.
+      obstacle_assets: assets dict for an obstacles string.
+      joints, self_collision: as in :meth:`from_mjcf`.
+
+    Raises:
+      ValueError: as :meth:`from_mjcf`; a URDF that is not ``<robot>`` XML, a
+        compiled model that disagrees with the URDF (naming the joint), bad
+        ``a_max``/``v_max``, or obstacles with ``jaxsafe/v_max`` or ``a_max``.
+    """
+    path = os.fspath(path)
+    m, urdf_joints = scene_urdf.load_urdf(path, obstacles, obstacle_assets)
+    scene = cls._from_model(m, joints, path, self_collision)
+    scene_urdf.check_against_model(m, urdf_joints, scene.joint_ids, scene.joint_names,
+                                   f"URDF {path!r}: ")
+    limits, error = scene_urdf.urdf_limits(m, urdf_joints, scene.joint_ids, scene.joint_names,
+                                           a_max=a_max, v_max=v_max, envelope=envelope)
+    return dataclasses.replace(scene, _limits=limits, _limits_error=error)
 
   @classmethod
   def _from_model(cls, m: mujoco.MjModel, joints, source=None, self_collision=None) -> "Scene":
