@@ -55,6 +55,11 @@
       </body>
     </body>
   </worldbody>
+  <contact>
+    <!-- the yaw link stands 5 mm above the base (and the floor of a scene) at every pan angle:
+         never clear of e_c = 0.02 m, so Scene.from_mjcf would refuse the pair -->
+    <exclude body1="world" body2="link1"/>
+  </contact>
   <keyframe>
     <key name="home" qpos="0.0 0.35 0.0 -1.2 0.0 0.85 0.0"/>
   </keyframe>

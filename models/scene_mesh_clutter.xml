@@ -17,8 +17,4 @@
     <geom name="rock" class="env" type="mesh" mesh="rock" pos="0.7 -0.2 0.5"/>
     <geom name="rail" class="env" type="capsule" size="0.03" fromto="-0.6 0.4 1.5 -0.1 0.6 1.6"/>
   </worldbody>
-  <contact>
-    <!-- the yaw link stands on the base and the floor at every pan angle -->
-    <exclude body1="world" body2="link1"/>
-  </contact>
 </mujoco>

@@ -78,6 +78,11 @@ def arm_xml() -> str:
   <worldbody>
     <geom name="base" class="env" type="cylinder" size="0.09 0.025" pos="0 0 0.025"/>
 {body}  </worldbody>
+  <contact>
+    <!-- the yaw link stands 5 mm above the base (and the floor of a scene) at every pan angle:
+         never clear of e_c = 0.02 m, so Scene.from_mjcf would refuse the pair -->
+    <exclude body1="world" body2="link1"/>
+  </contact>
   <keyframe>
     <key name="home" qpos="{' '.join(map(str, HOME))}"/>
   </keyframe>
@@ -111,10 +116,6 @@ SCENE = """<!--
     <geom name="rock" class="env" type="mesh" mesh="rock" pos="0.7 -0.2 0.5"/>
     <geom name="rail" class="env" type="capsule" size="0.03" fromto="-0.6 0.4 1.5 -0.1 0.6 1.6"/>
   </worldbody>
-  <contact>
-    <!-- the yaw link stands on the base and the floor at every pan angle -->
-    <exclude body1="world" body2="link1"/>
-  </contact>
 </mujoco>
 """
 

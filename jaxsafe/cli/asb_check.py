@@ -8,8 +8,9 @@ import platform
 import sys
 import time
 
-from jaxsafe.cli.common import (HelpFormatter, InputError, check_option, check_stop_options,
-                                output_directory)
+from jaxsafe.cli.common import (HelpFormatter, InputError, add_degenerate_pairs_option,
+                                check_degenerate_pairs, check_option, check_stop_options,
+                                degenerate_pairs_refusal, output_directory)
 
 __all__ = ["add_parser", "run", "BUNDLED"]
 
@@ -77,6 +78,7 @@ def add_parser(sub):
   p.add_argument("--steps-per-box", type=int, default=1,
                  help="with --torque: control periods per torque-enclosure box (more: faster, "
                  "looser, still conservative)")
+  add_degenerate_pairs_option(p)
   p.add_argument("--seed", type=int, default=0, help="random seed of the candidates")
   p.add_argument("--float32", action="store_true",
                  help="compute in float32 (default: float64)")
@@ -115,11 +117,12 @@ def _check_options(args):
 def _load_scene(args):
   from jaxsafe.scene import Scene, load_bundled_scene
   if args.scene in BUNDLED:
-    return load_bundled_scene(args.scene, joints=args.joints)
+    return load_bundled_scene(args.scene, joints=args.joints,
+                              degenerate_pairs=args.degenerate_pairs)
   if args.scene.lower().endswith(".urdf"):   # the URDF's velocity limits; a_max from the options
     return Scene.from_urdf(args.scene, joints=args.joints, a_max=args.a_max, v_max=args.v_max,
-                           envelope=args.envelope)
-  return Scene.from_mjcf(args.scene, joints=args.joints)
+                           envelope=args.envelope, degenerate_pairs=args.degenerate_pairs)
+  return Scene.from_mjcf(args.scene, joints=args.joints, degenerate_pairs=args.degenerate_pairs)
 
 
 def _has_numeric(scene, key):
@@ -226,7 +229,8 @@ def run(args) -> int:
 
   from jaxsafe import asb
 
-  scene = _load_scene(args)
+  with degenerate_pairs_refusal():
+    scene = _load_scene(args)
   limits = _limits(scene, args)
   if args.states:
     q, qdot = _load_states(args.states, scene)
@@ -248,6 +252,7 @@ def run(args) -> int:
     clearance = scene.clearance
     clearance_source = "default 0: the model has no jaxsafe/clearance and no --clearance was given"
     print(f"jaxsafe asb-check: note: clearance e_c = 0 m ({clearance_source})", file=sys.stderr)
+  check_degenerate_pairs(scene, clearance, args)
   num_steps = (asb.stop_horizon_steps(limits, args.dt, args.alpha)
                if args.mode == "sampled" else None)
   torque = None

@@ -23,7 +23,8 @@ __all__ = ["InputError", "ArgumentParser", "HelpFormatter", "check_option", "che
            "check_memory", "PLOT_BYTES_PER_CELL", "command_line", "CPU_COMPILE_FLAG",
            "prefer_fast_cpu_compile", "signal_handlers", "stop_on_signal", "interrupt_name",
            "interrupt_exit_code",
-           "resumable_sweep"]
+           "resumable_sweep", "add_degenerate_pairs_option", "check_degenerate_pairs",
+           "degenerate_pairs_refusal"]
 
 # Host bytes per cell a map's plot needs besides the result (matplotlib's float
 # copies of the label grid and its RGBA image), counted in the memory estimates.
@@ -231,3 +232,34 @@ def resumable_sweep(command: str, args, checkpoint: str | None, sweep):
       print(f"jaxsafe {command}: interrupted ({how}) before any chunk was saved; nothing to "
             f"resume, run again: {again}", file=sys.stderr)
     return None
+
+
+def add_degenerate_pairs_option(p) -> None:
+  """``--degenerate-pairs``: Scene.from_mjcf's ``degenerate_pairs`` switch."""
+  p.add_argument("--degenerate-pairs", choices=("error", "exclude", "keep"), default="error",
+                 help="robot-environment pairs that can never be safe at the clearance or "
+                 "never change (jaxsafe.scene.degenerate): refuse the scene (error), drop "
+                 "them (exclude) or keep them")
+
+
+@contextlib.contextmanager
+def degenerate_pairs_refusal():
+  """A scene refused for never-safe pairs, told with the option's spelling."""
+  from jaxsafe.scene.degenerate import NeverSafePairsError, refusal_message
+  try:
+    yield
+  except NeverSafePairsError as e:
+    raise InputError(refusal_message(e.reports, e.clearance, "the scene",
+                                     option="--degenerate-pairs {}")) from e
+
+
+def check_degenerate_pairs(scene, clearance, args) -> None:
+  """Refuses (InputError, one line) a clearance at which a kept pair can never be safe:
+  a constant pair the scene loaded with because it cleared the model's own e_c."""
+  if args.degenerate_pairs != "error":
+    return
+  never = scene.never_safe_pairs(clearance)
+  if never:
+    from jaxsafe.scene.degenerate import refusal_message
+    raise InputError(refusal_message(never, clearance, "--clearance",
+                                     option="--degenerate-pairs {}"))

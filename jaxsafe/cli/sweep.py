@@ -7,7 +7,9 @@ import os
 import platform
 import time
 
-from jaxsafe.cli.common import (PLOT_BYTES_PER_CELL, HelpFormatter, InputError, check_memory,
+from jaxsafe.cli.common import (PLOT_BYTES_PER_CELL, HelpFormatter, InputError,
+                                add_degenerate_pairs_option, check_degenerate_pairs, check_memory,
+                                degenerate_pairs_refusal,
                                 check_option, check_stop_options, default_max_memory_gib,
                                 interrupt_exit_code, output_directory, resumable_sweep)
 
@@ -55,6 +57,7 @@ def add_parser(sub):
                  help="also check the ASB2 stop with accelerations scaled by alpha in (0, 1]")
   p.add_argument("--clearance", type=float, default=None, help="e_c [m] (default: the scene's)")
   p.add_argument("--budget", type=int, default=48, help="distance evaluations per stop")
+  add_degenerate_pairs_option(p)
   p.add_argument("--devices", default="all", help="'all' local devices, or a number")
   p.add_argument("--rows-per-chunk", type=int, default=None,
                  help="grid rows per chunk (default about 4096 cells per chunk)")
@@ -188,8 +191,12 @@ def run(args) -> int:
             + (PLOT_BYTES_PER_CELL + CONTOUR_BYTES_PER_CELL) * args.grid[0] * args.grid[1])
   check_memory(args.grid, needed, args.max_memory)
   devices = "all" if args.devices == "all" else int(args.devices)
-  scene = (load_bundled_scene(args.scene) if args.scene in BUNDLED_SCENES
-           else Scene.from_mjcf(args.scene))
+  with degenerate_pairs_refusal():
+    scene = (load_bundled_scene(args.scene, degenerate_pairs=args.degenerate_pairs)
+             if args.scene in BUNDLED_SCENES
+             else Scene.from_mjcf(args.scene, degenerate_pairs=args.degenerate_pairs))
+  check_degenerate_pairs(scene, scene.clearance if args.clearance is None else args.clearance,
+                         args)
   limits = scene.limits
   if args.float32:
     limits = limits.astype(jnp.float32)

@@ -34,6 +34,7 @@ from jaxsafe.limits import JointLimits
 from jaxsafe.scene import clearance as scene_clearance
 from jaxsafe.scene.custom import (check_numeric_names, limits_from_model, self_clearance,
                                   self_collision_switch)
+from jaxsafe.scene import degenerate as scene_degenerate
 from jaxsafe.scene import directional as scene_directional
 from jaxsafe.scene import hulls as scene_hulls
 from jaxsafe.scene import keyframes as scene_keyframes
@@ -98,6 +99,9 @@ class Scene:
       environment geoms of the environment pairs (sorted ids) in hull form
       (``jaxsafe.scene.hulls.SceneHulls``: a mesh is the convex hull MuJoCo
       collides it through, in its geom frame), for the pairs with a mesh.
+    degenerate_pairs: the robot-environment pairs found constant or never safe
+      at load (``jaxsafe.scene.degenerate.DegeneratePair``; ``excluded`` where
+      ``degenerate_pairs="exclude"`` dropped them; empty with ``"keep"``).
   """
 
   mj_model: mujoco.MjModel
@@ -127,13 +131,15 @@ class Scene:
   directional: scene_directional.DirectionalPlan
   source: str | None
   hulls: object
+  degenerate_pairs: tuple
   _limits: JointLimits | None
   _limits_error: str | None
 
   # ------------------------------------------------------------------ loading
   @classmethod
   def from_mjcf(cls, path_or_xml, *, joints: Sequence[str] | None = None,
-                assets: dict | None = None, self_collision: bool | None = None) -> "Scene":
+                assets: dict | None = None, self_collision: bool | None = None,
+                degenerate_pairs: str = "error") -> "Scene":
     """Loads a scene from an MJCF file path, an XML string or an ``MjModel``.
 
     Args:
@@ -149,13 +155,23 @@ class Scene:
       self_collision: check robot-robot pairs (MuJoCo's rules,
         ``jaxsafe.scene.pairs``). Default: ``<custom><numeric
         name="jaxsafe/self_collision" data="0"/>`` switches them off, else on.
+      degenerate_pairs: what to do with robot-environment pairs that can never
+        be safe (below the clearance e_c at every configuration the robot
+        joints reach, proved for pairs changed by at most 3 joints) or never
+        change (no robot joint changes their distance;
+        ``jaxsafe.scene.degenerate``): ``"error"`` (default) refuses a scene
+        with a never-safe pair, naming each and the ``<contact><exclude>`` that
+        removes it, and keeps the constant pairs that clear e_c (listed in
+        :attr:`degenerate_pairs`; :meth:`never_safe_pairs` tells at another
+        clearance); ``"exclude"`` drops both kinds; ``"keep"`` looks for none.
 
     Raises:
       ValueError: unknown or unsupported joint, no robot joint, a collision
         geom of an unsupported type (hfield, sdf) or pair of types (naming the
         geom), a mesh without a convex hull of volume, a plane on a robot
         body, an active ``<equality joint>`` coupling a robot joint (naming it:
-        ``pairs.check_joint_equalities``), or bad ``jaxsafe/*`` custom numerics.
+        ``pairs.check_joint_equalities``), bad ``jaxsafe/*`` custom numerics,
+        or (``degenerate_pairs="error"``) a pair that can never be safe.
     """
     source = None
     if isinstance(path_or_xml, mujoco.MjModel):
@@ -172,12 +188,12 @@ class Scene:
     else:
       raise ValueError(f"Scene.from_mjcf: path_or_xml must be a file path (str or os.PathLike), "
                        f"an MJCF string or a mujoco.MjModel, got {type(path_or_xml).__name__}")
-    return cls._from_model(m, joints, source, self_collision)
+    return cls._from_model(m, joints, source, self_collision, degenerate_pairs)
 
   @classmethod
   def from_urdf(cls, path, *, a_max=None, v_max=None, envelope=None, obstacles=None,
                 obstacle_assets: dict | None = None, joints: Sequence[str] | None = None,
-                self_collision: bool | None = None) -> "Scene":
+                self_collision: bool | None = None, degenerate_pairs: str = "error") -> "Scene":
     """Loads a URDF robot through MuJoCo's own URDF compiler, adding what it drops.
 
     What it adds to ``Scene.from_mjcf(path)`` (``jaxsafe.scene.urdf``):
@@ -218,7 +234,7 @@ class Scene:
         ``jaxsafe/envelope``, else 0).
       obstacles: MJCF file path or string (``<mujoco>...``) of the environment.
       obstacle_assets: assets dict for an obstacles string.
-      joints, self_collision: as in :meth:`from_mjcf`.
+      joints, self_collision, degenerate_pairs: as in :meth:`from_mjcf`.
 
     Raises:
       ValueError: as :meth:`from_mjcf`; a URDF that is not ``<robot>`` XML, a
@@ -227,7 +243,7 @@ class Scene:
     """
     path = os.fspath(path)
     m, urdf_joints = scene_urdf.load_urdf(path, obstacles, obstacle_assets)
-    scene = cls._from_model(m, joints, path, self_collision)
+    scene = cls._from_model(m, joints, path, self_collision, degenerate_pairs)
     scene_urdf.check_against_model(m, urdf_joints, scene.joint_ids, scene.joint_names,
                                    f"URDF {path!r}: ")
     limits, error = scene_urdf.urdf_limits(m, urdf_joints, scene.joint_ids, scene.joint_names,
@@ -235,7 +251,11 @@ class Scene:
     return dataclasses.replace(scene, _limits=limits, _limits_error=error)
 
   @classmethod
-  def _from_model(cls, m: mujoco.MjModel, joints, source=None, self_collision=None) -> "Scene":
+  def _from_model(cls, m: mujoco.MjModel, joints, source=None, self_collision=None,
+                  degenerate_pairs="error") -> "Scene":
+    if degenerate_pairs not in scene_degenerate.MODES:
+      raise ValueError(f"Scene.from_mjcf: degenerate_pairs must be one of "
+                       f"{scene_degenerate.MODES}, got {degenerate_pairs!r}")
     check_numeric_names(m)
     joint_ids = robot_joint_ids(m, joints)
     check_joint_equalities(m, joint_ids)
@@ -243,6 +263,10 @@ class Scene:
     ancestor = joint_moves_body(m, joint_ids)
     is_robot = ancestor.any(axis=1)
     env_pairs = find_pairs(m, is_robot)
+    limits, limits_error, clearance = limits_from_model(m, joint_ids, names)
+    pair_type_groups(m, env_pairs)   # unsupported geoms refused by name before any distance
+    env_pairs, degenerate = cls._degenerate_pairs(m, joint_ids, names, ancestor, env_pairs,
+                                                  clearance, degenerate_pairs)
     self_collision = self_collision_switch(m, self_collision)
     self_pairs = find_self_pairs(m, ancestor) if self_collision else np.zeros((0, 2), int)
     if len(env_pairs) + len(self_pairs) == 0:
@@ -265,7 +289,6 @@ class Scene:
     L, travel_range = scene_motion.motion_bound(m, joint_ids, robot_geoms, ancestor)
     plane_factor = scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self)
     Lp = scene_motion.pair_motion_bound(L, geom_a, geom_b, geom_ancestor) * plane_factor
-    limits, limits_error, clearance = limits_from_model(m, joint_ids, names)
     plan = scene_kinematics.kinematics_plan(m, joint_ids, ancestor, robot_geoms)
     directional = scene_directional.directional_plan(
         m, pairs, is_self, robot_geoms, geom_a, geom_ancestor,
@@ -288,7 +311,41 @@ class Scene:
                geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
                self_clearance=self_clearance(m),
                kinematics_plan=plan, directional=directional,
-               source=source, hulls=hulls, _limits=limits, _limits_error=limits_error)
+               source=source, hulls=hulls, degenerate_pairs=degenerate,
+               _limits=limits, _limits_error=limits_error)
+
+  @staticmethod
+  def _degenerate_pairs(m, joint_ids, names, ancestor, env_pairs, clearance, mode):
+    """(environment pairs kept, reports): the constant and never-safe pairs
+    (``jaxsafe.scene.degenerate``), refused, dropped or kept as ``mode`` says."""
+    if mode == "keep" or len(env_pairs) == 0:
+      found = []
+    else:
+      geoms = np.unique(env_pairs[:, 0])
+      L, _ = scene_motion.motion_bound(m, joint_ids, geoms, ancestor)
+      geom_a = np.searchsorted(geoms, env_pairs[:, 0])
+      Lp = (scene_motion.pair_motion_bound(L, geom_a, np.full(len(env_pairs), -1),
+                                           ancestor[m.geom_bodyid[geoms]])
+            * scene_motion.plane_pair_factors(m, joint_ids, ancestor, env_pairs,
+                                              np.zeros(len(env_pairs), bool)))
+      found = scene_degenerate.find_degenerate_pairs(m, joint_ids, names, env_pairs, Lp,
+                                                     clearance)
+    never = [r for r in found if r.distance_max < clearance]
+    if mode == "error" and never:
+      raise scene_degenerate.NeverSafePairsError(never, clearance)
+    if mode == "exclude" and found:
+      drop = {r.geoms for r in found}
+      env_pairs = np.asarray([p for p in env_pairs.tolist() if tuple(p) not in drop],
+                             int).reshape(-1, 2)
+      found = [r._replace(excluded=True) for r in found]
+    return env_pairs, tuple(found)
+
+  def never_safe_pairs(self, clearance=None) -> tuple:
+    """The pairs of :attr:`degenerate_pairs` still in the scene that can never be safe
+    at ``clearance`` [m] (default ``self.clearance``): a constant pair whose distance
+    is below it, a never-safe pair whose proved largest distance is."""
+    c = self.clearance if clearance is None else float(clearance)
+    return tuple(r for r in self.degenerate_pairs if not r.excluded and r.distance_max < c)
 
   def __repr__(self) -> str:
     name = (os.path.basename(self.source) if self.source
