@@ -45,6 +45,9 @@ OBSTACLES = """<mujoco>
   <worldbody>
     <geom name="floor" type="plane" size="0 0 1" pos="0 0 -0.01"/>
     <geom name="post" type="box" size="0.05 0.05 0.4" pos="0.5 0 0.4"/>
+    <body name="shelf" pos="-0.4 0.3 0.5" euler="0 0 45">
+      <geom name="board" type="box" size="0.2 0.1 0.01" pos="0.1 0 0" euler="20 0 0"/>
+    </body>
   </worldbody>
   <contact><exclude body1="world" body2="upper"/></contact>
 </mujoco>"""
@@ -71,8 +74,11 @@ def test_from_urdf_adds_velocities_and_efforts_and_matches_mujoco(urdf):
   # the robot as MuJoCo compiles it: joints, ranges, bodies and collision geoms
   np.testing.assert_array_equal(m.jnt_range[scene.joint_ids], plain.jnt_range[ids])
   np.testing.assert_array_equal(m.jnt_type[scene.joint_ids], plain.jnt_type[ids])
-  robot = lambda model: sorted((int(t), tuple(np.round(s, 9))) for t, s, b in zip(
-      model.geom_type, model.geom_size, model.geom_bodyid) if b > 0)
+  links = ("upper", "fore", "hand")
+  body = lambda model, b: mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)
+  robot = lambda model: sorted((body(model, b), int(t), tuple(np.round(s, 9))) for t, s, b in zip(
+      model.geom_type, model.geom_size, model.geom_bodyid) if body(model, b) in links)
+  assert len(robot(plain)) == 3
   assert robot(m) == robot(plain)
   assert int(mujoco.mjtGeom.mjGEOM_MESH) in m.geom_type[scene.robot_geoms]
   # the wrist has no velocity limit: no default, scene.limits names it
@@ -91,9 +97,21 @@ def test_from_urdf_adds_velocities_and_efforts_and_matches_mujoco(urdf):
   # the obstacles and their clearance joined; their <exclude> names a URDF link
   G = mujoco.mjtObj.mjOBJ_GEOM
   env = {mujoco.mj_id2name(m, G, int(g)) for g in scene.pairs[:, 1]}
-  assert {"floor", "post"} <= env and scene.clearance == 0.03
+  assert {"floor", "post", "board"} <= env and scene.clearance == 0.03
+  # the obstacles placed as their MJCF alone places them (its angles in degrees)
+  alone = mujoco.MjModel.from_xml_string(OBSTACLES.replace(
+      '<contact><exclude body1="world" body2="upper"/></contact>', ""))
+  d, da = mujoco.MjData(m), mujoco.MjData(alone)
+  mujoco.mj_kinematics(m, d)
+  mujoco.mj_kinematics(alone, da)
+  for name in ("post", "board"):
+    i, j = mujoco.mj_name2id(m, G, name), mujoco.mj_name2id(alone, G, name)
+    np.testing.assert_allclose(d.geom_xmat[i], da.geom_xmat[j], atol=1e-12, err_msg=name)
+    np.testing.assert_allclose(d.geom_xpos[i], da.geom_xpos[j], atol=1e-12, err_msg=name)
   upper = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "upper")
-  assert not np.any(m.geom_bodyid[scene.pairs[~scene.pair_is_self, 0]] == upper)
+  env_pairs = scene.pairs[~scene.pair_is_self]
+  on_upper = env_pairs[m.geom_bodyid[env_pairs[:, 0]] == upper]
+  assert len(on_upper) and np.all(m.geom_bodyid[on_upper[:, 1]] != 0)   # none with the world's
 
 
 def test_urdf_velocities_are_read_from_the_xml(urdf):

@@ -209,8 +209,8 @@ class Scene:
       same; set here so it does not depend on the version). A joint without
       effort (missing or 0) has no torque limit: the torque check refuses it
       by name unless ``tau_max`` is given there;
-    * ``obstacles``: an MJCF file or string whose worldbody is attached at the
-      world origin under its own names: its geoms, assets, ``<contact><exclude>``
+    * ``obstacles``: an MJCF file or string, the URDF robot attached to its world
+      at the origin, names unchanged: its geoms, assets, ``<contact><exclude>``
       (naming the URDF's links, e.g. ``<exclude body1="world" body2="link1"/>``)
       and ``jaxsafe/clearance``, ``jaxsafe/self_clearance``, ``jaxsafe/envelope``,
       ``jaxsafe/tau_max`` numerics;

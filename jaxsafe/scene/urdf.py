@@ -8,9 +8,10 @@ URDF's ``<limit velocity>`` is lost; a URDF has no acceleration limit at all.
 sets ``actuatorfrcrange = [-effort, effort]`` on each joint with an effort
 (what MuJoCo 3.x does itself; set here so the torque limits do not depend on
 the version) and checks the compiled model against the XML (:func:`check_against_model`).
-Obstacles come from an MJCF file or string attached at the world origin
-(``MjSpec.attach``): its geoms, assets, ``<contact><exclude>`` (which may name
-the URDF's links) and ``<custom>`` numerics join the model.
+Obstacles come from an MJCF file or string, the URDF robot attached to its
+world at the origin (``MjSpec.attach``): its geoms, assets, options,
+``<contact><exclude>`` (which may name the URDF's links) and ``<custom>``
+numerics are the model's.
 """
 
 from __future__ import annotations
@@ -118,7 +119,10 @@ def load_urdf(path: str, obstacles=None, assets=None) -> tuple[mujoco.MjModel, d
     with warnings.catch_warnings():
       warnings.filterwarnings("ignore", message=_EMPTY_PREFIX)
       if obstacles is not None:
-        spec.attach(child, frame=spec.worldbody.add_frame(), prefix="")
+        # the obstacles' spec is the parent: attached the other way, MuJoCo 3.17 reads a
+        # child body's euler in the parent's angle unit (the URDF's radians, not MJCF's degrees)
+        child.attach(spec, frame=child.worldbody.add_frame(), prefix="")
+        spec = child
       m = spec.compile()
   except ValueError as e:
     raise ValueError(f"MuJoCo cannot compile the URDF {path!r}"
