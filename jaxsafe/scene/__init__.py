@@ -10,6 +10,10 @@ Modules (one pipeline stage each):
   directional: the directional bound (a fixed separating direction moved to
     first order) of the environment pairs.
   keyframes: the model's <keyframe> keys as robot e-states (q, qdot).
+  urdf: URDF robots through MuJoCo's compiler, with the velocity limits it drops
+    and obstacles from MJCF.
+  degenerate: robot-environment pairs that can never be safe or never change,
+    decided when a scene loads.
   custom: the ``jaxsafe/*`` MJCF numerics (limits, clearances, self-collision switch).
   hulls: mesh geoms' convex hulls (as MuJoCo collides them) and the hull form
     of every geom of a mesh pair, with bounding capsules for screening.
