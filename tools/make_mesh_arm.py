@@ -28,6 +28,7 @@ LINKS = [("link1", "0 0 1", 0.30, 0.075, 0.065),
 V_MAX = [2.0, 2.0, 2.2, 2.2, 2.6, 2.6, 2.6]
 A_MAX = [8.0, 8.0, 10.0, 10.0, 12.0, 12.0, 12.0]
 RANGE = [2.8, 1.7, 2.8, 2.9, 2.8, 2.9, 2.8]
+HOME = [0.0, 0.35, 0.0, -1.2, 0.0, 0.85, 0.0]   # the "home" keyframe [rad]: elbow bent, in the limits
 GAP = 0.01   # between a link's tip and the next joint (the parent filter skips neighbours)
 
 
@@ -77,6 +78,14 @@ def arm_xml() -> str:
   <worldbody>
     <geom name="base" class="env" type="cylinder" size="0.09 0.025" pos="0 0 0.025"/>
 {body}  </worldbody>
+  <contact>
+    <!-- the yaw link stands 5 mm above the base (and the floor of a scene) at every pan angle:
+         never clear of e_c = 0.02 m, so Scene.from_mjcf would refuse the pair -->
+    <exclude body1="world" body2="link1"/>
+  </contact>
+  <keyframe>
+    <key name="home" qpos="{' '.join(map(str, HOME))}"/>
+  </keyframe>
 </mujoco>
 """
 
@@ -107,10 +116,6 @@ SCENE = """<!--
     <geom name="rock" class="env" type="mesh" mesh="rock" pos="0.7 -0.2 0.5"/>
     <geom name="rail" class="env" type="capsule" size="0.03" fromto="-0.6 0.4 1.5 -0.1 0.6 1.6"/>
   </worldbody>
-  <contact>
-    <!-- the yaw link stands on the base and the floor at every pan angle -->
-    <exclude body1="world" body2="link1"/>
-  </contact>
 </mujoco>
 """
 

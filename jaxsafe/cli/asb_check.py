@@ -8,8 +8,9 @@ import platform
 import sys
 import time
 
-from jaxsafe.cli.common import (HelpFormatter, InputError, check_option, check_stop_options,
-                                output_directory)
+from jaxsafe.cli.common import (HelpFormatter, InputError, add_degenerate_pairs_option,
+                                check_degenerate_pairs, check_option, check_stop_options,
+                                degenerate_pairs_refusal, output_directory)
 
 __all__ = ["add_parser", "run", "BUNDLED"]
 
@@ -38,6 +39,13 @@ def add_parser(sub):
                  help="number of random candidates (ignored with --states)")
   p.add_argument("--states", default=None, metavar="NPZ",
                  help=".npz with arrays q (B, n) and qdot (B, n) instead of random ones")
+  p.add_argument("--keyframe", default=None, metavar="NAME",
+                 help="centre the random candidates on the model's <key name=NAME>: positions "
+                 "within --spread of its q, velocities about its qvel (refused if its q is "
+                 "outside the joint limits)")
+  p.add_argument("--spread", type=float, default=None, metavar="RAD",
+                 help="with --keyframe: half-width of the positions about the key [rad or m] "
+                 "(default 0.1)")
   p.add_argument("--dt", type=float, default=0.002, help="control period [s]")
   p.add_argument("--alpha", type=float, default=1.0,
                  help="acceleration scale in (0, 1] (1: ASB1, < 1: ASB2)")
@@ -70,6 +78,7 @@ def add_parser(sub):
   p.add_argument("--steps-per-box", type=int, default=1,
                  help="with --torque: control periods per torque-enclosure box (more: faster, "
                  "looser, still conservative)")
+  add_degenerate_pairs_option(p)
   p.add_argument("--seed", type=int, default=0, help="random seed of the candidates")
   p.add_argument("--float32", action="store_true",
                  help="compute in float32 (default: float64)")
@@ -90,6 +99,12 @@ def _check_options(args):
     raise InputError("--tau-max and --steps-per-box need --torque")
   if args.steps_per_box < 1:
     raise InputError(f"--steps-per-box must be >= 1, got {args.steps_per_box}")
+  if args.keyframe is not None and args.states is not None:
+    raise InputError("--keyframe centres random candidates; --states gives them: pass one")
+  if args.spread is not None:
+    if args.keyframe is None:
+      raise InputError("--spread needs --keyframe (the centre of the candidates)")
+    check_option("--spread", args.spread, low=0.0)
   if args.seed < 0:
     raise InputError(f"--seed must be an integer >= 0, got {args.seed}")
   if args.states is not None and not os.path.isfile(args.states):
@@ -102,8 +117,12 @@ def _check_options(args):
 def _load_scene(args):
   from jaxsafe.scene import Scene, load_bundled_scene
   if args.scene in BUNDLED:
-    return load_bundled_scene(args.scene, joints=args.joints)
-  return Scene.from_mjcf(args.scene, joints=args.joints)
+    return load_bundled_scene(args.scene, joints=args.joints,
+                              degenerate_pairs=args.degenerate_pairs)
+  if args.scene.lower().endswith(".urdf"):   # the URDF's velocity limits; a_max from the options
+    return Scene.from_urdf(args.scene, joints=args.joints, a_max=args.a_max, v_max=args.v_max,
+                           envelope=args.envelope, degenerate_pairs=args.degenerate_pairs)
+  return Scene.from_mjcf(args.scene, joints=args.joints, degenerate_pairs=args.degenerate_pairs)
 
 
 def _has_numeric(scene, key):
@@ -126,9 +145,9 @@ def _limits(scene, args):
               if unlimited else "or pass --v-max and --a-max")
       raise InputError(f"{e}; {hint}") from e
   try:
-    base = scene.limits
-  except ValueError:
-    base = None
+    base, base_error = scene.limits, None
+  except ValueError as e:
+    base, base_error = None, str(e)
   m, ids = scene.mj_model, scene.joint_ids
   unlimited = [name for name, j in zip(scene.joint_names, ids) if not m.jnt_limited[j]]
   if unlimited:
@@ -138,6 +157,8 @@ def _limits(scene, args):
   def per_joint(option, values, fallback):
     if values is None:
       if fallback is None:
+        if scene.source and scene.source.lower().endswith(".urdf"):
+          raise InputError(f"{base_error} (on the command line: pass {option})")
         raise InputError(f"the model has no <numeric name='jaxsafe/{option[2:].replace('-', '_')}'>: "
                          f"pass {option}")
       return fallback
@@ -208,10 +229,17 @@ def run(args) -> int:
 
   from jaxsafe import asb
 
-  scene = _load_scene(args)
+  with degenerate_pairs_refusal():
+    scene = _load_scene(args)
   limits = _limits(scene, args)
   if args.states:
     q, qdot = _load_states(args.states, scene)
+  elif args.keyframe is not None:
+    try:
+      q, qdot = asb.random_candidates(scene, limits, args.batch, args.seed, base=args.keyframe,
+                                      spread=0.1 if args.spread is None else args.spread)
+    except ValueError as e:
+      raise InputError(f"--keyframe {args.keyframe!r}: {e}") from e
   else:
     q, qdot = asb.random_candidates(scene, limits, args.batch, args.seed)
   q = jnp.asarray(q, limits.dtype)
@@ -224,6 +252,7 @@ def run(args) -> int:
     clearance = scene.clearance
     clearance_source = "default 0: the model has no jaxsafe/clearance and no --clearance was given"
     print(f"jaxsafe asb-check: note: clearance e_c = 0 m ({clearance_source})", file=sys.stderr)
+  check_degenerate_pairs(scene, clearance, args)
   num_steps = (asb.stop_horizon_steps(limits, args.dt, args.alpha)
                if args.mode == "sampled" else None)
   torque = None
@@ -271,7 +300,9 @@ def _write_outputs(args, out_dir, scene, q, qdot, res, clearance, clearance_sour
   from jaxsafe.plotting import plot_asb_summary
 
   summary = asb.summarize_results(res)
-  summary.update(scene=args.scene, mode=args.mode, dt=args.dt, alpha=args.alpha,
+  summary.update(scene=args.scene, keyframe=args.keyframe,
+                 spread=(None if args.keyframe is None else
+                         0.1 if args.spread is None else args.spread), mode=args.mode, dt=args.dt, alpha=args.alpha,
                  clearance=clearance, clearance_source=clearance_source,
                  seconds_including_compile=elapsed)
   extra = {}

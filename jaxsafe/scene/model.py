@@ -34,10 +34,13 @@ from jaxsafe.limits import JointLimits
 from jaxsafe.scene import clearance as scene_clearance
 from jaxsafe.scene.custom import (check_numeric_names, limits_from_model, self_clearance,
                                   self_collision_switch)
+from jaxsafe.scene import degenerate as scene_degenerate
 from jaxsafe.scene import directional as scene_directional
 from jaxsafe.scene import hulls as scene_hulls
+from jaxsafe.scene import keyframes as scene_keyframes
 from jaxsafe.scene import kinematics as scene_kinematics
 from jaxsafe.scene import motion as scene_motion
+from jaxsafe.scene import urdf as scene_urdf
 from jaxsafe.scene.pairs import (HINGE, check_joint_equalities, find_pairs, find_self_pairs,
                                  joint_moves_body, object_name, pair_type_groups,
                                  robot_joint_ids)
@@ -96,6 +99,9 @@ class Scene:
       environment geoms of the environment pairs (sorted ids) in hull form
       (``jaxsafe.scene.hulls.SceneHulls``: a mesh is the convex hull MuJoCo
       collides it through, in its geom frame), for the pairs with a mesh.
+    degenerate_pairs: the robot-environment pairs found constant or never safe
+      at load (``jaxsafe.scene.degenerate.DegeneratePair``; ``excluded`` where
+      ``degenerate_pairs="exclude"`` dropped them; empty with ``"keep"``).
   """
 
   mj_model: mujoco.MjModel
@@ -125,17 +131,20 @@ class Scene:
   directional: scene_directional.DirectionalPlan
   source: str | None
   hulls: object
+  degenerate_pairs: tuple
   _limits: JointLimits | None
   _limits_error: str | None
 
   # ------------------------------------------------------------------ loading
   @classmethod
   def from_mjcf(cls, path_or_xml, *, joints: Sequence[str] | None = None,
-                assets: dict | None = None, self_collision: bool | None = None) -> "Scene":
+                assets: dict | None = None, self_collision: bool | None = None,
+                degenerate_pairs: str = "error") -> "Scene":
     """Loads a scene from an MJCF file path, an XML string or an ``MjModel``.
 
     Args:
-      path_or_xml: path to an ``.xml`` (or ``.urdf``) file, an MJCF string
+      path_or_xml: path to an ``.xml`` (or ``.urdf``: :meth:`from_urdf` also reads its
+        velocity limits and adds obstacles) file, an MJCF string
         (starting with ``<``), or a ``mujoco.MjModel``. Give a path when the
         model has ``<include>``, ``meshdir``/``assetdir`` or mesh files: MuJoCo
         resolves them relative to it. Mesh geoms count as their convex hull
@@ -146,13 +155,23 @@ class Scene:
       self_collision: check robot-robot pairs (MuJoCo's rules,
         ``jaxsafe.scene.pairs``). Default: ``<custom><numeric
         name="jaxsafe/self_collision" data="0"/>`` switches them off, else on.
+      degenerate_pairs: what to do with robot-environment pairs that can never
+        be safe (below the clearance e_c at every configuration the robot
+        joints reach, proved for pairs changed by at most 3 joints) or never
+        change (no robot joint changes their distance;
+        ``jaxsafe.scene.degenerate``): ``"error"`` (default) refuses a scene
+        with a never-safe pair, naming each and the ``<contact><exclude>`` that
+        removes it, and keeps the constant pairs that clear e_c (listed in
+        :attr:`degenerate_pairs`; :meth:`never_safe_pairs` tells at another
+        clearance); ``"exclude"`` drops both kinds; ``"keep"`` looks for none.
 
     Raises:
       ValueError: unknown or unsupported joint, no robot joint, a collision
         geom of an unsupported type (hfield, sdf) or pair of types (naming the
         geom), a mesh without a convex hull of volume, a plane on a robot
         body, an active ``<equality joint>`` coupling a robot joint (naming it:
-        ``pairs.check_joint_equalities``), or bad ``jaxsafe/*`` custom numerics.
+        ``pairs.check_joint_equalities``), bad ``jaxsafe/*`` custom numerics,
+        or (``degenerate_pairs="error"``) a pair that can never be safe.
     """
     source = None
     if isinstance(path_or_xml, mujoco.MjModel):
@@ -169,10 +188,74 @@ class Scene:
     else:
       raise ValueError(f"Scene.from_mjcf: path_or_xml must be a file path (str or os.PathLike), "
                        f"an MJCF string or a mujoco.MjModel, got {type(path_or_xml).__name__}")
-    return cls._from_model(m, joints, source, self_collision)
+    return cls._from_model(m, joints, source, self_collision, degenerate_pairs)
 
   @classmethod
-  def _from_model(cls, m: mujoco.MjModel, joints, source=None, self_collision=None) -> "Scene":
+  def from_urdf(cls, path, *, a_max=None, v_max=None, envelope=None, obstacles=None,
+                obstacle_assets: dict | None = None, joints: Sequence[str] | None = None,
+                self_collision: bool | None = None, degenerate_pairs: str = "error") -> "Scene":
+    """Loads a URDF robot through MuJoCo's own URDF compiler, adding what it drops.
+
+    What it adds to ``Scene.from_mjcf(path)`` (``jaxsafe.scene.urdf``):
+
+    * ``v_max`` of :attr:`limits` from each joint's ``<limit velocity>`` read
+      from the URDF XML (MuJoCo has no joint velocity limit and drops it);
+      ``v_min = -v_max``. A joint without one (attribute missing, 0 or not
+      finite) gets no default: :attr:`limits` raises naming it, until
+      ``v_max=`` gives it;
+    * torque limits: each joint's ``<limit effort>`` as its
+      ``actuatorfrcrange = [-effort, effort]``, which
+      ``jaxsafe.asb.torque.scene_torque_limits`` reads (MuJoCo 3.x sets the
+      same; set here so it does not depend on the version). A joint without
+      effort (missing or 0) has no torque limit: the torque check refuses it
+      by name unless ``tau_max`` is given there;
+    * ``obstacles``: an MJCF file or string, the URDF robot attached to its world
+      at the origin, names unchanged: its geoms, assets, ``<contact><exclude>``
+      (naming the URDF's links, e.g. ``<exclude body1="world" body2="link1"/>``)
+      and ``jaxsafe/clearance``, ``jaxsafe/self_clearance``, ``jaxsafe/envelope``,
+      ``jaxsafe/tau_max`` numerics;
+    * a check that the compiled model agrees with the URDF: each robot joint
+      a moving URDF joint of the same kind, its ``lower``/``upper`` the
+      compiled range, its effort the compiled ``actuatorfrcrange``.
+
+    What it does not add: a URDF has no acceleration limit, so ``a_max``
+    [rad/s^2 or m/s^2] must be given here (one value or one per robot joint)
+    for :attr:`limits` to exist; no clearance (0 unless the obstacles' MJCF
+    has ``jaxsafe/clearance``); no velocity-dependent or asymmetric limits. A
+    continuous joint has no range: :attr:`limits` names it (give it a range in
+    the URDF). The URDF's visual geometry is skipped as MuJoCo skips it
+    (``contype = conaffinity = 0`` or ``discardvisual``).
+
+    Args:
+      path: the ``.urdf`` file (mesh files resolve relative to it).
+      a_max: acceleration limit(s), required for :attr:`limits`.
+      v_max: velocity limit(s) replacing the URDF's (one value or one per robot joint).
+      envelope: position envelope e_j [rad or m] (default: the obstacles'
+        ``jaxsafe/envelope``, else 0).
+      obstacles: MJCF file path or string (``<mujoco>...``) of the environment.
+      obstacle_assets: assets dict for an obstacles string.
+      joints, self_collision, degenerate_pairs: as in :meth:`from_mjcf`.
+
+    Raises:
+      ValueError: as :meth:`from_mjcf`; a URDF that is not ``<robot>`` XML, a
+        compiled model that disagrees with the URDF (naming the joint), bad
+        ``a_max``/``v_max``, or obstacles with ``jaxsafe/v_max`` or ``a_max``.
+    """
+    path = os.fspath(path)
+    m, urdf_joints = scene_urdf.load_urdf(path, obstacles, obstacle_assets)
+    scene = cls._from_model(m, joints, path, self_collision, degenerate_pairs)
+    scene_urdf.check_against_model(m, urdf_joints, scene.joint_ids, scene.joint_names,
+                                   f"URDF {path!r}: ")
+    limits, error = scene_urdf.urdf_limits(m, urdf_joints, scene.joint_ids, scene.joint_names,
+                                           a_max=a_max, v_max=v_max, envelope=envelope)
+    return dataclasses.replace(scene, _limits=limits, _limits_error=error)
+
+  @classmethod
+  def _from_model(cls, m: mujoco.MjModel, joints, source=None, self_collision=None,
+                  degenerate_pairs="error") -> "Scene":
+    if degenerate_pairs not in scene_degenerate.MODES:
+      raise ValueError(f"Scene.from_mjcf: degenerate_pairs must be one of "
+                       f"{scene_degenerate.MODES}, got {degenerate_pairs!r}")
     check_numeric_names(m)
     joint_ids = robot_joint_ids(m, joints)
     check_joint_equalities(m, joint_ids)
@@ -180,6 +263,10 @@ class Scene:
     ancestor = joint_moves_body(m, joint_ids)
     is_robot = ancestor.any(axis=1)
     env_pairs = find_pairs(m, is_robot)
+    limits, limits_error, clearance = limits_from_model(m, joint_ids, names)
+    pair_type_groups(m, env_pairs)   # unsupported geoms refused by name before any distance
+    env_pairs, degenerate = cls._degenerate_pairs(m, joint_ids, names, ancestor, env_pairs,
+                                                  clearance, degenerate_pairs)
     self_collision = self_collision_switch(m, self_collision)
     self_pairs = find_self_pairs(m, ancestor) if self_collision else np.zeros((0, 2), int)
     if len(env_pairs) + len(self_pairs) == 0:
@@ -202,7 +289,6 @@ class Scene:
     L, travel_range = scene_motion.motion_bound(m, joint_ids, robot_geoms, ancestor)
     plane_factor = scene_motion.plane_pair_factors(m, joint_ids, ancestor, pairs, is_self)
     Lp = scene_motion.pair_motion_bound(L, geom_a, geom_b, geom_ancestor) * plane_factor
-    limits, limits_error, clearance = limits_from_model(m, joint_ids, names)
     plan = scene_kinematics.kinematics_plan(m, joint_ids, ancestor, robot_geoms)
     directional = scene_directional.directional_plan(
         m, pairs, is_self, robot_geoms, geom_a, geom_ancestor,
@@ -225,7 +311,41 @@ class Scene:
                geom_joint_ancestor=geom_ancestor, self_pair_groups=self_groups,
                self_clearance=self_clearance(m),
                kinematics_plan=plan, directional=directional,
-               source=source, hulls=hulls, _limits=limits, _limits_error=limits_error)
+               source=source, hulls=hulls, degenerate_pairs=degenerate,
+               _limits=limits, _limits_error=limits_error)
+
+  @staticmethod
+  def _degenerate_pairs(m, joint_ids, names, ancestor, env_pairs, clearance, mode):
+    """(environment pairs kept, reports): the constant and never-safe pairs
+    (``jaxsafe.scene.degenerate``), refused, dropped or kept as ``mode`` says."""
+    if mode == "keep" or len(env_pairs) == 0:
+      found = []
+    else:
+      geoms = np.unique(env_pairs[:, 0])
+      L, _ = scene_motion.motion_bound(m, joint_ids, geoms, ancestor)
+      geom_a = np.searchsorted(geoms, env_pairs[:, 0])
+      Lp = (scene_motion.pair_motion_bound(L, geom_a, np.full(len(env_pairs), -1),
+                                           ancestor[m.geom_bodyid[geoms]])
+            * scene_motion.plane_pair_factors(m, joint_ids, ancestor, env_pairs,
+                                              np.zeros(len(env_pairs), bool)))
+      found = scene_degenerate.find_degenerate_pairs(m, joint_ids, names, env_pairs, Lp,
+                                                     clearance)
+    never = [r for r in found if r.distance_max < clearance]
+    if mode == "error" and never:
+      raise scene_degenerate.NeverSafePairsError(never, clearance)
+    if mode == "exclude" and found:
+      drop = {r.geoms for r in found}
+      env_pairs = np.asarray([p for p in env_pairs.tolist() if tuple(p) not in drop],
+                             int).reshape(-1, 2)
+      found = [r._replace(excluded=True) for r in found]
+    return env_pairs, tuple(found)
+
+  def never_safe_pairs(self, clearance=None) -> tuple:
+    """The pairs of :attr:`degenerate_pairs` still in the scene that can never be safe
+    at ``clearance`` [m] (default ``self.clearance``): a constant pair whose distance
+    is below it, a never-safe pair whose proved largest distance is."""
+    c = self.clearance if clearance is None else float(clearance)
+    return tuple(r for r in self.degenerate_pairs if not r.excluded and r.distance_max < c)
 
   def __repr__(self) -> str:
     name = (os.path.basename(self.source) if self.source
@@ -264,6 +384,29 @@ class Scene:
     G = mujoco.mjtObj.mjOBJ_GEOM
     ga, gb = self.pairs[int(p)]
     return object_name(self.mj_model, G, ga), object_name(self.mj_model, G, gb)
+
+  @property
+  def keyframe_names(self) -> tuple[str, ...]:
+    """Names of the model's ``<keyframe><key>`` entries (an unnamed one as ``<key i>``)."""
+    return scene_keyframes.keyframe_names(self.mj_model)
+
+  def keyframe(self, key) -> tuple[np.ndarray, np.ndarray]:
+    """The robot e-state ``(q (n,), qdot (n,))`` [rad, rad/s] of a model keyframe.
+
+    ``q`` is the key's qpos at the robot joints' qpos addresses, ``qdot`` its
+    qvel at their dof addresses (what ``mujoco.mj_resetDataKeyframe`` writes
+    there); the scene keeps every other joint at ``qpos0``
+    (``jaxsafe.scene.keyframes``). Use it as the base of a slice or the centre
+    of a candidate set (``asb.random_candidates(..., base=name)``).
+
+    Args:
+      key: the key's name, or its index.
+
+    Raises:
+      ValueError: an unknown key (listing :attr:`keyframe_names`), or a key whose
+        robot ``q`` is outside a joint's range (naming the joint).
+    """
+    return scene_keyframes.keyframe_state(self.mj_model, self.joint_ids, self.joint_names, key)
 
   def body_names(self) -> tuple[str, ...]:
     B = mujoco.mjtObj.mjOBJ_BODY
