@@ -8,6 +8,9 @@ Commands:
   asb-check     check maximum-deceleration stops (ASB, Sect. 4.5) of a batch of
                 robot e-states in an MJCF scene; write asb.npz, asb.png and
                 summary.json.
+  torque-map    the largest a_max whose stops the motors can make (torque limits)
+                over a 2-D slice or random viable states, against the declared
+                a_max; amax.npz, amax.png, summary.json.
   simulate      run one of the paper's experiments (Sect. 5) in closed loop
                 with the safe controller; figures and results.json.
 
@@ -29,7 +32,7 @@ import os
 import sys
 import zipfile
 
-from jaxsafe.cli import asb_check, common, simulate, sweep, sweep_joint
+from jaxsafe.cli import asb_check, common, simulate, sweep, sweep_joint, torque_map
 
 __all__ = ["main", "build_parser"]
 
@@ -45,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
   sweep_joint.add_parser(sub)
   sweep.add_parser(sub)
   asb_check.add_parser(sub)
+  torque_map.add_parser(sub)
   simulate.add_parser(sub)
   return parser
 
