@@ -42,6 +42,34 @@ def position_deceleration(mode: str, stop_alpha, alpha):
   return jnp.minimum(stop_alpha, alpha)
 
 
+def _torque_limits_field(value):
+  """``ControllerConfig.torque_limits`` in its hashable form (see there)."""
+  from jaxsafe.dynamics.limits import TorqueLimits
+  who = "ControllerConfig"
+  if value is None or value == "model" or (isinstance(value, tuple) and len(value) == 2
+                                           and value[0] == "tau_max"):
+    return value
+  if isinstance(value, TorqueLimits):
+    value.check(f"{who}.torque_limits")
+    return (tuple(float(x) for x in np.asarray(value.tau_min)),
+            tuple(float(x) for x in np.asarray(value.tau_max)))
+  if isinstance(value, tuple) and len(value) == 2 and all(isinstance(v, tuple) for v in value):
+    TorqueLimits.create(tau_max=value[1], tau_min=value[0])   # validated by name
+    return value
+  if isinstance(value, str):
+    raise ValueError(f"{who}: torque_limits must be None, 'model', a TorqueLimits or tau_max "
+                     f"values, got {value!r}")
+  try:
+    arr = np.asarray(value, dtype=float) if np.ndim(value) <= 1 else None
+  except (TypeError, ValueError):
+    arr = None
+  if arr is None:
+    raise ValueError(f"{who}: torque_limits must be None, 'model', a TorqueLimits or tau_max "
+                     f"values (one, or one per joint), got {value!r}")
+  TorqueLimits.create(tau_max=arr)   # finite and > 0, named by joint
+  return ("tau_max", tuple(float(x) for x in arr.reshape(-1)))
+
+
 @dataclasses.dataclass(frozen=True)
 class ControllerConfig:
   """Everything static about one controller (hashable; closed over by ``jit``).
@@ -91,6 +119,18 @@ class ControllerConfig:
     asb_num_steps: sampled mode: samples per stop (static; required there).
     exact_per_group: screening of costly pairs (see :func:`jaxsafe.asb.asb_check`).
     qp_max_iter: iteration budget of the QP (None: the solver's default).
+    torque_limits: the torque-checked ASB (issue 34; ``alg1`` / ``alg2`` only).
+      None (default): off. ``"model"``: the scene's actuator ranges
+      (:func:`jaxsafe.asb.torque.scene_torque_limits`); or a
+      :class:`~jaxsafe.dynamics.TorqueLimits`, or per-joint ``tau_max`` values
+      (one or n; symmetric). On: a candidate is sent only if the stop it keeps
+      in reserve -- (32) from ``sigma(k+1) = (q(k) + dt v, v)``, each checked
+      alpha -- is certified inside the actuators' range
+      (:func:`jaxsafe.asb.torque.torque_check`); else the step sends its stop,
+      reason ``TORQUE_LIMIT``. Stored as a tuple ``(tau_min, tau_max)`` of
+      tuples (or ``"model"``, or ``("tau_max", values)``): the config stays hashable.
+    torque_steps_per_box: control periods per torque-enclosure box (more:
+      faster, looser, still conservative).
   """
 
   mode: Mode = "alg1"
@@ -117,6 +157,8 @@ class ControllerConfig:
   asb_num_steps: int | None = None
   exact_per_group: int = 2
   qp_max_iter: int | None = None
+  torque_limits: object = None
+  torque_steps_per_box: int = 1
 
   def __post_init__(self):
     # every field checked here, by name, before any tracing (issue 12)
@@ -158,6 +200,11 @@ class ControllerConfig:
     if (self.influence_distance is not None and self.security_distance is not None
         and not self.influence_distance > self.security_distance):
       raise ValueError("ControllerConfig: influence_distance d_i must exceed security_distance d_s")
+    validation.int32_option("torque_steps_per_box", self.torque_steps_per_box, who, low=1)
+    object.__setattr__(self, "torque_limits", _torque_limits_field(self.torque_limits))
+    if self.torque_limits is not None and not self.uses_asb:
+      raise ValueError(f"{who}: torque_limits checks the ASB's stop: it needs mode 'alg1' or "
+                       f"'alg2', got mode={self.mode!r}")
     if self.asb_mode == "sampled" and self.asb_num_steps is None and self.uses_asb:
       raise ValueError("ControllerConfig: asb_mode='sampled' needs asb_num_steps")
 

@@ -41,6 +41,8 @@ from jaxsafe.constraints import joint_command_bounds
 from jaxsafe.controller.control_law import CommandStatus, command_solved, project_command
 from jaxsafe.controller.config import ControllerConfig, position_deceleration
 from jaxsafe.controller.segment import segment_and_stop_check, virtual_predecessor_velocity
+from jaxsafe.controller.torque import (controller_torque_limits, reserve_stop_feasible,
+                                       torque_horizon)
 from jaxsafe.deceleration import max_deceleration_command, stop_motion_signs
 from jaxsafe.limits import JointLimits
 from jaxsafe.scene import directional, kinematics, motion
@@ -59,6 +61,8 @@ class StepReason(enum.IntEnum):
   NON_FINITE = 4         # NaN / inf in the state, the desired command or the candidate
   LOCKED_JOINT = 5       # a locked joint's box does not contain 0
   INVALID_PARAMETERS = 6  # traced ControllerParams out of range (dt <= 0, alpha outside (0, 1], ...)
+  TORQUE_LIMIT = 7       # the candidate's reserve stop needs more torque than the actuators
+                         # have (ControllerConfig.torque_limits): the stop was sent
 
 
 STEP_REASON_NAMES = tuple(r.name.lower() for r in StepReason)
@@ -70,7 +74,8 @@ class StepInfo(NamedTuple):
   Attributes:
     command: (n,) command sent qdot(k+1) [rad/s].
     candidate: (n,) the QP's command (NaN where it was not solved) [rad/s].
-    asb_took_over: bool, the stop was sent instead of a solved candidate.
+    asb_took_over: bool, the stop was sent instead of a solved candidate (the ASB
+      check, or with ``torque_limits`` the reserve stop's torque check, failed).
     sent_stop: bool, the stop was sent (for any reason).
     reason: int32 :class:`StepReason`.
     qp_status: int32 :class:`jaxsafe.qp.QPStatus` of the control QP.
@@ -293,6 +298,9 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
   else:
     asb_options["motion_bound"] = config.motion_bound
 
+  torque_limits = controller_torque_limits(scene, limits, config)   # None: off
+  torque_steps = torque_horizon(limits, config) if torque_limits is not None else None
+
   def init(q0, qdot0=None) -> ControllerState:
     q0 = validation.joint_vector("q0", q0, n, dtype, who="Controller.init")
     qdot0 = (jnp.zeros_like(q0) if qdot0 is None
@@ -395,7 +403,12 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
       evaluations = evaluations + jnp.sum(results.evaluations, dtype=jnp.int32)
     else:
       safe = jnp.asarray(True)
-    accept = proposed & safe
+    torque_ok = jnp.asarray(True)
+    if torque_limits is not None:   # the reserve stop must be one the motors can make
+      torque_ok = reserve_stop_feasible(scene, lim, torque_limits, q_eval, candidate, dt_p, alphas,
+                                        num_steps=torque_steps,
+                                        steps_per_box=config.torque_steps_per_box)
+    accept = proposed & safe & torque_ok
 
     # (4.2): the first element of the previous validated stop.
     stop = max_deceleration_command(lim, state.stop_qdot, dt_p, p.stop_alpha)
@@ -408,7 +421,8 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
                             jnp.where(~locked_ok, StepReason.LOCKED_JOINT,
                                       jnp.where(~finite, StepReason.NON_FINITE,
                                                 jnp.where(~safe, StepReason.ASB_REJECTED,
-                                                          StepReason.OK)))))))
+                                                jnp.where(~torque_ok, StepReason.TORQUE_LIMIT,
+                                                          StepReason.OK))))))))
     n_o = G_o.shape[0]
     active_rows = res.qp.active_rows
     active_bounds = jnp.zeros((n,), jnp.int32).at[active].set(res.qp.active_bounds)
@@ -416,7 +430,7 @@ def make_controller(scene, limits: JointLimits, config: ControllerConfig) -> Con
     smooth_active = (active_rows[n_o:] if G_c.shape[0] else jnp.zeros((nbody,), bool))
     info = StepInfo(
         command=command, candidate=jnp.where(proposed, candidate, jnp.nan),
-        asb_took_over=proposed & ~safe, sent_stop=~accept,
+        asb_took_over=proposed & ~(safe & torque_ok), sent_stop=~accept,
         reason=reason.astype(jnp.int32), qp_status=res.qp.status.astype(jnp.int32),
         command_status=res.status.astype(jnp.int32), active_bounds=active_bounds,
         active_obstacle_rows=obstacle_active & solved,
