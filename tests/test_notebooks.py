@@ -15,8 +15,9 @@ def test_there_are_notebooks():
 
 # notebooks that compile the full scene ASB check run in the slow set (CI: -m slow)
 # (and the two arm notebooks with QP-gradient and arm-map compiles: 45 s of the plain run)
+# (and the torque map: its interval Newton-Euler bisection compiles for ~40 s on 2 cores)
 SLOW_NOTEBOOKS = {"asb_cutterhead.ipynb", "paper_experiments.ipynb", "tune_damping.ipynb",
-                  "ivs_arm.ipynb"}
+                  "ivs_arm.ipynb", "torque_map.ipynb"}
 
 
 @pytest.mark.parametrize("path", [
