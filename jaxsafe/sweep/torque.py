@@ -270,8 +270,9 @@ def _run(scene, limits, tl, from_slice, axes, a, b, dt, low, high, iterations, s
   # both are certified feasible scales: a declared a_max the check accepts is kept
   # where the bisection's bracket end fails (feasibility is not monotone in s)
   best = np.maximum(np.asarray(sc.scale), np.where(np.asarray(dc.feasible), 1.0, 0.0))
-  cells = AmaxCell(scale=best.astype(np.asarray(sc.scale).dtype), declared_feasible=dc.feasible, declared_reason=dc.reason,
-                   declared_joint=dc.joint, declared_margin=dc.margin, in_region=sc.in_region)
+  cells = AmaxCell(scale=best.astype(np.asarray(sc.scale).dtype), declared_feasible=dc.feasible,
+                   declared_reason=dc.reason, declared_joint=dc.joint, declared_margin=dc.margin,
+                   in_region=sc.in_region)
   inr = np.asarray(sc.in_region)
   scale = np.asarray(cells.scale)
   ok_low = inr & (scale > 0)
@@ -297,6 +298,8 @@ def _run(scene, limits, tl, from_slice, axes, a, b, dt, low, high, iterations, s
   declared_bad = int((~np.asarray(dc.feasible) & inr).sum())
   joint = np.asarray(dc.joint)[inr]
   a_max, a_min = np.asarray(limits.a_max, float), np.asarray(limits.a_min, float)
+  # the products the verification checked, in the limits' dtype (not re-rounded in float64)
+  scaled = lambda x: np.asarray(x * jnp.asarray(region, dtype), float)
   return dict(
       cells=cells, joint_names=tuple(scene.joint_names), declared_a_max=a_max,
       declared_a_min=a_min, low=float(low), high=float(high), states=states,
@@ -304,8 +307,8 @@ def _run(scene, limits, tl, from_slice, axes, a, b, dt, low, high, iterations, s
       declared_infeasible_fraction=declared_bad / states if states else float("nan"),
       candidate_scale=float(scale[ok_low].min()) if ok_low.any() else float("nan"),
       region_scale=region, region_scale_feasible_states=feas,
-      region_a_max=None if region is None else region * a_max,
-      region_a_min=None if region is None else region * a_min,
+      region_a_max=None if region is None else scaled(limits.a_max),
+      region_a_min=None if region is None else scaled(limits.a_min),
       binding_joint_counts=np.bincount(joint[joint >= 0].astype(int), minlength=scene.n),
       seconds=g_scale.seconds + g_decl.seconds,
       compile_seconds=g_scale.compile_seconds + g_decl.compile_seconds,
