@@ -66,6 +66,19 @@ def test_slice_map_is_certified_against_dense_c(slide, tmp_path):
       assert _c_feasible(slide, limits, tl, q[ij], v[ij], c.scale[ij], n_steps), ij
   assert np.all(c.scale[c.declared_feasible] >= 1)
   assert m.summary()["binding_joint_counts"] == {"lift": 0, "swing": m.declared_infeasible}
+  # the figure: the swing's a_max in rad/s², the declared value marked and named
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+
+  from jaxsafe.plotting.torque import plot_amax_map
+  fig = plot_amax_map(slide, m)
+  ax, bar = fig.axes[0], fig.axes[-1]
+  assert ax.get_xlabel() == "q of swing [rad]" and ax.get_ylabel() == "q̇ of swing [rad/s]"
+  assert "a_max of swing [rad/s²]" in bar.get_ylabel()
+  texts = [t.get_text() for t in ax.get_legend().get_texts()]
+  assert "declared a_max = 2 rad/s² (contour: the map equals it)" in texts
+  plt.close(fig)
   # resumed: nothing computed again, the same map
   again = run(tl, checkpoint=cp)
   assert again.cells_computed == 0

@@ -89,11 +89,12 @@ def plot_amax_map(scene, result, joint=None, title: str | None = None):
 
   A 2-D slice: the colour is ``scale x declared a_max`` of ``joint`` (default:
   the slice's first swept joint) [rad/s² or m/s²]; every joint's a_max scales by
-  the same factor. The black line is where it equals the declared a_max
-  (inside: the declared value is NOT certified executable). Grey: states outside
-  the joint limits (not in the region); hatched: not feasible even at the
-  bracket's low end (no certified scale). States (no slice): a histogram of the scale. A table gives
-  the declared and the region's a_max per joint.
+  the same factor. The black contour is where it equals the declared a_max
+  (the black mark on the colour bar): below it the declared value is not
+  certified executable. Grey: states outside the joint limits (not in the
+  region); hatched: no certified scale (not even the bracket's low end). States
+  (no slice): a histogram of the scale. A table gives the declared and the
+  region's a_max per joint.
 
   Returns:
     the matplotlib Figure.
@@ -132,7 +133,7 @@ def plot_amax_map(scene, result, joint=None, title: str | None = None):
       ax.contour(x, y, np.where(inr, scale, np.nan).T, levels=[1.0], colors="k",
                  linewidths=1.8)
     handles = [Line2D([], [], color="k", lw=1.8,
-                      label=f"declared a_max = {a_decl:g} {unit} (inside: below it)"),
+                      label=f"declared a_max = {a_decl:g} {unit} (contour: the map equals it)"),
                Patch(color="#d9d9d9", label="outside the joint limits (not in the region)")]
     if low_bad.any():
       handles.append(Patch(facecolor="white", edgecolor="#d62728", hatch="xx",
