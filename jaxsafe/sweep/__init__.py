@@ -5,7 +5,9 @@
 * :mod:`jaxsafe.sweep.joint`: the 1-joint kernel :func:`classify_joint_state`
   and :func:`sweep_joint` over (q, qdot);
 * :mod:`jaxsafe.sweep.labels`: :class:`Region` (VS / IVS / VIABLE);
-* :mod:`jaxsafe.sweep.boundaries`: continuous and discrete IVS boundaries.
+* :mod:`jaxsafe.sweep.boundaries`: continuous and discrete IVS boundaries;
+* :mod:`jaxsafe.sweep.torque`: what a_max may a user declare? torque-feasible
+  deceleration maps (import it from there: it loads the dynamics).
 """
 
 from jaxsafe.sweep.boundaries import Boundaries, ivs_boundaries
