@@ -4,7 +4,6 @@ motors cannot make (a dense MuJoCo C evaluation of that stop says so); the torqu
 one sends the stop instead, reason TORQUE_LIMIT, and only ever keeps stops C finds
 executable."""
 
-import functools
 
 import jax
 import jax.numpy as jnp

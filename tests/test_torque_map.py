@@ -196,4 +196,5 @@ def test_cli_torque_map_writes_the_map(tmp_path):
   data = np.load(out / "amax.npz")
   assert data["cell_scale"].shape == (4, 3) and data["cell_declared_margin"].shape == (4, 3, 2)
   assert (out / "amax.png").stat().st_size > 10_000
-  assert not (out / "amax.partial.npz").exists() and not (out / "amax.partial.declared.npz").exists()
+  assert not (out / "amax.partial.npz").exists()
+  assert not (out / "amax.partial.declared.npz").exists()

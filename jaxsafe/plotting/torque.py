@@ -126,7 +126,8 @@ def plot_amax_map(scene, result, joint=None, title: str | None = None):
                   cmap=ListedColormap(["#d9d9d9"]), vmin=0, vmax=1)
     low_bad = inr & (scale <= 0)
     if low_bad.any():
-      ax.pcolor(*np.meshgrid(x, y, indexing="ij"), np.where(low_bad, 1.0, np.nan), shading="nearest",
+      ax.pcolor(*np.meshgrid(x, y, indexing="ij"), np.where(low_bad, 1.0, np.nan),
+                shading="nearest",
                 hatch="xx", cmap=ListedColormap(["#ffffff"]), edgecolor="#d62728",
                 vmin=0, vmax=1)
     if np.any(inr & (scale > 0) & (scale < 1)) and np.any(inr & (scale >= 1)):
