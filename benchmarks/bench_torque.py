@@ -6,6 +6,8 @@ force-limited actuators, random candidates, the model's limits. In one run:
 * the plain certified ASB (``asb_check``), and
 * the torque check alone (``torque_check``) and the combined check
   (``asb_torque_check``) for each ``--steps-per-box``,
+* with ``--dense``, the same torque check with both enclosures on every box (the
+  single-tier algorithm before issue 34's speed work), and whether its verdicts agree,
 
 each with its compile time (first call minus a run) apart from the median run
 time, the verdict counts, and the torque check's cost relative to the plain
@@ -76,6 +78,8 @@ def main(argv=None):
   p.add_argument("--repeats", type=int, default=2)
   p.add_argument("--float64", action="store_true")
   p.add_argument("--seed", type=int, default=0)
+  p.add_argument("--dense", action="store_true",
+                 help="also time the single-tier check (both enclosures on every box)")
   p.add_argument("--out", default=None)
   args = p.parse_args(argv)
 
@@ -108,13 +112,29 @@ def main(argv=None):
     both = jax.jit(functools.partial(T.asb_torque_check, scene, torque_steps=horizon,
                                      steps_per_box=spb))
     timing_b, br = _timed(lambda: both(limits, q, qdot, args.dt, torque_limits=tl), args.repeats)
+    if args.dense:
+      kernel = lambda a, b, spb=spb: T._check_one(scene, limits, tl, a, b, args.dt, 1.0, horizon,
+                                                  spb)
+      dense = jax.jit(jax.vmap(kernel))
+      timing_d, dr = _timed(lambda: dense(q, qdot), args.repeats)
+      same = all(np.array_equal(np.asarray(getattr(tq, f)), np.asarray(getattr(dr, f)))
+                 for f in ("feasible", "reason", "violation_joint", "violation_time"))
+      ok = np.isfinite(np.asarray(dr.margin))
+      results[f"dense_steps_per_box_{spb}"] = dict(
+          timing_d, feasible=int(np.asarray(dr.feasible).sum()), same_verdicts=bool(same),
+          newly_feasible=int((np.asarray(tq.feasible) & ~np.asarray(dr.feasible)).sum()),
+          newly_refused=int((~np.asarray(tq.feasible) & np.asarray(dr.feasible)).sum()),
+          margin_looser_max=float(np.max(np.asarray(dr.margin)[ok] - np.asarray(tq.margin)[ok],
+                                         initial=0.0)),
+          torque_speedup=timing_d["run_s"] / timing["run_s"])
     results[f"steps_per_box_{spb}"] = dict(
         boxes_per_stop=-(-(horizon + 1) // spb),
         torque_check=dict(timing, feasible=int(np.asarray(tq.feasible).sum())),
         combined=dict(timing_b, safe=int(np.asarray(br.result.safe).sum()),
                       torque_limit=int((np.asarray(br.result.reason)
                                         == asb.Reason.TORQUE_LIMIT).sum())),
-        combined_run_over_certified=timing_b["run_s"] / results["certified"]["run_s"])
+        combined_run_over_certified=timing_b["run_s"] / results["certified"]["run_s"],
+        torque_run_over_certified=timing["run_s"] / results["certified"]["run_s"])
     print(json.dumps({k: v for k, v in results.items() if k != "machine"}, indent=1,
                      default=float), flush=True)
   if args.out:

@@ -478,3 +478,79 @@ def test_cli_torque_on_the_payload_arm(tmp_path):
   data = np.load(tmp_path / "out" / "asb.npz")
   assert data["torque_margin"].shape == (32, 6)
   assert np.all(data["safe"] <= data["torque_feasible"])
+
+
+# ------------------------------------------------------ the two-tier check (issue 34 speed)
+def test_box_state_is_the_hull_of_its_periods(slide):
+  """The box's states (end states shared by neighbouring periods) are the hull of
+  _step_box over its periods exactly, boxes past the horizon's end clamped."""
+  limits = slide.limits
+  q, v = random_states(limits, np.random.default_rng(3), 2)
+  n_steps = 23
+  periods = jax.jit(jax.vmap(lambda qi, vi, k: T._step_box(limits, qi, vi, DT, 1.0, k),
+                             in_axes=(None, None, 0)))
+  for spb in (1, 7):
+    boxes = jax.jit(jax.vmap(lambda qi, vi, b: T._box_state(
+        limits, qi, vi, jnp.asarray(DT), jnp.asarray(1.0), b, n_steps, spb),
+        in_axes=(None, None, 0)))
+    nb = -(-(n_steps + 1) // spb)
+    ks = np.minimum(np.arange(nb)[:, None] * spb + np.arange(spb), n_steps)   # (nb, spb)
+    for i in range(2):
+      per = [np.asarray(x).reshape(nb, spb, -1) for x in periods(q[i], v[i], ks.reshape(-1))]
+      got = boxes(jnp.asarray(q[i]), jnp.asarray(v[i]), jnp.arange(nb))
+      for j, g in enumerate(got):
+        w = iv.box(jnp.asarray(per[2 * j].min(1)), jnp.asarray(per[2 * j + 1].max(1)))
+        np.testing.assert_array_equal(np.asarray(g.m), np.asarray(w.m))
+        np.testing.assert_array_equal(np.asarray(g.r), np.asarray(w.r))
+
+
+@pytest.mark.parametrize("share", ["none", "some", "all"])
+def test_refine_where_touches_exactly_the_masked_boxes(share):
+  rng = np.random.default_rng(1)
+  B, nb, n = 7, 5, 2
+  mask = {"none": np.zeros((B, nb), bool), "all": np.ones((B, nb), bool),
+          "some": rng.uniform(size=(B, nb)) < 0.3}[share]
+  lo = rng.normal(size=(B, nb, n))
+  hi = lo + 1.0
+  refine = lambda c, b, l, h: (l + 100 * c + b, h - 1.0)
+  # chunk 3: several passes of the while loop, the last one partly padding
+  got_lo, got_hi = T._refine_where(jnp.asarray(mask), refine, jnp.asarray(lo), jnp.asarray(hi), 3)
+  c, b = np.meshgrid(np.arange(B), np.arange(nb), indexing="ij")
+  np.testing.assert_array_equal(got_lo, np.where(mask[..., None], lo + (100 * c + b)[..., None], lo))
+  np.testing.assert_array_equal(got_hi, np.where(mask[..., None], hi - 1.0, hi))
+
+
+def test_two_tier_check_has_the_verdicts_of_both_enclosures_on_every_box(slide):
+  """torque_check (the body frame on every box, the world frame only where the body
+  frame cannot decide) gives the verdicts, violation joints and times of both
+  enclosures on every box (the dense check); its margins are certified lower bounds,
+  never above the dense ones. Torque ranges set from the boxes put boxes in each
+  tier: decided by the body frame, decided only with the world frame, refused."""
+  limits = slide.limits
+  q, v = random_states(limits, np.random.default_rng(21), 4)
+  n_steps = T.stop_horizon_steps(limits, DT)
+  plan = T.torque_model(slide).plan
+
+  def dense_one(tl, qi, vi):
+    st = T._start(limits, tl, qi, vi, DT, 1.0, n_steps)
+    def one_box(b):
+      box = T._box_state(limits, st.q, st.qdot, st.dt, st.alpha, b, n_steps, 1)
+      return rne.body_frame_enclosure(plan, *box), rne.torque_enclosure(plan, *box)
+    body, both = jax.vmap(one_box)(jnp.arange(n_steps + 1))
+    t0 = jnp.arange(n_steps + 1) * DT
+    res = T._finish(st, iv.lower(both), iv.upper(both), t0, tl)
+    return res, [T.box_margins(iv.lower(e), iv.upper(e), tl) for e in (body, both)]
+
+  dense = jax.jit(jax.vmap(dense_one, in_axes=(None, 0, 0)))
+  wide = TorqueLimits.create([1e9, 1e9], names=slide.joint_names)
+  _, (m_body, m_both) = dense(wide, q, v)
+  need = 1e9 - np.asarray(m_both).min(axis=1)                     # (B, n) per stop
+  tl = TorqueLimits.create(np.quantile(need, 0.6, axis=0), names=slide.joint_names)
+  ref, (m_body, m_both) = jax.tree_util.tree_map(np.asarray, dense(tl, q, v))
+  tiered = _torque_run(slide, limits, tl, q, v, n_steps)
+  for f in ("feasible", "reason", "violation_joint", "violation_time"):
+    np.testing.assert_array_equal(getattr(tiered, f), getattr(ref, f), err_msg=f)
+  assert 0 < ref.feasible.sum() < len(q)
+  assert np.all(tiered.margin <= ref.margin + 1e-9 * np.asarray(tl.tau_max))
+  body_ok, both_ok = (m_body >= 0).all(-1), (m_both >= 0).all(-1)
+  assert body_ok.sum() > 0 and (both_ok & ~body_ok).sum() > 0 and (~both_ok).sum() > 0

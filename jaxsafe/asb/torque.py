@@ -34,7 +34,6 @@ the batch in one place.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import weakref
 from typing import NamedTuple
 
@@ -128,9 +127,15 @@ class TorqueResult(NamedTuple):
 def _step_box(limits, q, qdot, dt, alpha, k):
   """Bounds of the state over period k (module docstring), rounding included:
   (q_lo, q_hi, qd_lo, qd_hi, qdd_lo, qdd_hi), each (n,)."""
-  dtype = limits.dtype
   qa, va = deceleration.stop_state(limits, q, qdot, dt, k, alpha)
   _, vb = deceleration.stop_state(limits, q, qdot, dt, k + 1, alpha)
+  return _period_box(limits, q, qdot, dt, alpha, k, qa, va, vb)
+
+
+def _period_box(limits, q, qdot, dt, alpha, k, qa, va, vb):
+  """:func:`_step_box` from the stop's states at k and k + 1: (q_k, qdot_k) = (qa, va),
+  qdot_{k+1} = vb."""
+  dtype = limits.dtype
   qc = qa + dt * va
   qr = qa + 0.5 * dt * (qdot - va)          # the velocity ramp's position at k dt
   qe = qr + 0.5 * dt * (va + vb)            # and at (k + 1) dt
@@ -145,6 +150,27 @@ def _step_box(limits, q, qdot, dt, alpha, k):
   q_hi = jnp.maximum(jnp.maximum(qa, qc), jnp.maximum(qr, qe))
   return (q_lo - eq, q_hi + eq,
           jnp.minimum(va, vb) - ev, jnp.maximum(va, vb) + ev, acc - ea, acc + ea)
+
+
+def _box_state(limits, q, qdot, dt, alpha, b, num_steps, steps_per_box):
+  """Intervals (q, qdot, qddot), each (n,), holding every state of box b: the hull of
+  periods ``b steps_per_box ...`` (clamped to num_steps) of :func:`_step_box`. The
+  periods share their end states (steps_per_box + 1 closed forms, not 2 steps_per_box)."""
+  ks = jnp.minimum(b * steps_per_box + jnp.arange(steps_per_box), num_steps)
+  ends = jnp.concatenate([ks, ks[-1:] + 1])
+  qs, vs = jax.vmap(lambda k: deceleration.stop_state(limits, q, qdot, dt, k, alpha))(ends)
+  # period j ends at k_j + 1: the next period's start, or (clamped) the last end state
+  vb = jnp.where((ks[1:] == ks[:-1] + 1)[:, None], vs[1:-1], vs[-1])
+  vb = jnp.concatenate([vb, vs[-1:]])
+  lo_q, hi_q, lo_v, hi_v, lo_a, hi_a = jax.vmap(
+      lambda k, qa, va, v1: _period_box(limits, q, qdot, dt, alpha, k, qa, va, v1))(
+          ks, qs[:-1], vs[:-1], vb)
+  return (iv.box(lo_q.min(0), hi_q.max(0)), iv.box(lo_v.min(0), hi_v.max(0)),
+          iv.box(lo_a.min(0), hi_a.max(0)))
+
+
+def _num_boxes(num_steps, steps_per_box):
+  return -(-(num_steps + 1) // steps_per_box)
 
 
 def stop_torque_bounds(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0, *,
@@ -163,16 +189,11 @@ def stop_torque_bounds(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0
     box start times [s], ``NB = ceil((num_steps + 1) / steps_per_box)``.
   """
   tm = torque_model(scene)
-  nb = -(-(num_steps + 1) // steps_per_box)
-  offsets = jnp.arange(steps_per_box)
+  nb = _num_boxes(num_steps, steps_per_box)
 
   def one_box(b):
-    ks = jnp.minimum(b * steps_per_box + offsets, num_steps)
-    lo_q, hi_q, lo_v, hi_v, lo_a, hi_a = jax.vmap(
-        lambda k: _step_box(limits, q, qdot, dt, alpha, k))(ks)
     tau = rne.torque_enclosure(
-        tm.plan, iv.box(lo_q.min(0), hi_q.max(0)), iv.box(lo_v.min(0), hi_v.max(0)),
-        iv.box(lo_a.min(0), hi_a.max(0)))
+        tm.plan, *_box_state(limits, q, qdot, dt, alpha, b, num_steps, steps_per_box))
     return iv.lower(tau), iv.upper(tau)
 
   # one box at a time: a (B, NB) batch of enclosures would not fit in memory
@@ -189,8 +210,20 @@ def box_margins(tau_lo, tau_hi, torque_limits: TorqueLimits):
   return jnp.minimum(tmax - tau_hi, tau_lo - tmin)
 
 
-def _check_one(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, steps_per_box):
-  """TorqueResult fields of ONE candidate."""
+class _Start(NamedTuple):
+  """One candidate's start checks and the sanitized state its stop is built from."""
+
+  finite: jax.Array      # inputs finite and valid
+  vel_bad: jax.Array     # start velocity outside the limits
+  long: jax.Array        # stop longer than num_steps
+  q: jax.Array
+  qdot: jax.Array
+  dt: jax.Array
+  alpha: jax.Array
+
+
+def _start(limits, torque_limits, q, qdot, dt, alpha, num_steps):
+  """:class:`_Start` of ONE candidate (a rejected one gets a harmless stand-in state)."""
   dtype = limits.dtype
   q, qdot = jnp.asarray(q, dtype), jnp.asarray(qdot, dtype)
   dt, alpha = jnp.asarray(dt, dtype), jnp.asarray(alpha, dtype)
@@ -199,13 +232,15 @@ def _check_one(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, step
             & torque_limits.valid())
   vel_bad = jnp.any((qdot < limits.v_min) | (qdot > limits.v_max))
   q_s = jnp.where(finite, q, 0.5 * (limits.q_min + limits.q_max))
-  ok_v = finite & ~vel_bad
-  qdot_s = jnp.where(ok_v, qdot, 0.0)
+  qdot_s = jnp.where(finite & ~vel_bad, qdot, 0.0)
   dt_s, alpha_s = jnp.where(finite, dt, 1.0), jnp.where(finite, alpha, 1.0)
   steps = jnp.max(deceleration.stop_steps(limits, qdot_s, dt_s, alpha_s))
-  long = steps > num_steps
-  lo, hi, t0 = stop_torque_bounds(scene, limits, q_s, qdot_s, dt_s, alpha_s,
-                                  num_steps=num_steps, steps_per_box=steps_per_box)
+  return _Start(finite, vel_bad, steps > num_steps, q_s, qdot_s, dt_s, alpha_s)
+
+
+def _finish(st: _Start, lo, hi, t0, torque_limits) -> TorqueResult:
+  """TorqueResult fields of ONE candidate from its boxes' torque bounds (NB, n)."""
+  dtype = lo.dtype
   t0 = t0.astype(dtype)
   box_margin = box_margins(lo, hi, torque_limits)
   bad = ~(box_margin >= 0)                                  # NaN: not feasible
@@ -216,12 +251,12 @@ def _check_one(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, step
   first = jnp.argmax(box_bad)
   any_bad = jnp.any(box_bad)
   joint = jnp.argmax(bad[first])
-  reason = jnp.where(~finite, Reason.NON_FINITE_INPUT,
-                     jnp.where(vel_bad, Reason.INITIAL_VELOCITY_LIMIT,
-                               jnp.where(long, Reason.HORIZON_EXCEEDED,
+  reason = jnp.where(~st.finite, Reason.NON_FINITE_INPUT,
+                     jnp.where(st.vel_bad, Reason.INITIAL_VELOCITY_LIMIT,
+                               jnp.where(st.long, Reason.HORIZON_EXCEEDED,
                                          jnp.where(any_bad, Reason.TORQUE_LIMIT, Reason.SAFE))))
   reason = reason.astype(jnp.int32)
-  ok = ok_v & ~long
+  ok = st.finite & ~st.vel_bad & ~st.long
   torque_bad = reason == Reason.TORQUE_LIMIT
   return TorqueResult(
       feasible=reason == Reason.SAFE, reason=reason,
@@ -229,6 +264,87 @@ def _check_one(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, step
       violation_time=jnp.where(torque_bad, t0[first], jnp.inf),
       margin=jnp.where(ok, margin, jnp.nan),
       margin_time=jnp.where(ok, margin_time, jnp.nan))
+
+
+def _check_one(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, steps_per_box):
+  """TorqueResult fields of ONE candidate, every box with both enclosures."""
+  st = _start(limits, torque_limits, q, qdot, dt, alpha, num_steps)
+  lo, hi, t0 = stop_torque_bounds(scene, limits, st.q, st.qdot, st.dt, st.alpha,
+                                  num_steps=num_steps, steps_per_box=steps_per_box)
+  return _finish(st, lo, hi, t0, torque_limits)
+
+
+# the refinement's chunk: about 1/32 of the boxes (a few percent need it), at least 1024
+_REFINE_SHARE = 32
+_REFINE_MIN = 1024
+
+
+def _refine_where(mask, refine, lo, hi, chunk):
+  """``refine(c, b, lo_cb, hi_cb) -> (lo', hi')`` on the boxes (c, b) where ``mask``
+  (B, NB), ``chunk`` boxes at a time (gathered: a vmapped check would pay for every
+  box); lo, hi (B, NB, n) elsewhere unchanged. The while loop runs
+  ceil(count / chunk) times."""
+  B, nb = mask.shape
+  n = lo.shape[-1]
+  N = B * nb
+  count = jnp.sum(mask)
+  pad = -N % chunk
+  order = jnp.nonzero(mask.reshape(-1), size=N + pad, fill_value=N)[0]  # masked first
+  lo, hi = lo.reshape(N, n), hi.reshape(N, n)
+
+  def body(c):
+    i, lo, hi = c
+    idx = jax.lax.dynamic_slice(order, (i * chunk,), (chunk,))
+    safe = jnp.minimum(idx, N - 1)
+    new_lo, new_hi = jax.vmap(refine)(safe // nb, safe % nb, lo[safe], hi[safe])
+    # the fill index N lies outside: dropped
+    return (i + 1, lo.at[idx].set(new_lo, mode="drop"), hi.at[idx].set(new_hi, mode="drop"))
+
+  _, lo, hi = jax.lax.while_loop(lambda c: c[0] * chunk < count, body, (0, lo, hi))
+  return lo.reshape(B, nb, n), hi.reshape(B, nb, n)
+
+
+def _tiered_check(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, steps_per_box):
+  """:class:`TorqueResult` of B candidates; each box as :func:`_check_one`'s, in two tiers.
+
+  Tier 1, every box: the body-frame enclosure (``rne.body_frame_enclosure``, a
+  third of the cost of both). A box whose bound it keeps inside the range on every
+  joint is certified: the intersection with the world frame's could only be
+  tighter. Tier 2, the other boxes only (a few percent: their margin is small or
+  negative), gathered across the batch: the world-frame enclosure intersected
+  with it, as ``rne.torque_enclosure`` (the same floats, so the same verdict).
+  Verdicts are those of both enclosures on every box; a margin from tier 1 alone
+  is a certified, possibly looser, lower bound.
+  """
+  plan = torque_model(scene).plan
+  nb = _num_boxes(num_steps, steps_per_box)
+  t0 = jnp.arange(nb) * steps_per_box * jnp.asarray(dt, limits.dtype)
+
+  def first_tier(q0, v0):
+    st = _start(limits, torque_limits, q0, v0, dt, alpha, num_steps)
+
+    def one_box(b):
+      tau = rne.body_frame_enclosure(
+          plan, *_box_state(limits, st.q, st.qdot, st.dt, st.alpha, b, num_steps,
+                            steps_per_box))
+      return iv.lower(tau), iv.upper(tau)
+
+    lo, hi = jax.lax.map(one_box, jnp.arange(nb))   # (B, NB) enclosures would not fit
+    return st, lo, hi
+
+  st, lo, hi = jax.vmap(first_tier)(q, qdot)
+  undecided = ~jnp.all(box_margins(lo, hi, torque_limits) >= 0, axis=-1)
+
+  def second_tier(c, b, lo_cb, hi_cb):
+    box = _box_state(limits, st.q[c], st.qdot[c], st.dt[c], st.alpha[c], b, num_steps,
+                     steps_per_box)
+    tau = rne.intersect(lo_cb, hi_cb, rne.world_frame_enclosure(plan, *box))
+    return iv.lower(tau), iv.upper(tau)
+
+  N = undecided.size
+  chunk = max(min(N, _REFINE_MIN), -(-N // _REFINE_SHARE))
+  lo, hi = _refine_where(undecided, second_tier, lo, hi, chunk)
+  return jax.vmap(lambda s, l, h: _finish(s, l, h, t0, torque_limits))(st, lo, hi)
 
 
 def _check_torque_arguments(who, scene, limits, torque_limits, q, qdot, dt, alpha,
@@ -273,10 +389,8 @@ def torque_check(scene: Scene, limits: JointLimits, torque_limits: TorqueLimits,
                           num_steps, steps_per_box)
   if num_steps is None:
     num_steps = stop_horizon_steps(limits, dt, alpha)
-  kernel = functools.partial(_check_one, scene, limits, torque_limits,
-                             num_steps=num_steps, steps_per_box=steps_per_box)
-  return jax.vmap(kernel, in_axes=(0, 0, None, None))(jnp.asarray(q), jnp.asarray(qdot),
-                                                      dt, alpha)
+  return _tiered_check(scene, limits, torque_limits, jnp.asarray(q, limits.dtype),
+                       jnp.asarray(qdot, limits.dtype), dt, alpha, num_steps, steps_per_box)
 
 
 def stop_torques(scene: Scene, limits: JointLimits, q, qdot, dt, alpha=1.0, *,

@@ -39,7 +39,8 @@ from jaxsafe.dynamics import interval as iv
 from jaxsafe.scene.kinematics import cast_floats
 from jaxsafe.scene.pairs import HINGE, SLIDE, object_name
 
-__all__ = ["DynamicsPlan", "dynamics_plan", "torque_enclosure", "mjx_torques",
+__all__ = ["DynamicsPlan", "dynamics_plan", "torque_enclosure", "body_frame_enclosure",
+           "world_frame_enclosure", "intersect", "mjx_torques",
            "constraint_free_model"]
 
 
@@ -267,19 +268,25 @@ def torque_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
     box, the torque ``tau`` of the module docstring lies in it [N m or N].
 
   The intersection of two enclosures by the recursive Newton-Euler algorithm:
-  in body frames (:func:`_body_frame_enclosure`: tight at the distal joints,
+  in body frames (:func:`body_frame_enclosure`: tight at the distal joints,
   whose axes are exact there) and in world coordinates
-  (:func:`_world_frame_enclosure`: tight at the proximal joints, where
+  (:func:`world_frame_enclosure`: tight at the proximal joints, where
   gravity, exact in the world frame, dominates). Each holds the torque; so
   does their intersection.
   """
-  a = _body_frame_enclosure(plan, q, qd, qdd)
-  b = _world_frame_enclosure(plan, q, qd, qdd)
-  return iv.box(jnp.maximum(iv.lower(a), iv.lower(b)), jnp.minimum(iv.upper(a), iv.upper(b)))
+  a = body_frame_enclosure(plan, q, qd, qdd)
+  return intersect(iv.lower(a), iv.upper(a), world_frame_enclosure(plan, q, qd, qdd))
 
 
-def _body_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
-                          qdd: iv.Interval) -> iv.Interval:
+def intersect(lo, hi, b: iv.Interval) -> iv.Interval:
+  """The enclosure ``[lo, hi]`` intersected with ``b``, both holding the torque: what
+  :func:`torque_enclosure` returns from its two enclosures (a caller that holds the
+  body frame's bounds adds the world frame's only where it needs them)."""
+  return iv.box(jnp.maximum(lo, iv.lower(b)), jnp.minimum(hi, iv.upper(b)))
+
+
+def body_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
+                         qdd: iv.Interval) -> iv.Interval:
   """:func:`torque_enclosure` in the bodies' frames.
 
   Newton-Euler in each body's own frame (the body origin, MuJoCo's body axes):
@@ -358,8 +365,8 @@ def _body_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
   return _joint_torques(plan, q, qd, qdd, iv.dot(C(S["jnt_axis"]), lever))
 
 
-def _world_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
-                           qdd: iv.Interval) -> iv.Interval:
+def world_frame_enclosure(plan: DynamicsPlan, q: iv.Interval, qd: iv.Interval,
+                          qdd: iv.Interval) -> iv.Interval:
   """:func:`torque_enclosure` in world coordinates.
 
   Newton-Euler on the bodies' centres of mass: angular velocity and
