@@ -483,7 +483,7 @@ def test_cli_torque_on_the_payload_arm(tmp_path):
 # ------------------------------------------------------ the two-tier check (issue 34 speed)
 def test_box_state_is_the_hull_of_its_periods(slide):
   """The box's states (end states shared by neighbouring periods) are the hull of
-  _step_box over its periods exactly, boxes past the horizon's end clamped."""
+  _step_box over its periods, boxes past the horizon's end clamped."""
   limits = slide.limits
   q, v = random_states(limits, np.random.default_rng(3), 2)
   n_steps = 23
@@ -500,8 +500,9 @@ def test_box_state_is_the_hull_of_its_periods(slide):
       got = boxes(jnp.asarray(q[i]), jnp.asarray(v[i]), jnp.arange(nb))
       for j, g in enumerate(got):
         w = iv.box(jnp.asarray(per[2 * j].min(1)), jnp.asarray(per[2 * j + 1].max(1)))
-        np.testing.assert_array_equal(np.asarray(g.m), np.asarray(w.m))
-        np.testing.assert_array_equal(np.asarray(g.r), np.asarray(w.r))
+        # equal up to the last bits (two compiled programs may contract differently)
+        for f in (iv.lower, iv.upper):
+          np.testing.assert_allclose(np.asarray(f(g)), np.asarray(f(w)), rtol=1e-13, atol=1e-13)
 
 
 @pytest.mark.parametrize("share", ["none", "some", "all"])

@@ -27,8 +27,15 @@ gravity: that state (``qdot = qddot = 0``) is checked too. ``steps_per_box``
 periods may share one box (their hull): fewer, wider boxes, a looser bound,
 still conservative.
 
+Two tiers (:func:`torque_check`). Each box's bound is the intersection of two
+interval recursions (``rne.torque_enclosure``); the body-frame one alone keeps
+most boxes inside the range (about 96 % on the payload arm) at a third of the
+cost. So every box gets the body-frame bound, and only the boxes it cannot
+decide -- gathered across the batch -- get the world-frame one intersected with
+it: the same verdict, joint and time as both on every box, for a fraction of the work.
+
 Kernels are written for one candidate; :func:`torque_check` vmaps them over
-the batch in one place.
+the batch in one place (and gathers the second tier's boxes across it).
 """
 
 from __future__ import annotations
@@ -113,6 +120,8 @@ class TorqueResult(NamedTuple):
     margin: (B, n) per joint, a certified lower bound of
       ``min over the stop of min(tau_max - tau, tau - tau_min)`` [N m or N]:
       >= 0 for every joint whenever ``feasible`` (NaN for a rejected start).
+      A box the body-frame bound decides contributes that bound's margin (it
+      can lie below the two bounds' intersection, never above the true margin).
     margin_time: (B, n) start [s] of the box where that bound is smallest.
   """
 
@@ -216,6 +225,7 @@ class _Start(NamedTuple):
   finite: jax.Array      # inputs finite and valid
   vel_bad: jax.Array     # start velocity outside the limits
   long: jax.Array        # stop longer than num_steps
+  steps: jax.Array       # periods until every joint rests
   q: jax.Array
   qdot: jax.Array
   dt: jax.Array
@@ -235,7 +245,7 @@ def _start(limits, torque_limits, q, qdot, dt, alpha, num_steps):
   qdot_s = jnp.where(finite & ~vel_bad, qdot, 0.0)
   dt_s, alpha_s = jnp.where(finite, dt, 1.0), jnp.where(finite, alpha, 1.0)
   steps = jnp.max(deceleration.stop_steps(limits, qdot_s, dt_s, alpha_s))
-  return _Start(finite, vel_bad, steps > num_steps, q_s, qdot_s, dt_s, alpha_s)
+  return _Start(finite, vel_bad, steps > num_steps, steps, q_s, qdot_s, dt_s, alpha_s)
 
 
 def _finish(st: _Start, lo, hi, t0, torque_limits) -> TorqueResult:
@@ -274,9 +284,10 @@ def _check_one(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, step
   return _finish(st, lo, hi, t0, torque_limits)
 
 
-# the refinement's chunk: about 1/32 of the boxes (a few percent need it), at least 1024
-_REFINE_SHARE = 32
-_REFINE_MIN = 1024
+def _chunk(N, share):
+  """Boxes per pass of :func:`_refine_where`: about N / share, at least 1024 (or N), at
+  most 2^20 (a pass's intermediates grow with it)."""
+  return max(min(N, 1024), min(-(-N // share), 2**20))
 
 
 def _refine_where(mask, refine, lo, hi, chunk):
@@ -307,43 +318,48 @@ def _refine_where(mask, refine, lo, hi, chunk):
 def _tiered_check(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, steps_per_box):
   """:class:`TorqueResult` of B candidates; each box as :func:`_check_one`'s, in two tiers.
 
-  Tier 1, every box: the body-frame enclosure (``rne.body_frame_enclosure``, a
-  third of the cost of both). A box whose bound it keeps inside the range on every
-  joint is certified: the intersection with the world frame's could only be
-  tighter. Tier 2, the other boxes only (a few percent: their margin is small or
-  negative), gathered across the batch: the world-frame enclosure intersected
-  with it, as ``rne.torque_enclosure`` (the same floats, so the same verdict).
-  Verdicts are those of both enclosures on every box; a margin from tier 1 alone
-  is a certified, possibly looser, lower bound.
+  Tier 1, every box the stop moves in: the body-frame enclosure
+  (``rne.body_frame_enclosure``, a third of the cost of both). The boxes after the
+  stop (all periods at or past the last joint's rest) share the first such box's
+  bound: their states are the same floats (the closed form stops counting at rest),
+  so its rounding bound holds for them. A box whose body-frame bound stays inside
+  the range on every joint is certified: the intersection with the world frame's
+  could only be tighter. Tier 2, the other boxes only (a few percent: their margin
+  is small or negative): the world-frame enclosure intersected with it, as
+  ``rne.torque_enclosure`` (the same floats, so the same verdict). Both tiers
+  gather their boxes across the batch (:func:`_refine_where`). Verdicts are those
+  of both enclosures on every box; a margin from tier 1 alone is a certified,
+  possibly looser, lower bound.
   """
   plan = torque_model(scene).plan
   nb = _num_boxes(num_steps, steps_per_box)
+  B = q.shape[0]
   t0 = jnp.arange(nb) * steps_per_box * jnp.asarray(dt, limits.dtype)
+  st = jax.vmap(lambda a, b: _start(limits, torque_limits, a, b, dt, alpha, num_steps))(q, qdot)
 
-  def first_tier(q0, v0):
-    st = _start(limits, torque_limits, q0, v0, dt, alpha, num_steps)
+  def state(c, b):
+    return _box_state(limits, st.q[c], st.qdot[c], st.dt[c], st.alpha[c], b, num_steps,
+                      steps_per_box)
 
-    def one_box(b):
-      tau = rne.body_frame_enclosure(
-          plan, *_box_state(limits, st.q, st.qdot, st.dt, st.alpha, b, num_steps,
-                            steps_per_box))
-      return iv.lower(tau), iv.upper(tau)
+  def first_tier(c, b):
+    tau = rne.body_frame_enclosure(plan, *state(c, b))
+    return iv.lower(tau), iv.upper(tau)
 
-    lo, hi = jax.lax.map(one_box, jnp.arange(nb))   # (B, NB) enclosures would not fit
-    return st, lo, hi
-
-  st, lo, hi = jax.vmap(first_tier)(q, qdot)
+  # the first box at rest (a moving one where the stop fills the horizon: unused then)
+  rest_box = jnp.minimum(-(-st.steps // steps_per_box), nb - 1)
+  rest_lo, rest_hi = jax.vmap(first_tier)(jnp.arange(B), rest_box)
+  moving = jnp.arange(nb)[None, :] * steps_per_box < st.steps[:, None]
+  lo = jnp.broadcast_to(rest_lo[:, None], (B, nb, rest_lo.shape[-1]))
+  hi = jnp.broadcast_to(rest_hi[:, None], lo.shape)
+  lo, hi = _refine_where(moving, lambda c, b, l, h: first_tier(c, b), lo, hi,
+                         _chunk(moving.size, 16))
   undecided = ~jnp.all(box_margins(lo, hi, torque_limits) >= 0, axis=-1)
 
   def second_tier(c, b, lo_cb, hi_cb):
-    box = _box_state(limits, st.q[c], st.qdot[c], st.dt[c], st.alpha[c], b, num_steps,
-                     steps_per_box)
-    tau = rne.intersect(lo_cb, hi_cb, rne.world_frame_enclosure(plan, *box))
+    tau = rne.intersect(lo_cb, hi_cb, rne.world_frame_enclosure(plan, *state(c, b)))
     return iv.lower(tau), iv.upper(tau)
 
-  N = undecided.size
-  chunk = max(min(N, _REFINE_MIN), -(-N // _REFINE_SHARE))
-  lo, hi = _refine_where(undecided, second_tier, lo, hi, chunk)
+  lo, hi = _refine_where(undecided, second_tier, lo, hi, _chunk(undecided.size, 32))
   return jax.vmap(lambda s, l, h: _finish(s, l, h, t0, torque_limits))(st, lo, hi)
 
 
