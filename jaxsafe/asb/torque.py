@@ -33,6 +33,7 @@ most boxes inside the range (about 96 % on the payload arm) at a third of the
 cost. So every box gets the body-frame bound, and only the boxes it cannot
 decide -- gathered across the batch -- get the world-frame one intersected with
 it: the same verdict, joint and time as both on every box, for a fraction of the work.
+The boxes after the stop (every joint at rest) share one bound.
 
 Kernels are written for one candidate; :func:`torque_check` vmaps them over
 the batch in one place (and gathers the second tier's boxes across it).
@@ -287,7 +288,7 @@ def _check_one(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, step
 def _chunk(N, share):
   """Boxes per pass of :func:`_refine_where`: about N / share, at least 1024 (or N), at
   most 2^20 (a pass's intermediates grow with it)."""
-  return max(min(N, 1024), min(-(-N // share), 2**20))
+  return max(1, min(N, 1024), min(-(-N // share), 2**20))
 
 
 def _refine_where(mask, refine, lo, hi, chunk):
