@@ -37,15 +37,17 @@ _PACKED_ENV = "JAXSAFE_PACKED_LANES"
 
 def packed_lanes() -> bool:
   """Whether :func:`compacted_while` moves lanes as packed rows (:func:`_pack`), decided
-  at trace time: on accelerators, not on the CPU (there the per-leaf gathers fuse
-  with their users: packed rows ran 1.3x slower and compiled 1.5x slower,
-  benchmarks/RESULTS.md). ``JAXSAFE_PACKED_LANES=1`` / ``0`` forces it."""
+  at trace time. Off by default: on the CPU packed rows ran 1.3x slower and compiled
+  1.5x slower (the per-leaf gathers fuse with their users; benchmarks/RESULTS.md),
+  and on a GPU, where the per-round gathers, transposes and scatters of the
+  whole batch are a third of the time at 10^6 candidates, they are not measured
+  yet. ``JAXSAFE_PACKED_LANES=1`` turns them on (``0`` / ``auto``: off)."""
   env = os.environ.get(_PACKED_ENV, "auto").strip().lower()
-  if env in ("", "auto"):
-    return jax.default_backend() != "cpu"
-  if env not in ("0", "1"):
+  if env in ("", "auto", "0"):
+    return False
+  if env != "1":
     raise ValueError(f"{_PACKED_ENV} must be 0, 1 or 'auto', got {env!r}")
-  return env == "1"
+  return True
 
 
 def _pack(tree, rows: int):

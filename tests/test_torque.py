@@ -201,7 +201,10 @@ def test_unmodelled_forces_are_refused_by_name():
 
 
 # ------------------------------------------------ point torques against MuJoCo C
-@pytest.mark.parametrize("case", ["arm_gravity", "slide_no_gravity", "slide_held_out"])
+# the two slide cases compile their own kernels (~20 s each): in the slow set (CI: -m slow)
+@pytest.mark.parametrize("case", ["arm_gravity",
+                                  pytest.param("slide_no_gravity", marks=pytest.mark.slow),
+                                  pytest.param("slide_held_out", marks=pytest.mark.slow)])
 def test_sample_torques_match_mj_inverse(case, payload, slide):
   """MJX (stop_torques) and the interval recursion at a point both equal mj_inverse at
   the stop's samples, float64, 1e-9 relative."""
