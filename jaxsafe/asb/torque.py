@@ -62,7 +62,8 @@ from jaxsafe.scene import Scene
 
 __all__ = ["TorqueModel", "torque_model", "scene_torque_limits", "TorqueResult",
            "torque_check", "stop_torques", "stop_torque_bounds", "TorqueAsbResult",
-           "asb_torque_check", "feasible_deceleration_scale", "box_margins"]
+           "asb_torque_check", "feasible_deceleration_scale", "box_margins",
+           "check_torque_limits"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -364,10 +365,9 @@ def _tiered_check(scene, limits, torque_limits, q, qdot, dt, alpha, num_steps, s
   return jax.vmap(lambda s, l, h: _finish(s, l, h, t0, torque_limits))(st, lo, hi)
 
 
-def _check_torque_arguments(who, scene, limits, torque_limits, q, qdot, dt, alpha,
-                            num_steps, steps_per_box):
-  check_arguments(who, scene, limits, q, qdot, dt, alpha, None, "certified", 1,
-                  num_steps, 1.0, None, None, 0, batched=True)
+def check_torque_limits(who: str, scene: Scene, torque_limits) -> None:
+  """Raises ValueError unless ``torque_limits`` is a valid :class:`TorqueLimits` of the
+  scene's joints (every caller of the torque check and the a_max map asks here)."""
   if not isinstance(torque_limits, TorqueLimits):
     raise ValueError(f"{who}: torque_limits must be a TorqueLimits (jaxsafe.asb.torque."
                      f"scene_torque_limits(scene)), got {type(torque_limits).__name__}")
@@ -375,6 +375,13 @@ def _check_torque_arguments(who, scene, limits, torque_limits, q, qdot, dt, alph
     raise ValueError(f"{who}: torque_limits have {torque_limits.n} joints, the scene has "
                      f"{scene.n} ({scene.joint_names})")
   torque_limits.check(who)
+
+
+def _check_torque_arguments(who, scene, limits, torque_limits, q, qdot, dt, alpha,
+                            num_steps, steps_per_box):
+  check_arguments(who, scene, limits, q, qdot, dt, alpha, None, "certified", 1,
+                  num_steps, 1.0, None, None, 0, batched=True)
+  check_torque_limits(who, scene, torque_limits)
   validation.integer("steps_per_box", steps_per_box, who, low=1, high=validation.INT32_MAX)
   torque_model(scene)   # refuses unmodelled forces before tracing
 

@@ -177,13 +177,7 @@ def _check(who, scene, limits, torque_limits, dt, low, high, iterations, steps_p
     raise ValueError(f"{who}: limits must be the JointLimits of the scene's {scene.n} joints "
                      f"{scene.joint_names}")
   validation.joint_limits(who, limits, scene)
-  if not isinstance(torque_limits, TorqueLimits):
-    raise ValueError(f"{who}: torque_limits must be a TorqueLimits (jaxsafe.asb.torque."
-                     f"scene_torque_limits(scene)), got {type(torque_limits).__name__}")
-  if torque_limits.n != scene.n:
-    raise ValueError(f"{who}: torque_limits have {torque_limits.n} joints, the scene has "
-                     f"{scene.n} ({scene.joint_names})")
-  torque_limits.check(who)
+  asb_torque.check_torque_limits(who, scene, torque_limits)
   validation.control_period(who, dt)
   validation.real_scalar("low", low, who, low=0.0, low_open=True)
   validation.real_scalar("high", high, who, low=float(low), low_open=True)
